@@ -1,0 +1,69 @@
+"""The planners, one per module, and a registry by contract name."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ptm_drake.planners.base import Planner
+from ptm_drake.planners.extended_rrt import ExtendedRRT, ExtendedRRTOptions
+from ptm_drake.planners.goal_bias_rrt import GoalBiasRRT, GoalBiasRRTOptions
+from ptm_drake.planners.irpa import IRPA, IRPAOptions
+from ptm_drake.planners.rrt import RRT, RRTOptions
+from ptm_drake.planners.rrt_connect import RRTConnect, RRTConnectOptions
+from ptm_drake.planners.rrt_star import RRTStar, RRTStarOptions
+
+__all__ = [
+    "Planner", "PLANNERS", "make_planner", "parse_options",
+    "RRT", "RRTOptions", "GoalBiasRRT", "GoalBiasRRTOptions", "ExtendedRRT", "ExtendedRRTOptions",
+    "RRTStar", "RRTStarOptions", "RRTConnect", "RRTConnectOptions", "IRPA", "IRPAOptions",
+]
+
+PLANNERS: dict[str, type[Planner]] = {
+    cls.name: cls for cls in (RRT, GoalBiasRRT, ExtendedRRT, RRTStar, RRTConnect, IRPA)
+}
+
+
+def parse_options(planner: str, overrides: dict[str, object]):
+    """The planner's options with ``overrides`` applied; clear errors for bad keys/values."""
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
+    base = PLANNERS[planner].default_options()
+    fields = {f.name: f for f in dataclasses.fields(base)}
+    values = {}
+    for key, raw in overrides.items():
+        if key not in fields:
+            raise ValueError(f"planner {planner!r} has no option {key!r} (options: {', '.join(fields)})")
+        default = getattr(base, key)
+        values[key] = _coerce(raw, type(default), f"option {key}")
+    return dataclasses.replace(base, **values)
+
+
+def _coerce(raw, kind, what):
+    if not isinstance(raw, str):
+        return kind(raw)
+    text = raw.strip()
+    if kind is bool:
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"{what}: expected true/false, got {raw!r}")
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"{what}: expected {kind.__name__}, got {raw!r}") from None
+
+
+def make_planner(name: str, *, rng: np.random.Generator | int, options=None, **overrides) -> Planner:
+    """Build a planner by contract name; ``rng`` may be a Generator or a seed."""
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    if options is None:
+        options = parse_options(name, overrides)
+    elif overrides:
+        options = dataclasses.replace(options, **overrides)
+    return PLANNERS[name](rng=rng, options=options)

@@ -1,0 +1,185 @@
+"""What every planner shares: the tree, the planner interface, result assembly."""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition
+
+__all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler"]
+
+
+class Tree:
+    """Nodes in a growable array with parent links and cost-to-come.
+
+    Nearest-neighbour queries are a vectorised linear scan: for the few
+    thousand nodes these planners grow that beats a k-d tree rebuilt per insert.
+    """
+
+    def __init__(self, dim: int, capacity: int = 1024):
+        self.dim = dim
+        self._nodes = np.empty((capacity, dim))
+        self._parents = np.empty(capacity, dtype=np.int64)
+        self._costs = np.empty(capacity)
+        self.size = 0
+
+    def add(self, point, parent: int, cost: float) -> int:
+        if self.size == self._nodes.shape[0]:
+            grow = self._nodes.shape[0]
+            self._nodes = np.concatenate([self._nodes, np.empty((grow, self.dim))])
+            self._parents = np.concatenate([self._parents, np.empty(grow, dtype=np.int64)])
+            self._costs = np.concatenate([self._costs, np.empty(grow)])
+        i = self.size
+        self._nodes[i] = point
+        self._parents[i] = parent
+        self._costs[i] = cost
+        self.size += 1
+        return i
+
+    @property
+    def nodes(self) -> np.ndarray:
+        return self._nodes[: self.size]
+
+    @property
+    def parents(self) -> np.ndarray:
+        return self._parents[: self.size]
+
+    @property
+    def costs(self) -> np.ndarray:
+        return self._costs[: self.size]
+
+    def sq_distances(self, x) -> np.ndarray:
+        d = self._nodes[: self.size] - x
+        return np.einsum("nd,nd->n", d, d)
+
+    def nearest(self, x) -> int:
+        return int(np.argmin(self.sq_distances(x)))
+
+    def near(self, x, radius: float) -> np.ndarray:
+        return np.nonzero(self.sq_distances(x) <= radius * radius)[0]
+
+    def path_to(self, i: int) -> np.ndarray:
+        idx = []
+        while i >= 0:
+            idx.append(i)
+            i = int(self._parents[i])
+        return self._nodes[idx[::-1]].copy()
+
+
+def steer(x_near: np.ndarray, x_rand: np.ndarray, step: float) -> np.ndarray:
+    """Point at most ``step`` from x_near towards x_rand."""
+    d = x_rand - x_near
+    n = float(np.sqrt(d @ d))
+    if n <= step:
+        return x_rand.copy()
+    return x_near + d * (step / n)
+
+
+class UniformBatchSampler:
+    """Uniform samples and coin flips drawn from the Generator in batches.
+
+    Batching keeps per-iteration overhead low; the stream depends only on the
+    Generator's seed, so runs are reproducible.
+    """
+
+    def __init__(self, rng: np.random.Generator, lower, upper, batch: int = 256):
+        self.rng = rng
+        self.lower = np.asarray(lower, float)
+        self.span = np.asarray(upper, float) - self.lower
+        self.batch = batch
+        self._u = np.empty((0, self.lower.size))
+        self._coins = np.empty(0)
+        self._i = 0
+        self._j = 0
+
+    def uniform(self) -> np.ndarray:
+        if self._i >= len(self._u):
+            self._u = self.lower + self.span * self.rng.random((self.batch, self.lower.size))
+            self._i = 0
+        x = self._u[self._i]
+        self._i += 1
+        return x
+
+    def coin(self) -> float:
+        if self._j >= len(self._coins):
+            self._coins = self.rng.random(self.batch)
+            self._j = 0
+        c = self._coins[self._j]
+        self._j += 1
+        return float(c)
+
+
+@dataclass
+class SearchOutcome:
+    """What a planner's search returns to :meth:`Planner.solve`."""
+
+    status: Status
+    path: np.ndarray
+    trees: list[Tree]
+    search_time_s: float
+    raw_path: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+class Planner(ABC):
+    """``solve(problem, termination) -> PlanResult``; randomness from ``rng`` only."""
+
+    name = "planner"
+
+    def __init__(self, *, rng: np.random.Generator, options=None):
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError("rng must be a numpy.random.Generator")
+        self.rng = rng
+        self.options = options if options is not None else self.default_options()
+
+    @classmethod
+    @abstractmethod
+    def default_options(cls):
+        """The planner's frozen options dataclass with its defaults."""
+
+    def solve(self, problem: Problem, termination: TerminationCondition) -> PlanResult:
+        t0 = time.perf_counter()
+        checks0 = problem.checks
+        progress = Progress(start_time=t0)
+        dim = problem.space.dim
+        empty = np.zeros((0, dim))
+        status = None
+        if not problem.validity.is_valid(problem.start)[0]:
+            status = Status.INVALID_START
+        elif not problem.validity.is_valid(problem.goal)[0]:
+            status = Status.INVALID_GOAL
+        if status is not None:
+            return PlanResult(self.name, status, empty, time.perf_counter() - t0, 0, 0,
+                              problem.checks - checks0, scenario=problem.name)
+        out = self._search(problem, termination, progress)
+        elapsed = time.perf_counter() - t0
+        nodes = sum(t.size for t in out.trees)
+        tree_nodes = np.concatenate([t.nodes for t in out.trees]) if out.trees else empty
+        offsets = np.cumsum([0] + [t.size for t in out.trees])[:-1]
+        tree_parents = (
+            np.concatenate([np.where(t.parents >= 0, t.parents + o, -1) for t, o in zip(out.trees, offsets)])
+            if out.trees else np.zeros(0, dtype=np.int64)
+        )
+        return PlanResult(
+            planner=self.name,
+            status=out.status,
+            path=out.path if out.status == Status.EXACT_SOLUTION else empty,
+            planning_time_s=elapsed,
+            expanded_nodes=nodes,
+            iterations=progress.iterations,
+            collision_checks=problem.checks - checks0,
+            search_time_s=out.search_time_s,
+            scenario=problem.name,
+            tree_nodes=tree_nodes,
+            tree_parents=tree_parents,
+            raw_path=out.raw_path,
+            extra=out.extra,
+        )
+
+    @abstractmethod
+    def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
+        """Grow the tree(s) until solved or told to stop."""

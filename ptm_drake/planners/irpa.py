@@ -1,0 +1,244 @@
+"""IRPA: the improved RRT of the PTM algorithm.
+
+C. Cui, Z. Wang, J. Sui et al., "An improved RRT behavioral planning method
+for robots based on PTM algorithm", Scientific Reports 14, 21776 (2024),
+doi:10.1038/s41598-024-72616-4.
+
+The paper's equations are lost; this is our reading, argued in docs/irpa.md.
+Each component can be switched off in :class:`IRPAOptions` for ablation:
+
+* ``adaptive_step`` - the step "within the safety limit curve": the safety
+  circle around x_near has the real-time safety radius R = clearance(x_near)
+  (distance to the nearest extended area O'_i), and the step is
+  clip(R + k_t, step_min, step_max), with the equilibrium error constant
+  k_t = gain * step * cos(angle between the expansion and the goal
+  direction): positive when the move approaches the goal, negative when it
+  deviates. A step shorter than R stays inside the safety circle, where the
+  clearance certifies the motion without a collision check.
+* ``gating`` - excitation p (goal attraction) and inhibition q (obstacle
+  repulsion) gate the expansion: x_new is kept when the potential
+  Phi = |x - goal| + w * sum_j max(0, rho - c_j(x)) (c_j the clearance to
+  obstacle j) decreases from x_near to x_new. After ``max_rejections``
+  consecutive rejections one expansion is accepted as plain RRT would, so
+  the planner stays probabilistically complete.
+* ``barrier_marks`` - the complex obstacle function marks explored
+  positions: a candidate inside the extended area (radius
+  ``barrier_radius``) of an existing node gets ch = inf and is rejected, so
+  the tree does not explore the same place twice. (The d_safe inflation of
+  real obstacles is part of the problem and always applies.)
+* ``goal_connect`` - a new node that is the closest to the goal so far tries
+  the straight line to the goal.
+* ``use_sensors`` - the deployed visual sensors (the problem's, or a greedy
+  max-coverage deployment of ``auto_sensor_count`` sensors when the problem
+  has none) mark covered waypoints and define dead zones. Without them no
+  waypoint is marked and there are no dead zones, so the two sensor
+  strategies below have nothing to act on.
+* ``backtracking`` - path-marking backtracking (Theorem 2, Fig. 8).
+* ``dead_zone_simplification`` - dead-zone path simplification (Table 2),
+  and pruning of tree nodes in dead zones that failed to expand
+  ``dead_end_failures`` times (closed dead zones) from later nearest-node
+  selection.
+
+Both sensor strategies run on the path resampled every ``backtrack_step``
+and repeat until the path length changes by less than ``refine_tolerance``
+(the paper's Path_er and its 0.01 threshold).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler
+from ptm_drake.postprocess import refine
+from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
+from ptm_drake.space import ClearanceOracle
+
+__all__ = ["IRPA", "IRPAOptions"]
+
+
+@dataclass(frozen=True)
+class IRPAOptions:
+    step: float = 0.5
+    """Nominal step: the fixed step when ``adaptive_step`` is off, and the scale of k_t."""
+    goal_bias: float = 0.1
+    """Probability of sampling the goal (the paper's traditional RRT uses 0.1)."""
+    adaptive_step: bool = True
+    """Step within the safety limit curve: clip(R + k_t, step_min, step_max)."""
+    step_min: float = 0.5
+    step_max: float = 6.0
+    equilibrium_gain: float = 1.0
+    """k_t = equilibrium_gain * step * cos(angle to the goal direction)."""
+    gating: bool = True
+    """Excitation/inhibition gating of expansions."""
+    inhibition_band: float = 1.0
+    """rho: obstacles inhibit within this clearance."""
+    inhibition_weight: float = 1.0
+    """w: weight of the inhibition term in Phi (a length per length)."""
+    max_rejections: int = 5
+    """After this many consecutive gated rejections one expansion is accepted."""
+    barrier_marks: bool = True
+    """Complex obstacle function on explored positions (reject re-exploration)."""
+    barrier_radius: float = 0.25
+    """Radius of the extended area around each explored node."""
+    goal_connect: bool = True
+    """A new closest-to-goal node tries the straight line to the goal."""
+    use_sensors: bool = True
+    """Use the visual sensors (the problem's, or an automatic deployment)."""
+    auto_sensor_count: int = 12
+    auto_sensor_radius: float = 5.0
+    auto_sensor_resolution: float = 1.0
+    backtracking: bool = True
+    """Path-marking backtracking from sensor-marked waypoints."""
+    dead_zone_simplification: bool = True
+    """Dead-zone path simplification and dead-end pruning."""
+    dead_end_failures: int = 3
+    """Failed expansions after which a dead-zone node is pruned."""
+    backtrack_step: float = 0.2
+    """Resampling step of the path for backtracking (paper: 0.2)."""
+    refine_tolerance: float = 0.01
+    """Stop refining when the length changes less than this (paper: 0.01)."""
+    max_refine_rounds: int = 30
+
+
+class IRPA(Planner):
+    name = "irpa"
+
+    @classmethod
+    def default_options(cls):
+        return IRPAOptions()
+
+    def _sensors(self, problem: Problem) -> SensorField | None:
+        o = self.options
+        if not o.use_sensors:
+            return None
+        if problem.sensors is not None:
+            return problem.sensors
+        grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper, o.auto_sensor_resolution)
+        return deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius)
+
+    def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
+        o = self.options
+        dim = problem.space.dim
+        goal = problem.goal
+        motion = problem.motion
+        space = problem.space
+        oracle = problem.validity if isinstance(problem.validity, ClearanceOracle) else None
+        sensors = self._sensors(problem)
+        adaptive = o.adaptive_step and oracle is not None
+        gating = o.gating and oracle is not None
+        prune = o.dead_zone_simplification and sensors is not None
+
+        tree = Tree(dim)
+        tree.add(problem.start, -1, 0.0)
+        clear = [self._clearances(oracle, problem.start)]  # per node, (M,) or None
+        phi = [self._phi(problem.start, clear[0], goal)]
+        failures = [0]
+        dead_pen = [0.0]  # +inf once a node is pruned
+        in_dead_zone = [bool(sensors is not None and sensors.dead_zone(problem.start)[0])]
+        best_goal_dist = float(np.linalg.norm(goal - problem.start))
+        sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
+        rejections = 0
+        extra = {"gated_rejections": 0, "barrier_rejections": 0, "certified_motions": 0, "pruned_nodes": 0}
+
+        def finish(i_last: int, with_goal: bool) -> SearchOutcome:
+            raw = tree.path_to(i_last)
+            if with_goal:
+                raw = np.vstack([raw, goal[None]])
+            search_time = progress.elapsed
+            progress.solved = True
+            path = raw
+            if sensors is not None and (o.backtracking or o.dead_zone_simplification):
+                path, lengths = refine(
+                    raw, motion, covered=sensors.covered, backtracking=o.backtracking,
+                    dead_zone_simplification=o.dead_zone_simplification,
+                    backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
+                    max_rounds=o.max_refine_rounds,
+                )
+                extra["refine_lengths"] = lengths
+            extra["sensors"] = 0 if sensors is None else len(sensors)
+            return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], search_time, raw_path=raw, extra=extra)
+
+        if motion.check_motion(problem.start, goal):
+            return finish(0, True)
+
+        while not termination(progress):
+            progress.iterations += 1
+            x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
+            d2 = tree.sq_distances(x_rand)
+            if prune:
+                d2 = d2 + np.asarray(dead_pen)
+            i_near = int(np.argmin(d2))
+            if not np.isfinite(d2[i_near]):
+                i_near = int(np.argmin(tree.sq_distances(x_rand)))
+            x_near = tree.nodes[i_near]
+            direction = x_rand - x_near
+            dist = float(np.sqrt(direction @ direction))
+            if dist == 0.0:
+                continue
+            direction = direction / dist
+            radius = np.inf
+            if adaptive:
+                radius = float(clear[i_near].min()) if clear[i_near].size else np.inf
+                to_goal = goal - x_near
+                ng = float(np.linalg.norm(to_goal))
+                k_t = o.equilibrium_gain * o.step * (float(direction @ to_goal) / ng if ng > 0 else 0.0)
+                step = float(np.clip(radius + k_t, o.step_min, o.step_max))
+            else:
+                step = o.step
+            x_new = x_rand.copy() if dist <= step else x_near + direction * step
+            length = min(dist, step)
+            if o.barrier_marks and tree.size > 1:
+                if float(tree.sq_distances(x_new).min()) < o.barrier_radius ** 2:
+                    extra["barrier_rejections"] += 1
+                    continue
+            c_new = self._clearances(oracle, x_new)
+            phi_new = self._phi(x_new, c_new, goal)
+            if gating and phi_new >= phi[i_near] and rejections < o.max_rejections:
+                rejections += 1
+                extra["gated_rejections"] += 1
+                continue
+            # Inside the safety circle the clearance certifies the motion.
+            if length < radius and space.contains(x_new)[0]:
+                extra["certified_motions"] += 1
+            elif not motion.check_motion(x_near, x_new):
+                failures[i_near] += 1
+                if prune and in_dead_zone[i_near] and failures[i_near] >= o.dead_end_failures and i_near != 0:
+                    if dead_pen[i_near] == 0.0:
+                        extra["pruned_nodes"] += 1
+                    dead_pen[i_near] = np.inf
+                continue
+            rejections = 0
+            i_new = tree.add(x_new, i_near, tree.costs[i_near] + length)
+            clear.append(c_new)
+            phi.append(phi_new)
+            failures.append(0)
+            dead_pen.append(0.0)
+            in_dead_zone.append(bool(sensors is not None and sensors.dead_zone(x_new)[0]))
+            d_goal = float(np.linalg.norm(goal - x_new))
+            if d_goal <= problem.goal_tolerance:
+                return finish(i_new, False)
+            if o.goal_connect and d_goal < best_goal_dist:
+                best_goal_dist = d_goal
+                r_new = float(c_new.min()) if c_new is not None and c_new.size else 0.0
+                if d_goal < r_new or motion.check_motion(x_new, goal):
+                    return finish(i_new, True)
+            elif d_goal <= o.step and motion.check_motion(x_new, goal):
+                return finish(i_new, True)
+        return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
+
+    @staticmethod
+    def _clearances(oracle, x):
+        if oracle is None:
+            return None
+        return oracle.obstacle_clearances(x)[0]
+
+    def _phi(self, x, clearances, goal) -> float:
+        """Gating potential: goal distance (excitation) plus obstacle inhibition."""
+        o = self.options
+        d = float(np.linalg.norm(goal - x))
+        if clearances is None or clearances.size == 0:
+            return d
+        return d + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())

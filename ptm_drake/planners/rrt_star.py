@@ -1,0 +1,122 @@
+"""RRT*: asymptotically optimal RRT with choose-parent and rewiring.
+
+S. Karaman and E. Frazzoli, "Sampling-based algorithms for optimal motion
+planning", IJRR 30(7), 2011.
+
+The neighbourhood radius is min(gamma * sqrt(ln n / n), max_radius), as in
+the zhm-real/PathPlanning baseline (gamma 20). After the first solution the
+planner keeps improving for ``refine_iterations`` more iterations (or until
+the termination condition says stop, e.g. :class:`ExactSolution`) and returns
+the best path found.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+
+__all__ = ["RRTStar", "RRTStarOptions"]
+
+
+@dataclass(frozen=True)
+class RRTStarOptions:
+    step: float = 0.5
+    """Extension length."""
+    goal_bias: float = 0.1
+    """Probability of sampling the goal."""
+    gamma: float = 20.0
+    """Radius constant: r = min(gamma sqrt(ln n / n), max_radius)."""
+    max_radius: float = 1.0
+    """Upper bound of the neighbourhood radius."""
+    refine_iterations: int = 1000
+    """Iterations spent improving the path after the first solution."""
+
+
+class RRTStar(Planner):
+    name = "rrt_star"
+
+    @classmethod
+    def default_options(cls):
+        return RRTStarOptions()
+
+    def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
+        o = self.options
+        tree = Tree(problem.space.dim)
+        tree.add(problem.start, -1, 0.0)
+        children: dict[int, list[int]] = defaultdict(list)
+        sampler = UniformBatchSampler(self.rng, problem.space.lower, problem.space.upper)
+        goal = problem.goal
+        motion = problem.motion
+        goal_nodes: list[int] = []
+        solved_at = None
+        first_solution_s = 0.0
+        while not termination(progress):
+            if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
+                break
+            progress.iterations += 1
+            x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
+            i_near = tree.nearest(x_rand)
+            x_near = tree.nodes[i_near]
+            x_new = steer(x_near, x_rand, o.step)
+            if not motion.check_motion(x_near, x_new):
+                continue
+            n = tree.size + 1
+            radius = min(o.gamma * np.sqrt(np.log(n) / n), o.max_radius)
+            near = tree.near(x_new, radius)
+            near = near[near != i_near]
+            # Choose the parent that gives the cheapest valid connection.
+            parent = i_near
+            cost = tree.costs[i_near] + float(np.linalg.norm(x_new - x_near))
+            ok = np.zeros(0, dtype=bool)
+            if near.size:
+                dist = np.linalg.norm(tree.nodes[near] - x_new, axis=1)
+                via = tree.costs[near] + dist
+                ok = motion.check_motions(tree.nodes[near], np.repeat(x_new[None], near.size, 0))
+                cand = np.where(ok, via, np.inf)
+                j = int(np.argmin(cand))
+                if cand[j] < cost:
+                    parent, cost = int(near[j]), float(cand[j])
+            i_new = tree.add(x_new, parent, cost)
+            children[parent].append(i_new)
+            # Rewire neighbours through the new node when that is cheaper.
+            if near.size:
+                new_cost = cost + dist
+                better = ok & (new_cost < tree.costs[near] - 1e-12)
+                for j in np.nonzero(better)[0]:
+                    k = int(near[j])
+                    children[int(tree.parents[k])].remove(k)
+                    tree.parents[k] = i_new
+                    children[i_new].append(k)
+                    self._propagate(tree, children, k, float(new_cost[j]))
+            d_goal = float(np.linalg.norm(goal - x_new))
+            if d_goal <= o.step and motion.check_motion(x_new, goal):
+                goal_nodes.append(i_new)
+                if solved_at is None:
+                    solved_at = progress.iterations
+                    first_solution_s = progress.elapsed
+                    progress.solved = True
+        if solved_at is None:
+            return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed)
+        # Rewiring changes costs, so the best goal parent is chosen at the end.
+        g = np.asarray(goal_nodes)
+        total = tree.costs[g] + np.linalg.norm(tree.nodes[g] - goal, axis=1)
+        best = int(g[int(np.argmin(total))])
+        path = tree.path_to(best)
+        if np.linalg.norm(path[-1] - goal) > 0.0:
+            path = np.vstack([path, goal[None]])
+        return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed,
+                             extra={"first_solution_s": first_solution_s})
+
+    @staticmethod
+    def _propagate(tree: Tree, children, k: int, cost: float) -> None:
+        delta = cost - tree.costs[k]
+        stack = [k]
+        while stack:
+            m = stack.pop()
+            tree.costs[m] += delta
+            stack.extend(children[m])

@@ -1,0 +1,370 @@
+"""Scenario files (YAML, version 1 of ``shared/scenario-format.md``).
+
+:func:`load_scenario` takes a path or the name of a bundled scenario
+(``paper-2d``, ``paper-200``, ``paper-3d``) and returns a validated
+:class:`Scenario`. Every problem with the file raises :class:`ScenarioError`
+whose message names the file, the key (with list indices) and the reason.
+
+Extensions to the contract (all optional, so every valid file stays valid):
+``sensors.resolution`` (grid cell size for automatic deployment, default 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ptm_drake.environment import DynamicObstacle, Environment, LinearMotion, WaypointMotion
+from ptm_drake.geometry import Box, ObstacleSet, Sphere, point_box_distance, point_sphere_distance
+
+__all__ = [
+    "ScenarioError",
+    "Scenario",
+    "SensorSpec",
+    "AutoSensorSpec",
+    "load_scenario",
+    "parse_scenario",
+    "bundled_scenarios",
+]
+
+_TOP_KEYS = {
+    "name", "description", "dim", "bounds", "start", "goal", "goal_tolerance",
+    "safe_distance", "obstacles", "dynamic_obstacles", "sensors",
+}
+_REQUIRED = ("dim", "bounds", "start", "goal")
+_SPHERE_WORDS = ("circle", "sphere")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed; the message says file, key and reason."""
+
+    def __init__(self, source: str, key: str, reason: str):
+        self.source = source
+        self.key = key
+        self.reason = reason
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {reason}")
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One visual sensor: position and coverage radius."""
+
+    position: tuple[float, ...]
+    radius: float
+
+
+@dataclass(frozen=True)
+class AutoSensorSpec:
+    """Automatic deployment: ``count`` sensors of ``radius`` on a grid."""
+
+    count: int
+    radius: float
+    resolution: float = 1.0
+
+
+@dataclass
+class Scenario:
+    """A validated scenario. Arrays are float numpy arrays."""
+
+    name: str
+    dim: int
+    lower: np.ndarray
+    upper: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    goal_tolerance: float = 0.5
+    safe_distance: float = 0.0
+    obstacles: list[Sphere | Box] = field(default_factory=list)
+    dynamic_obstacles: list[DynamicObstacle] = field(default_factory=list)
+    sensors: list[SensorSpec] | AutoSensorSpec | None = None
+    description: str = ""
+    source: str = "<string>"
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.lower, self.upper], axis=1)
+
+    def environment(self) -> Environment:
+        spheres = [o for o in self.obstacles if isinstance(o, Sphere)]
+        boxes = [o for o in self.obstacles if isinstance(o, Box)]
+        static = ObstacleSet(self.dim, spheres, boxes, self.safe_distance)
+        return Environment(self.lower.copy(), self.upper.copy(), static, list(self.dynamic_obstacles))
+
+
+class _Reader:
+    """Typed access to the YAML tree that reports errors with their key path."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, reason: str):
+        raise ScenarioError(self.source, key, reason)
+
+    def number(self, value: Any, key: str, *, positive=False, nonnegative=False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"expected a number, got {type(value).__name__} {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            self.fail(key, f"expected a finite number, got {value!r}")
+        if positive and x <= 0.0:
+            self.fail(key, f"must be > 0, got {value!r}")
+        if nonnegative and x < 0.0:
+            self.fail(key, f"must be >= 0, got {value!r}")
+        return x
+
+    def vector(self, value: Any, key: str, dim: int) -> np.ndarray:
+        if not isinstance(value, (list, tuple)):
+            self.fail(key, f"expected a list of {dim} numbers, got {type(value).__name__}")
+        if len(value) != dim:
+            self.fail(key, f"expected {dim} coordinates (dim is {dim}), got {len(value)}")
+        return np.array([self.number(v, f"{key}[{i}]") for i, v in enumerate(value)], dtype=float)
+
+    def mapping(self, value: Any, key: str, allowed: set[str]) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a mapping, got {type(value).__name__}")
+        for k in value:
+            if k not in allowed:
+                self.fail(f"{key}.{k}" if key else str(k), f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        return value
+
+    def required(self, m: dict, k: str, key: str):
+        if k not in m:
+            self.fail(f"{key}.{k}" if key else k, "missing required key")
+        return m[k]
+
+
+def _parse_shape(r: _Reader, item: Any, key: str, dim: int, dynamic: bool):
+    if not isinstance(item, dict):
+        r.fail(key, f"expected a mapping, got {type(item).__name__}")
+    kind = r.required(item, "type", key)
+    motion_keys = {"velocity", "waypoints", "speed"} if dynamic else set()
+    if kind in _SPHERE_WORDS:
+        r.mapping(item, key, {"type", "center", "radius"} | motion_keys)
+        radius = r.number(r.required(item, "radius", key), f"{key}.radius", nonnegative=True)
+        if dynamic and "waypoints" in item and "center" in item:
+            r.fail(f"{key}.center", "give either center or waypoints, not both")
+        if dynamic and "waypoints" in item:
+            center = None
+        else:
+            center = r.vector(r.required(item, "center", key), f"{key}.center", dim)
+        shape = ("sphere", center, radius)
+    elif kind == "box":
+        r.mapping(item, key, {"type", "min", "max"} | motion_keys)
+        lo = r.vector(r.required(item, "min", key), f"{key}.min", dim)
+        hi = r.vector(r.required(item, "max", key), f"{key}.max", dim)
+        bad = np.nonzero(lo > hi)[0]
+        if bad.size:
+            i = int(bad[0])
+            r.fail(f"{key}.min[{i}]", f"min > max ({lo[i]:g} > {hi[i]:g})")
+        shape = ("box", lo, hi)
+    else:
+        r.fail(f"{key}.type", f"unknown obstacle type {kind!r} (expected circle, sphere or box)")
+    return shape
+
+
+def _parse_motion(r: _Reader, item: dict, key: str, dim: int):
+    has_v = "velocity" in item
+    has_w = "waypoints" in item
+    if has_v and has_w:
+        r.fail(f"{key}.velocity", "give either velocity or waypoints, not both")
+    if not has_v and not has_w:
+        r.fail(key, "a dynamic obstacle needs velocity or waypoints")
+    if has_v:
+        if "speed" in item:
+            r.fail(f"{key}.speed", "speed goes with waypoints, not with velocity")
+        return LinearMotion(tuple(r.vector(item["velocity"], f"{key}.velocity", dim)))
+    wps = item["waypoints"]
+    if not isinstance(wps, list) or not wps:
+        r.fail(f"{key}.waypoints", "expected a non-empty list of points")
+    pts = tuple(tuple(r.vector(w, f"{key}.waypoints[{i}]", dim)) for i, w in enumerate(wps))
+    speed = r.number(r.required(item, "speed", key), f"{key}.speed", nonnegative=True)
+    return WaypointMotion(pts, speed)
+
+
+def _build(shape, center_override=None):
+    kind, a, b = shape
+    if kind == "sphere":
+        c = a if center_override is None else center_override
+        return Sphere(tuple(map(float, c)), float(b))
+    return Box(tuple(map(float, a)), tuple(map(float, b)))
+
+
+def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
+    """Validate a parsed YAML tree and build a :class:`Scenario`."""
+    r = _Reader(source)
+    if data is None:
+        r.fail("", "the file is empty")
+    r.mapping(data, "", _TOP_KEYS)
+    for k in _REQUIRED:
+        r.required(data, k, "")
+    dim = data["dim"]
+    if isinstance(dim, bool) or dim not in (2, 3):
+        r.fail("dim", f"must be 2 or 3, got {dim!r}")
+    bounds = data["bounds"]
+    if not isinstance(bounds, list) or len(bounds) != dim:
+        r.fail("bounds", f"expected {dim} [min, max] pairs (dim is {dim})")
+    lower = np.empty(dim)
+    upper = np.empty(dim)
+    for i, pair in enumerate(bounds):
+        if not isinstance(pair, list) or len(pair) != 2:
+            r.fail(f"bounds[{i}]", "expected a [min, max] pair")
+        lower[i] = r.number(pair[0], f"bounds[{i}][0]")
+        upper[i] = r.number(pair[1], f"bounds[{i}][1]")
+        if lower[i] > upper[i]:
+            r.fail(f"bounds[{i}]", f"min > max ({lower[i]:g} > {upper[i]:g})")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        r.fail("name", "expected a non-empty string")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        r.fail("description", "expected a string")
+    start = r.vector(data["start"], "start", dim)
+    goal = r.vector(data["goal"], "goal", dim)
+    tol = r.number(data.get("goal_tolerance", 0.5), "goal_tolerance", nonnegative=True)
+    safe = r.number(data.get("safe_distance", 0.0), "safe_distance", nonnegative=True)
+
+    obstacles: list[Sphere | Box] = []
+    raw = data.get("obstacles", []) or []
+    if not isinstance(raw, list):
+        r.fail("obstacles", "expected a list")
+    for i, item in enumerate(raw):
+        obstacles.append(_build(_parse_shape(r, item, f"obstacles[{i}]", dim, dynamic=False)))
+
+    dynamic: list[DynamicObstacle] = []
+    raw = data.get("dynamic_obstacles", []) or []
+    if not isinstance(raw, list):
+        r.fail("dynamic_obstacles", "expected a list")
+    for i, item in enumerate(raw):
+        key = f"dynamic_obstacles[{i}]"
+        shape = _parse_shape(r, item, key, dim, dynamic=True)
+        motion = _parse_motion(r, item, key, dim)
+        override = None
+        if isinstance(motion, WaypointMotion):
+            override = np.asarray(motion.waypoints[0])
+            if shape[0] == "box":
+                lo, hi = shape[1], shape[2]
+                half = 0.5 * (hi - lo)
+                shape = ("box", override - half, override + half)
+        dynamic.append(DynamicObstacle(_build(shape, override), motion))
+
+    sensors = _parse_sensors(r, data.get("sensors"), dim)
+
+    for label, point in (("start", start), ("goal", goal)):
+        if np.any(point < lower) or np.any(point > upper):
+            r.fail(label, f"{point.tolist()} lies outside bounds {np.stack([lower, upper], 1).tolist()}")
+    sc = Scenario(
+        name=name, dim=dim, lower=lower, upper=upper, start=start, goal=goal,
+        goal_tolerance=tol, safe_distance=safe, obstacles=obstacles,
+        dynamic_obstacles=dynamic, sensors=sensors, description=description, source=source,
+    )
+    named = [(f"obstacles[{i}]", o) for i, o in enumerate(obstacles)]
+    named += [(f"dynamic_obstacles[{i}]", d.shape_at(0.0, lower, upper)) for i, d in enumerate(dynamic)]
+    for label, point in (("start", start), ("goal", goal)):
+        for key, shape in named:
+            d = _shape_distance(point, shape)
+            if d <= safe:
+                r.fail(label, f"{point.tolist()} lies inside the inflated obstacle {key} "
+                              f"(distance {d:.3g} <= safe_distance {safe:g})")
+    return sc
+
+
+def _shape_distance(point: np.ndarray, shape: Sphere | Box) -> float:
+    p = point[None, :]
+    if isinstance(shape, Sphere):
+        return float(point_sphere_distance(p, np.array([shape.center]), np.array([shape.radius]))[0, 0])
+    return float(point_box_distance(p, np.array([shape.lower]), np.array([shape.upper]))[0, 0])
+
+
+def _parse_sensors(r: _Reader, raw: Any, dim: int):
+    if raw is None:
+        return None
+    if isinstance(raw, dict):
+        r.mapping(raw, "sensors", {"count", "radius", "resolution"})
+        count = r.required(raw, "count", "sensors")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            r.fail("sensors.count", f"expected a non-negative integer, got {count!r}")
+        radius = r.number(r.required(raw, "radius", "sensors"), "sensors.radius", nonnegative=True)
+        res = r.number(raw.get("resolution", 1.0), "sensors.resolution", positive=True)
+        return AutoSensorSpec(count, radius, res)
+    if not isinstance(raw, list):
+        r.fail("sensors", "expected a list of {position, radius} or a mapping {count, radius}")
+    out = []
+    for i, item in enumerate(raw):
+        key = f"sensors[{i}]"
+        r.mapping(item, key, {"position", "radius"})
+        pos = r.vector(r.required(item, "position", key), f"{key}.position", dim)
+        rad = r.number(r.required(item, "radius", key), f"{key}.radius", nonnegative=True)
+        out.append(SensorSpec(tuple(map(float, pos)), rad))
+    return out
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = resources.files("ptm_drake") / "scenarios"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario from a YAML file, or a bundled one by name."""
+    path = Path(name_or_path)
+    if path.is_file():
+        text = _read(path, str(path))
+        source = str(path)
+    elif str(name_or_path) in bundled_scenarios():
+        res = resources.files("ptm_drake") / "scenarios" / f"{name_or_path}.yaml"
+        text = res.read_text(encoding="utf-8")
+        source = f"{name_or_path} (bundled)"
+    else:
+        if path.suffix in (".yaml", ".yml") or path.parent != Path("."):
+            raise ScenarioError(str(path), "", "no such file")
+        raise ScenarioError(str(name_or_path), "", f"no such file or bundled scenario "
+                            f"(bundled: {', '.join(bundled_scenarios())})")
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(source, where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    return parse_scenario(data, source)
+
+
+def _read(path: Path, source: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(source, "", f"cannot read the file ({exc})") from None
+
+
+def build_problem(scenario: Scenario, time: float = 0.0):
+    """The :class:`~ptm_drake.problem.Problem` of a scenario, obstacles frozen at ``time``.
+
+    Sensors given explicitly are used as they are; an automatic deployment
+    (``sensors: {count, radius}``) is computed here, greedily, on the
+    occupancy grid of the obstacles at ``time``.
+    """
+    from ptm_drake.problem import Problem
+    from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
+    from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
+
+    env = scenario.environment()
+    space = RealVectorSpace(env.lower, env.upper)
+    obstacles = env.obstacles_at(time)
+    validity = ObstacleValidityChecker(space, obstacles)
+    motion = ObstacleMotionValidator(space, obstacles)
+    sensors = None
+    spec = scenario.sensors
+    if isinstance(spec, AutoSensorSpec):
+        grid = occupancy_grid(validity, env.lower, env.upper, spec.resolution)
+        sensors = deploy_greedy(grid, spec.count, spec.radius)
+        validity.state_checks = 0
+    elif spec:
+        sensors = SensorField([s.position for s in spec], [s.radius for s in spec])
+    return Problem(space, validity, motion, scenario.start, scenario.goal,
+                   scenario.goal_tolerance, sensors=sensors, name=scenario.name)

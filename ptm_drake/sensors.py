@@ -1,0 +1,113 @@
+"""Visual-sensor deployment, coverage map and dead zones (paper, Remark 4).
+
+Coverage follows the paper: S(x) = max_l 1[|x - s_l| <= r_l] (no occlusion
+model). A point with S = 0 is in a dead zone. Automatic deployment is greedy
+maximum coverage of the free cells of an occupancy grid: each step puts the
+next sensor on the free cell centre whose disc covers the most still-uncovered
+free cells (ties: lowest cell index), which is the classic (1 - 1/e)
+approximation of maximum coverage. It is deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import fftconvolve
+
+from ptm_drake.space import StateValidityChecker
+
+__all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy"]
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """Cell centres of a regular grid over the bounds and which are free."""
+
+    lower: np.ndarray
+    resolution: float
+    shape: tuple[int, ...]
+    free: np.ndarray  # bool, shape
+
+    def centers(self) -> np.ndarray:
+        axes = [self.lower[i] + (np.arange(n) + 0.5) * self.resolution for i, n in enumerate(self.shape)]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.stack([m.ravel() for m in mesh], axis=1)
+
+    def index_of(self, points) -> tuple[np.ndarray, ...]:
+        p = np.atleast_2d(points)
+        idx = np.floor((p - self.lower) / self.resolution).astype(int)
+        idx = np.clip(idx, 0, np.asarray(self.shape) - 1)
+        return tuple(idx.T)
+
+
+def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: float = 1.0) -> OccupancyGrid:
+    lower = np.asarray(lower, float)
+    upper = np.asarray(upper, float)
+    shape = tuple(int(max(1, np.ceil((u - l) / resolution - 1e-9))) for l, u in zip(lower, upper))
+    grid = OccupancyGrid(lower, float(resolution), shape, np.zeros(shape, dtype=bool))
+    centers = grid.centers()
+    centers = np.minimum(centers, upper)
+    free = validity.is_valid(centers).reshape(shape)
+    return OccupancyGrid(lower, float(resolution), shape, free)
+
+
+class SensorField:
+    """Deployed sensors: positions (S, d) and coverage radii (S,)."""
+
+    def __init__(self, positions, radii):
+        self.positions = np.asarray(positions, dtype=float)
+        self.radii = np.asarray(radii, dtype=float).reshape(-1)
+        if self.positions.ndim != 2 or self.positions.shape[0] != self.radii.shape[0]:
+            raise ValueError("positions must be (S, d) and radii (S,)")
+
+    def __len__(self) -> int:
+        return int(self.radii.size)
+
+    def covered(self, points) -> np.ndarray:
+        """S(x) > 0: the point is seen by at least one sensor, (N,)."""
+        p = np.atleast_2d(points)
+        if len(self) == 0:
+            return np.zeros(p.shape[0], dtype=bool)
+        d2 = ((p[:, None, :] - self.positions[None]) ** 2).sum(axis=2)
+        return np.any(d2 <= self.radii[None] ** 2, axis=1)
+
+    def dead_zone(self, points) -> np.ndarray:
+        return ~self.covered(points)
+
+    def coverage_fraction(self, grid: OccupancyGrid) -> float:
+        """Share of the grid's free cells that some sensor covers."""
+        c = grid.centers()[grid.free.ravel()]
+        return float(self.covered(c).mean()) if len(c) else 0.0
+
+
+def _disc_kernel(radius: float, resolution: float, dim: int) -> np.ndarray:
+    r = int(np.floor(radius / resolution))
+    ax = np.arange(-r, r + 1) * resolution
+    mesh = np.meshgrid(*([ax] * dim), indexing="ij")
+    return (sum(m * m for m in mesh) <= radius * radius + 1e-9).astype(float)
+
+
+def deploy_greedy(grid: OccupancyGrid, count: int, radius: float) -> SensorField:
+    """Greedy max-coverage deployment of ``count`` sensors of ``radius``."""
+    dim = len(grid.shape)
+    centers = grid.centers()
+    if count <= 0 or not grid.free.any():
+        return SensorField(np.zeros((0, dim)), np.zeros(0))
+    kernel = _disc_kernel(radius, grid.resolution, dim)
+    uncovered = grid.free.astype(float)
+    chosen: list[int] = []
+    free_flat = grid.free.ravel()
+    for _ in range(count):
+        # gain[c] = uncovered free cells inside the disc around cell c.
+        gain = np.rint(fftconvolve(uncovered, kernel, mode="same")).ravel()
+        gain[~free_flat] = -1.0
+        if chosen:
+            gain[chosen] = -1.0
+        best = int(np.argmax(gain))
+        if gain[best] < 0:
+            break
+        chosen.append(best)
+        d2 = ((centers - centers[best]) ** 2).sum(axis=1)
+        uncovered.ravel()[d2 <= radius * radius + 1e-9] = 0.0
+    return SensorField(centers[chosen], np.full(len(chosen), float(radius)))

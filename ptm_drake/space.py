@@ -1,0 +1,174 @@
+"""State space, validity checker and motion validator (OMPL's split, in Python).
+
+Planners only talk to these interfaces, so the same planner runs on a toy
+box-world (:class:`ObstacleValidityChecker`) and on a Drake collision checker
+wrapped in the same two classes. Every query is vectorised and counted:
+one state check per state, one motion check per segment.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from ptm_drake.environment import Environment
+from ptm_drake.geometry import ObstacleSet
+
+__all__ = [
+    "RealVectorSpace",
+    "StateValidityChecker",
+    "MotionValidator",
+    "ClearanceOracle",
+    "ObstacleValidityChecker",
+    "ObstacleMotionValidator",
+    "DiscreteMotionValidator",
+]
+
+
+class RealVectorSpace:
+    """An axis-aligned box of R^d with the Euclidean metric."""
+
+    def __init__(self, lower, upper):
+        self.lower = np.asarray(lower, dtype=float).copy()
+        self.upper = np.asarray(upper, dtype=float).copy()
+        if self.lower.shape != self.upper.shape or self.lower.ndim != 1:
+            raise ValueError("lower and upper must be 1-D arrays of the same length")
+        if np.any(self.lower > self.upper):
+            raise ValueError(f"lower {self.lower} exceeds upper {self.upper}")
+
+    @property
+    def dim(self) -> int:
+        return int(self.lower.size)
+
+    @property
+    def extent(self) -> float:
+        """Length of the space's diagonal."""
+        return float(np.linalg.norm(self.upper - self.lower))
+
+    def sample_uniform(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper, size=(n, self.dim))
+
+    def contains(self, states) -> np.ndarray:
+        s = np.atleast_2d(states)
+        return np.all((s >= self.lower) & (s <= self.upper), axis=1)
+
+    @staticmethod
+    def distance(a, b) -> np.ndarray:
+        return np.linalg.norm(np.asarray(b, float) - np.asarray(a, float), axis=-1)
+
+
+class StateValidityChecker(ABC):
+    """Answers "is this state valid" for many states at once."""
+
+    def __init__(self):
+        self.state_checks = 0
+
+    def is_valid(self, states) -> np.ndarray:
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        self.state_checks += s.shape[0]
+        return self._is_valid(s)
+
+    @abstractmethod
+    def _is_valid(self, states: np.ndarray) -> np.ndarray:
+        """Bool array (N,) for states (N, d)."""
+
+
+class MotionValidator(ABC):
+    """Answers "is the straight motion a -> b valid" for many segments at once."""
+
+    def __init__(self):
+        self.motion_checks = 0
+
+    def check_motions(self, a, b) -> np.ndarray:
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        self.motion_checks += a.shape[0]
+        return self._check_motions(a, b)
+
+    def check_motion(self, a, b) -> bool:
+        return bool(self.check_motions(a, b)[0])
+
+    @abstractmethod
+    def _check_motions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Bool array (N,) for segments a (N, d) -> b (N, d)."""
+
+
+class ClearanceOracle(ABC):
+    """Optional: distances to obstacles, for planners that use them (IRPA)."""
+
+    @abstractmethod
+    def clearance(self, states) -> np.ndarray:
+        """Distance to the nearest inflated obstacle, (N,); > 0 means valid."""
+
+    @abstractmethod
+    def obstacle_clearances(self, states) -> np.ndarray:
+        """Distance to each inflated obstacle's surface, (N, M)."""
+
+
+class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
+    """Valid = inside the bounds and farther than d_safe from every obstacle.
+
+    With an :class:`Environment` that has dynamic obstacles, the checker sees
+    the obstacles frozen at ``time``; :meth:`at_time` gives the checker for
+    another instant (the time-indexed validity query).
+    """
+
+    def __init__(self, space: RealVectorSpace, obstacles: ObstacleSet):
+        super().__init__()
+        self.space = space
+        self.obstacles = obstacles
+
+    @classmethod
+    def for_environment(cls, env: Environment, time: float = 0.0) -> "ObstacleValidityChecker":
+        return cls(RealVectorSpace(env.lower, env.upper), env.obstacles_at(time))
+
+    def _is_valid(self, states):
+        return self.space.contains(states) & (self.obstacles.clearance(states) > 0.0)
+
+    def clearance(self, states):
+        return self.obstacles.clearance(states)
+
+    def obstacle_clearances(self, states):
+        return self.obstacles.distances(states) - self.obstacles.safe_distance
+
+
+class ObstacleMotionValidator(MotionValidator):
+    """Exact segment check against the inflated obstacles (no sampling)."""
+
+    def __init__(self, space: RealVectorSpace, obstacles: ObstacleSet):
+        super().__init__()
+        self.space = space
+        self.obstacles = obstacles
+
+    def _check_motions(self, a, b):
+        # The bounds are a box, so a segment is inside them iff both ends are.
+        inside = self.space.contains(a) & self.space.contains(b)
+        out = np.zeros(a.shape[0], dtype=bool)
+        rows = np.nonzero(inside)[0]
+        if rows.size:
+            out[rows] = self.obstacles.segments_free(a[rows], b[rows])
+        return out
+
+
+class DiscreteMotionValidator(MotionValidator):
+    """Checks a segment at states spaced at most ``resolution`` apart.
+
+    For validity checkers with no exact segment test (e.g. a user callable);
+    like OMPL's DiscreteMotionValidator it can miss thin obstacles.
+    """
+
+    def __init__(self, validity: StateValidityChecker, resolution: float):
+        super().__init__()
+        if resolution <= 0:
+            raise ValueError("resolution must be > 0")
+        self.validity = validity
+        self.resolution = float(resolution)
+
+    def _check_motions(self, a, b):
+        out = np.empty(a.shape[0], dtype=bool)
+        for i in range(a.shape[0]):
+            n = max(2, int(np.ceil(np.linalg.norm(b[i] - a[i]) / self.resolution)) + 1)
+            t = np.linspace(0.0, 1.0, n)[:, None]
+            out[i] = bool(np.all(self.validity.is_valid(a[i] + t * (b[i] - a[i]))))
+        return out
