@@ -141,7 +141,9 @@ class Planner(ABC):
     def default_options(cls):
         """The planner's frozen options dataclass with its defaults."""
 
-    def solve(self, problem: Problem, termination: TerminationCondition) -> PlanResult:
+    def solve(self, problem: Problem, termination: TerminationCondition, *, observer=None) -> PlanResult:
+        """Plan; ``observer(progress, trees)``, if given, is called after every iteration."""
+        self._observer = observer
         t0 = time.perf_counter()
         checks0 = problem.checks
         progress = Progress(start_time=t0)
@@ -156,6 +158,8 @@ class Planner(ABC):
             return PlanResult(self.name, status, empty, time.perf_counter() - t0, 0, 0,
                               problem.checks - checks0, scenario=problem.name)
         out = self._search(problem, termination, progress)
+        if progress.iterations:
+            self._notify(progress, out.trees)
         elapsed = time.perf_counter() - t0
         nodes = sum(t.size for t in out.trees)
         tree_nodes = np.concatenate([t.nodes for t in out.trees]) if out.trees else empty
@@ -179,6 +183,12 @@ class Planner(ABC):
             raw_path=out.raw_path,
             extra=out.extra,
         )
+
+    _observer = None
+
+    def _notify(self, progress: Progress, trees: list[Tree]) -> None:
+        if self._observer is not None:
+            self._observer(progress, trees)
 
     @abstractmethod
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:

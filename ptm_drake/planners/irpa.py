@@ -165,6 +165,8 @@ class IRPA(Planner):
             return finish(0, True)
 
         while not termination(progress):
+            if progress.iterations:
+                self._notify(progress, [tree])
             progress.iterations += 1
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             d2 = tree.sq_distances(x_rand)
@@ -179,9 +181,11 @@ class IRPA(Planner):
             if dist == 0.0:
                 continue
             direction = direction / dist
-            radius = np.inf
-            if adaptive:
+            # R: the real-time safety radius (0 when no clearance is known).
+            radius = 0.0
+            if oracle is not None:
                 radius = float(clear[i_near].min()) if clear[i_near].size else np.inf
+            if adaptive:
                 to_goal = goal - x_near
                 ng = float(np.linalg.norm(to_goal))
                 k_t = o.equilibrium_gain * o.step * (float(direction @ to_goal) / ng if ng > 0 else 0.0)

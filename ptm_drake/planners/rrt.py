@@ -57,6 +57,8 @@ class RRT(Planner):
         goal = problem.goal
         motion = problem.motion
         while not termination(progress):
+            if progress.iterations:
+                self._notify(progress, [tree])
             progress.iterations += 1
             x_rand = self._sample(problem)
             i_near = tree.nearest(x_rand)

@@ -43,6 +43,8 @@ class RRTConnect(Planner):
         sampler = UniformBatchSampler(self.rng, problem.space.lower, problem.space.upper)
         a, b = t_start, t_goal
         while not termination(progress):
+            if progress.iterations:
+                self._notify(progress, [t_start, t_goal])
             progress.iterations += 1
             x_rand = sampler.uniform()
             i_near = a.nearest(x_rand)

@@ -58,6 +58,8 @@ class RRTStar(Planner):
         while not termination(progress):
             if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
                 break
+            if progress.iterations:
+                self._notify(progress, [tree])
             progress.iterations += 1
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             i_near = tree.nearest(x_rand)

@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from ptm_drake.scenario import build_problem, load_scenario
+
+
+@pytest.fixture(scope="session")
+def paper_2d():
+    return load_scenario("paper-2d")
+
+
+@pytest.fixture
+def paper_2d_problem(paper_2d):
+    # A fresh problem per test: check counters start at zero.
+    return build_problem(paper_2d)
+
+
+def independent_clearance(points: np.ndarray, scenario) -> np.ndarray:
+    """Clearance computed from the scenario's raw obstacle list, not via ObstacleSet."""
+    from ptm_drake.geometry import Box, Sphere
+
+    out = np.full(len(points), np.inf)
+    for ob in scenario.obstacles:
+        if isinstance(ob, Sphere):
+            d = np.linalg.norm(points - np.asarray(ob.center), axis=1) - ob.radius
+        else:
+            assert isinstance(ob, Box)
+            lo, hi = np.asarray(ob.lower), np.asarray(ob.upper)
+            gap = np.maximum(np.maximum(lo - points, points - hi), 0.0)
+            d = np.linalg.norm(gap, axis=1)
+        out = np.minimum(out, np.maximum(d, 0.0))
+    return out - scenario.safe_distance
+
+
+def dense_path_valid(path: np.ndarray, scenario, spacing: float = 0.01) -> bool:
+    pts = [path[:1]]
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+        t = (np.arange(1, n + 1) / n)[:, None]
+        pts.append(a + t * (b - a))
+    pts = np.vstack(pts)
+    inside = np.all((pts >= scenario.lower) & (pts <= scenario.upper), axis=1)
+    return bool(inside.all() and (independent_clearance(pts, scenario) > 0).all())
