@@ -166,3 +166,23 @@ def test_walled_in_goal_is_not_solved(name):
     result = make_planner(name, rng=np.random.default_rng(0)).solve(problem, TimeLimit(0.5))
     assert not result.success
     assert result.status == Status.TIMEOUT
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_bug_trap_is_escaped(name):
+    # A U-shaped trap opening away from the goal: greedy goal-seeking gets stuck
+    # against its back wall, so this checks that gating keeps completeness.
+    text = {
+        "name": "bug-trap", "dim": 2, "bounds": [[0, 20], [0, 20]], "start": [10, 10], "goal": [18, 10],
+        "safe_distance": 0.2,
+        "obstacles": [
+            {"type": "box", "min": [7, 13], "max": [13, 13.5]},
+            {"type": "box", "min": [7, 6.5], "max": [13, 7]},
+            {"type": "box", "min": [13, 6.5], "max": [13.5, 13.5]},
+        ],
+    }
+    scenario = parse_scenario(text)
+    problem = build_problem(scenario)
+    result = make_planner(name, rng=np.random.default_rng(2)).solve(problem, TimeLimit(10.0))
+    assert result.success
+    assert dense_path_valid(result.path, scenario)

@@ -73,6 +73,9 @@ class IRPAOptions:
     """k_t = equilibrium_gain * step * cos(angle to the goal direction)."""
     gating: bool = True
     """Excitation/inhibition gating of expansions."""
+    potential: str = "length"
+    """Gating potential: "length" (ours, docs/irpa.md) or "ratio" (the notes'
+    p - q with p = 1/(|x - goal| + eps), q = sum_j 1/(c_j + eps))."""
     inhibition_band: float = 1.0
     """rho: obstacles inhibit within this clearance."""
     inhibition_weight: float = 1.0
@@ -109,6 +112,11 @@ class IRPA(Planner):
     @classmethod
     def default_options(cls):
         return IRPAOptions()
+
+    def __init__(self, *, rng: np.random.Generator, options=None):
+        super().__init__(rng=rng, options=options)
+        if self.options.potential not in ("length", "ratio"):
+            raise ValueError(f"IRPAOptions.potential must be 'length' or 'ratio', got {self.options.potential!r}")
 
     def _sensors(self, problem: Problem) -> SensorField | None:
         o = self.options
@@ -243,6 +251,9 @@ class IRPA(Planner):
         """Gating potential: goal distance (excitation) plus obstacle inhibition."""
         o = self.options
         d = float(np.linalg.norm(goal - x))
+        if o.potential == "ratio":
+            q = 0.0 if clearances is None else float((1.0 / (np.maximum(clearances, 0.0) + 1e-6)).sum())
+            return -(1.0 / (d + 1e-6) - q)
         if clearances is None or clearances.size == 0:
             return d
         return d + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())
