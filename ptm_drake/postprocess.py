@@ -69,49 +69,58 @@ def simplify_dead_zones(path: np.ndarray, dead: np.ndarray, motion: MotionValida
 def _dead_zone_indices(path: np.ndarray, dead: np.ndarray, motion: MotionValidator) -> np.ndarray:
     n = len(path)
     keep = np.ones(n, dtype=bool)
-    i = 1
-    while i < n - 1:
-        if not dead[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < n - 1 and dead[j + 1]:
-            j += 1
-        if motion.check_motion(path[i - 1], path[j + 1]):
-            keep[i:j + 1] = False
-        i = j + 1
+    inner = dead.copy()
+    inner[0] = inner[-1] = False  # the end points always stay
+    if not inner.any():
+        return np.arange(n)
+    # Maximal runs [s, e] of dead interior waypoints; their links are independent.
+    edges = np.diff(np.concatenate([[0], inner.astype(np.int8), [0]]))
+    starts = np.nonzero(edges == 1)[0]
+    ends = np.nonzero(edges == -1)[0] - 1
+    ok = motion.check_motions(path[starts - 1], path[ends + 1])
+    for s_, e_ in zip(starts[ok], ends[ok]):
+        keep[s_:e_ + 1] = False
     return np.nonzero(keep)[0]
 
 
-def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator, fraction: float = 0.5) -> np.ndarray:
-    """Replace each marked interior vertex V by two points on its edges.
+def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
+                fractions: tuple[float, ...] = (0.5, 0.25, 0.125, 0.0625, 0.03125)) -> np.ndarray:
+    """Replace each marked interior corner V by two points on its edges.
 
-    V's neighbours U and W give u = V + f (U - V) and w = V + f (W - V); when
-    the link u -> w is valid it replaces the corner at V (f halves down to
-    1/8 before V is kept). Greedy backtracking only jumps between existing
+    V's neighbours U and W give u = V + f (U - V) and w = V + f (W - V); the
+    largest f in ``fractions`` whose link u -> w is valid replaces the corner
+    at V, else V stays. Greedy backtracking only jumps between existing
     waypoints, so alone it stalls at kinks that are not yet tight around an
     obstacle; cutting corners moves the waypoints onto the obstacle boundary.
+    With f <= 1/2 the new points of neighbouring corners never cross, so all
+    corners are cut at once, with one batched motion query.
     """
-    if len(path) < 3:
+    n = len(path)
+    if n < 3:
         return path
-    out = [path[0]]
-    for k in range(1, len(path) - 1):
-        v = path[k]
-        if not marked[k]:
-            out.append(v)
-            continue
-        u_end, w_end = out[-1], path[k + 1]
-        f = fraction
-        while f >= 0.125:
-            u = v + f * (u_end - v)
-            w = v + f * (w_end - v)
-            if motion.check_motion(u, w):
-                out.extend([u, w])
-                break
-            f *= 0.5
+    k = np.nonzero(marked[1:-1])[0] + 1
+    if not k.size:
+        return path
+    v, u_end, w_end = path[k], path[k - 1], path[k + 1]
+    f = np.asarray(fractions, float)[:, None, None]  # (F, 1, 1)
+    u = v[None] + f * (u_end - v)[None]
+    w = v[None] + f * (w_end - v)[None]
+    dim = path.shape[1]
+    ok = motion.check_motions(u.reshape(-1, dim), w.reshape(-1, dim)).reshape(len(fractions), k.size)
+    first = np.argmax(ok, axis=0)
+    cut = ok.any(axis=0)
+    out = []
+    j = 0
+    for idx in range(n):
+        if j < k.size and idx == k[j]:
+            if cut[j]:
+                out.append(u[first[j], j])
+                out.append(w[first[j], j])
+            else:
+                out.append(path[idx])
+            j += 1
         else:
-            out.append(v)
-    out.append(path[-1])
+            out.append(path[idx])
     return np.asarray(out)
 
 
@@ -128,26 +137,26 @@ def refine(
 ) -> tuple[np.ndarray, list[float]]:
     """Iterate backtracking and dead-zone simplification to a fixed point.
 
-    ``covered(points)`` says which points a sensor sees (None: every point
-    counts as covered, so backtracking becomes plain shortcutting and there
-    are no dead zones). Returns the path and its length after each round.
+    ``covered(points)`` says which points a sensor sees; None means no
+    sensors: nothing is marked and everything is a dead zone. Returns the
+    path and its length after each round.
     """
     path = np.asarray(path, float)
     lengths = [path_length(path)]
     if not (backtracking or dead_zone_simplification) or len(path) < 3:
         return path, lengths
     for _ in range(max_rounds):
-        dense = densify(path, backtrack_step)
-        seen = covered(dense) if covered is not None else np.ones(len(dense), dtype=bool)
+        dense, vertex_idx = _densify_with_vertices(path, backtrack_step)
+        seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
         if backtracking:
-            keep_idx = _backtrack_indices(dense, seen, motion)
+            keep_idx = _backtrack_indices(dense, seen, motion, vertex_idx)
             dense, seen = dense[keep_idx], seen[keep_idx]
         if dead_zone_simplification:
             keep_idx = _dead_zone_indices(dense, ~seen, motion)
             dense, seen = dense[keep_idx], seen[keep_idx]
         if backtracking:
             dense = cut_corners(dense, seen, motion)
-        new = _drop_collinear(dense)
+        new = _drop_collinear(dense, motion)
         lengths.append(path_length(new))
         path = new
         if abs(lengths[-2] - lengths[-1]) < tolerance:
@@ -155,22 +164,74 @@ def refine(
     return path, lengths
 
 
-def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValidator) -> list[int]:
+def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
+                       vertex_idx: np.ndarray | None = None) -> list[int]:
+    """Indices kept by backtracking; with ``vertex_idx`` (the resampled path's
+    original corners) the farthest reachable point is searched in two stages:
+    the farthest reachable corner, then the farthest reachable point on the
+    segment after it. That checks a few dozen links per jump instead of every
+    later point, and finds the same point unless visibility is lost and
+    regained within one segment."""
     keep = [0]
     i = 0
-    while i < len(path) - 1:
-        i = _farthest_reachable(path, i, motion) if marked[i] else i + 1
+    n = len(path)
+    while i < n - 1:
+        if not marked[i]:
+            i += 1
+        elif vertex_idx is None:
+            i = _farthest_reachable(path, i, motion)
+        else:
+            i = _farthest_reachable_two_stage(path, i, motion, vertex_idx)
         keep.append(i)
     return keep
 
 
-def _drop_collinear(path: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-    """Remove interior waypoints that lie on the segment of their neighbours."""
+def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
+    corners = vertex_idx[vertex_idx > i]
+    ok = motion.check_motions(np.repeat(path[i][None], len(corners), 0), path[corners])
+    hits = np.nonzero(ok)[0]
+    if not hits.size:
+        return i + 1
+    k = int(hits[-1])
+    best = int(corners[k])
+    if k + 1 < len(corners):
+        stop = int(corners[k + 1])
+        cand = np.arange(best + 1, stop)
+        if cand.size:
+            ok = motion.check_motions(np.repeat(path[i][None], cand.size, 0), path[cand])
+            h = np.nonzero(ok)[0]
+            if h.size:
+                best = int(cand[h[-1]])
+    return best
+
+
+def _densify_with_vertices(path: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    counts = [max(1, int(np.ceil(np.linalg.norm(b - a) / spacing))) for a, b in zip(path[:-1], path[1:])]
+    vertex_idx = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    return densify(path, spacing), vertex_idx
+
+
+def _drop_collinear(path: np.ndarray, motion: MotionValidator, eps: float = 1e-9) -> np.ndarray:
+    """Remove interior waypoints lying on the segment between their neighbours.
+
+    Sequential, against the last *kept* waypoint: deciding all points at once
+    would drop both copies of a duplicated point and skip a corner. "On the
+    segment" holds only up to rounding, so each merged link is re-checked and
+    the dropped points are restored where it fails.
+    """
     if len(path) < 3:
         return path
-    a, b, c = path[:-2], path[1:-1], path[2:]
-    ab = np.linalg.norm(b - a, axis=1)
-    bc = np.linalg.norm(c - b, axis=1)
-    ac = np.linalg.norm(c - a, axis=1)
-    keep = np.concatenate([[True], ab + bc - ac > eps, [True]])
+    keep = [0]
+    for i in range(1, len(path) - 1):
+        a, b, c = path[keep[-1]], path[i], path[i + 1]
+        if np.linalg.norm(b - a) + np.linalg.norm(c - b) - np.linalg.norm(c - a) > eps:
+            keep.append(i)
+    keep.append(len(path) - 1)
+    keep = np.asarray(keep)
+    merged = np.nonzero(np.diff(keep) > 1)[0]
+    if merged.size:
+        ok = motion.check_motions(path[keep[merged]], path[keep[merged + 1]])
+        restore = [np.arange(keep[m] + 1, keep[m + 1]) for m in merged[~ok]]
+        if restore:
+            keep = np.union1d(keep, np.concatenate(restore))
     return path[keep]

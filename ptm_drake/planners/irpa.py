@@ -69,7 +69,7 @@ class IRPAOptions:
     """Step within the safety limit curve: clip(R + k_t, step_min, step_max)."""
     step_min: float = 0.5
     step_max: float = 6.0
-    equilibrium_gain: float = 1.0
+    equilibrium_gain: float = 2.0
     """k_t = equilibrium_gain * step * cos(angle to the goal direction)."""
     gating: bool = True
     """Excitation/inhibition gating of expansions."""
@@ -80,7 +80,7 @@ class IRPAOptions:
     """rho: obstacles inhibit within this clearance."""
     inhibition_weight: float = 1.0
     """w: weight of the inhibition term in Phi (a length per length)."""
-    max_rejections: int = 5
+    max_rejections: int = 10
     """After this many consecutive gated rejections one expansion is accepted."""
     barrier_marks: bool = True
     """Complex obstacle function on explored positions (reject re-exploration)."""

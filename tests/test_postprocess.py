@@ -1,0 +1,117 @@
+import numpy as np
+import pytest
+
+from ptm_drake.geometry import Box, ObstacleSet, Sphere
+from ptm_drake.postprocess import backtrack_marked, cut_corners, densify, refine, simplify_dead_zones
+from ptm_drake.problem import path_length
+from ptm_drake.space import ObstacleMotionValidator, RealVectorSpace
+
+
+@pytest.fixture
+def wall_world():
+    # A wall from y = 0 to y = 6 at x in [4, 6]: paths must pass above y = 6.
+    space = RealVectorSpace(np.zeros(2), np.array([10.0, 10.0]))
+    obstacles = ObstacleSet(2, boxes=[Box((4.0, 0.0), (6.0, 6.0))], safe_distance=0.2)
+    return ObstacleMotionValidator(space, obstacles), obstacles
+
+
+def _valid(path, obstacles):
+    pts = densify(path, 0.01)
+    return bool((obstacles.clearance(pts) > 0).all())
+
+
+def test_densify_spacing_and_endpoints():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.5]])
+    dut = densify(path, 0.3)
+    assert np.allclose(dut[0], path[0]) and np.allclose(dut[-1], path[-1])
+    assert np.linalg.norm(np.diff(dut, axis=0), axis=1).max() <= 0.3 + 1e-12
+    assert path_length(dut) == pytest.approx(path_length(path))
+
+
+def test_backtracking_jumps_only_from_marked_waypoints(wall_world):
+    motion, _ = wall_world
+    path = np.array([[1.0, 1.0], [1.0, 2.0], [1.0, 3.0], [1.0, 4.0], [1.0, 5.0]])
+    marked = np.array([True, False, False, False, False])
+    dut = backtrack_marked(path, marked, motion)
+    assert np.array_equal(dut, path[[0, 4]])  # Fig. 8: 1 -> 4 -> 7 becomes 1 -> 7
+    none = backtrack_marked(path, np.zeros(5, dtype=bool), motion)
+    assert np.array_equal(none, path)
+
+
+def test_backtracking_never_jumps_through_an_obstacle(wall_world):
+    motion, obstacles = wall_world
+    path = np.array([[2.0, 3.0], [2.0, 7.0], [8.0, 7.0], [8.0, 3.0]])
+    dut = backtrack_marked(path, np.ones(4, dtype=bool), motion)
+    assert _valid(dut, obstacles)
+    assert len(dut) == 4  # each corner is needed: the wall blocks every shortcut
+
+
+def test_dead_zone_runs_replaced_when_link_is_valid(wall_world):
+    motion, _ = wall_world
+    path = np.array([[1.0, 8.0], [2.0, 9.0], [3.0, 9.5], [4.0, 9.0], [9.0, 8.0]])
+    dead = np.array([False, True, True, False, False])
+    dut = simplify_dead_zones(path, dead, motion)
+    assert np.array_equal(dut, path[[0, 3, 4]])
+
+
+def test_dead_zone_run_kept_when_link_is_blocked(wall_world):
+    motion, _ = wall_world
+    path = np.array([[2.0, 3.0], [2.0, 7.0], [8.0, 7.0], [8.0, 3.0]])
+    dead = np.array([False, True, True, False])
+    dut = simplify_dead_zones(path, dead, motion)
+    assert np.array_equal(dut, path)
+
+
+def test_cut_corners_shortens_and_stays_valid(wall_world):
+    motion, obstacles = wall_world
+    path = np.array([[2.0, 3.0], [2.0, 9.0], [8.0, 9.0], [8.0, 3.0]])
+    dut = cut_corners(path, np.ones(4, dtype=bool), motion)
+    assert path_length(dut) < path_length(path)
+    assert _valid(dut, obstacles)
+
+
+def test_refine_tightens_around_obstacles(wall_world):
+    motion, obstacles = wall_world
+    raw = np.array([[2.0, 3.0], [1.0, 8.0], [3.0, 9.5], [5.0, 9.0], [7.5, 9.5], [9.0, 8.0], [8.0, 3.0]])
+    dut, lengths = refine(raw, motion, covered=lambda p: np.ones(len(p), dtype=bool))
+    assert _valid(dut, obstacles)
+    assert lengths == sorted(lengths, reverse=True)  # never lengthens
+    # Shortest: around the inflated top corners of the wall, about 2*sqrt(2^2+3.2^2)+2.4+...
+    taut = np.linalg.norm([4 - 0.2 - 2, 6 - 3]) + 2 + 0.4 + np.linalg.norm([8 - 6 - 0.2, 6 - 3])
+    assert lengths[-1] < path_length(raw)
+    assert lengths[-1] <= taut + 0.7
+
+
+def test_refine_without_sensors_changes_nothing(wall_world):
+    motion, _ = wall_world
+    raw = np.array([[2.0, 7.0], [3.0, 9.0], [8.0, 7.0]])
+    dut, _ = refine(raw, motion, covered=lambda p: np.zeros(len(p), dtype=bool), dead_zone_simplification=False)
+    assert np.allclose(dut, raw)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_refine_output_is_always_valid_on_random_worlds(seed):
+    from ptm_drake.planners import make_planner
+    from ptm_drake.problem import Problem, TimeLimit
+    from ptm_drake.sensors import SensorField
+    from ptm_drake.space import ObstacleValidityChecker
+
+    rng = np.random.default_rng(100 + seed)
+    space = RealVectorSpace(np.zeros(2), np.full(2, 20.0))
+    spheres = [Sphere(tuple(rng.uniform(3, 17, 2)), float(rng.uniform(0.5, 2.0))) for _ in range(6)]
+    boxes = []
+    for _ in range(6):
+        lo = rng.uniform(2, 16, 2)
+        boxes.append(Box(tuple(lo), tuple(lo + rng.uniform(0.3, 4.0, 2))))
+    obstacles = ObstacleSet(2, spheres, boxes, safe_distance=float(rng.uniform(0, 0.5)))
+    start, goal = np.array([0.5, 0.5]), np.array([19.5, 19.5])
+    problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                      start, goal, 0.1)
+    result = make_planner("rrt_connect", rng=rng).solve(problem, TimeLimit(5.0))
+    if not result.success:
+        pytest.skip("no raw path to refine")
+    sensors = SensorField(rng.uniform(0, 20, (5, 2)), rng.uniform(2, 6, 5))
+    dut, lengths = refine(result.path, problem.motion, covered=sensors.covered)
+    assert np.allclose(dut[0], start) and np.allclose(dut[-1], result.path[-1])
+    assert _valid(dut, obstacles)
+    assert lengths[-1] <= lengths[0] + 1e-9
