@@ -46,6 +46,7 @@ and repeat until the path length changes by less than ``refine_tolerance``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,10 +142,13 @@ class IRPA(Planner):
 
         tree = Tree(dim)
         tree.add(problem.start, -1, 0.0)
-        clear = [self._clearances(oracle, problem.start)]  # per node, (M,) or None
-        phi = [self._phi(problem.start, clear[0], goal)]
+        c_start = self._clearances(oracle, problem.start)
+        radii = [self._radius(c_start)]  # per node: clearance R of the safety circle
+        goal_dist = [float(np.linalg.norm(goal - problem.start))]
+        phi = [self._phi(goal_dist[0], c_start)]
         failures = [0]
-        dead_pen = [0.0]  # +inf once a node is pruned
+        dead_pen = np.zeros(1024)  # +inf once a node is pruned
+        n_dead = 0
         in_dead_zone = [bool(sensors is not None and sensors.dead_zone(problem.start)[0])]
         best_goal_dist = float(np.linalg.norm(goal - problem.start))
         sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
@@ -172,69 +176,80 @@ class IRPA(Planner):
         if motion.check_motion(problem.start, goal):
             return finish(0, True)
 
+        lower, upper = space.lower, space.upper
+        length_potential = o.potential == "length"
+        gx = goal
         while not termination(progress):
             if progress.iterations:
                 self._notify(progress, [tree])
             progress.iterations += 1
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             d2 = tree.sq_distances(x_rand)
-            if prune:
-                d2 = d2 + np.asarray(dead_pen)
+            if prune and n_dead:
+                d2 = d2 + dead_pen[: tree.size]
             i_near = int(np.argmin(d2))
-            if not np.isfinite(d2[i_near]):
+            if d2[i_near] == np.inf:  # every node pruned: fall back to all of them
                 i_near = int(np.argmin(tree.sq_distances(x_rand)))
             x_near = tree.nodes[i_near]
             direction = x_rand - x_near
-            dist = float(np.sqrt(direction @ direction))
+            dist = math.sqrt(float(direction @ direction))
             if dist == 0.0:
                 continue
             direction = direction / dist
             # R: the real-time safety radius (0 when no clearance is known).
-            radius = 0.0
-            if oracle is not None:
-                radius = float(clear[i_near].min()) if clear[i_near].size else np.inf
+            radius = radii[i_near]
             if adaptive:
-                to_goal = goal - x_near
-                ng = float(np.linalg.norm(to_goal))
-                k_t = o.equilibrium_gain * o.step * (float(direction @ to_goal) / ng if ng > 0 else 0.0)
-                step = float(np.clip(radius + k_t, o.step_min, o.step_max))
+                ng = goal_dist[i_near]
+                cos_goal = float(direction @ (gx - x_near)) / ng if ng > 0 else 0.0
+                step = min(max(radius + o.equilibrium_gain * o.step * cos_goal, o.step_min), o.step_max)
             else:
                 step = o.step
-            x_new = x_rand.copy() if dist <= step else x_near + direction * step
-            length = min(dist, step)
+            if dist <= step:
+                x_new, length = x_rand.copy(), dist
+            else:
+                x_new, length = x_near + direction * step, step
+            d_goal = math.dist(x_new, gx)
+            gate_open = rejections >= o.max_rejections
+            # Phi >= goal distance, so this cheap test rejects most bad moves early.
+            if gating and not gate_open and length_potential and d_goal >= phi[i_near]:
+                rejections += 1
+                extra["gated_rejections"] += 1
+                continue
             if o.barrier_marks and tree.size > 1:
                 if float(tree.sq_distances(x_new).min()) < o.barrier_radius ** 2:
                     extra["barrier_rejections"] += 1
                     continue
             c_new = self._clearances(oracle, x_new)
-            phi_new = self._phi(x_new, c_new, goal)
-            if gating and phi_new >= phi[i_near] and rejections < o.max_rejections:
+            phi_new = self._phi(d_goal, c_new)
+            if gating and not gate_open and phi_new >= phi[i_near]:
                 rejections += 1
                 extra["gated_rejections"] += 1
                 continue
             # Inside the safety circle the clearance certifies the motion.
-            if length < radius and space.contains(x_new)[0]:
+            if length < radius and bool(np.all((x_new >= lower) & (x_new <= upper))):
                 extra["certified_motions"] += 1
             elif not motion.check_motion(x_near, x_new):
                 failures[i_near] += 1
                 if prune and in_dead_zone[i_near] and failures[i_near] >= o.dead_end_failures and i_near != 0:
                     if dead_pen[i_near] == 0.0:
                         extra["pruned_nodes"] += 1
+                        n_dead += 1
                     dead_pen[i_near] = np.inf
                 continue
             rejections = 0
             i_new = tree.add(x_new, i_near, tree.costs[i_near] + length)
-            clear.append(c_new)
+            r_new = self._radius(c_new)
+            radii.append(r_new)
+            goal_dist.append(d_goal)
             phi.append(phi_new)
             failures.append(0)
-            dead_pen.append(0.0)
+            if i_new >= len(dead_pen):
+                dead_pen = np.concatenate([dead_pen, np.zeros(len(dead_pen))])
             in_dead_zone.append(bool(sensors is not None and sensors.dead_zone(x_new)[0]))
-            d_goal = float(np.linalg.norm(goal - x_new))
             if d_goal <= problem.goal_tolerance:
                 return finish(i_new, False)
             if o.goal_connect and d_goal < best_goal_dist:
                 best_goal_dist = d_goal
-                r_new = float(c_new.min()) if c_new is not None and c_new.size else 0.0
                 if d_goal < r_new or motion.check_motion(x_new, goal):
                     return finish(i_new, True)
             elif d_goal <= o.step and motion.check_motion(x_new, goal):
@@ -247,13 +262,19 @@ class IRPA(Planner):
             return None
         return oracle.obstacle_clearances(x)[0]
 
-    def _phi(self, x, clearances, goal) -> float:
+    @staticmethod
+    def _radius(clearances) -> float:
+        """Safety radius from per-obstacle clearances (0 when unknown)."""
+        if clearances is None:
+            return 0.0
+        return float(clearances.min()) if clearances.size else math.inf
+
+    def _phi(self, goal_distance: float, clearances) -> float:
         """Gating potential: goal distance (excitation) plus obstacle inhibition."""
         o = self.options
-        d = float(np.linalg.norm(goal - x))
         if o.potential == "ratio":
             q = 0.0 if clearances is None else float((1.0 / (np.maximum(clearances, 0.0) + 1e-6)).sum())
-            return -(1.0 / (d + 1e-6) - q)
+            return -(1.0 / (goal_distance + 1e-6) - q)
         if clearances is None or clearances.size == 0:
-            return d
-        return d + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())
+            return goal_distance
+        return goal_distance + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())
