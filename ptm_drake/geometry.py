@@ -83,7 +83,7 @@ def segment_box_distance(a, b, lowers, uppers):
     a3 = a[:, None, :]
     lo = lowers[None]
     hi = uppers[None]
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         t_lo = (lo - a3) / u
         t_hi = (hi - a3) / u
     cuts = np.concatenate([t_lo, t_hi], axis=2)  # (N, B, 2d)
@@ -104,12 +104,17 @@ def segment_box_distance(a, b, lowers, uppers):
     c1 = np.where(active, np.broadcast_to(u[..., None, :], c0.shape), 0.0)
     qa = np.sum(c1 * c1, axis=-1)
     qb = 2.0 * np.sum(c0 * c1, axis=-1)
-    qc = np.sum(c0 * c0, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         t_star = np.where(qa > 0.0, -qb / (2.0 * qa), t0)
     t_star = np.clip(t_star, t0, t1)
-    d2 = qa * t_star * t_star + qb * t_star + qc
-    return np.sqrt(np.maximum(d2.min(axis=2), 0.0))
+    # Evaluate the distance at the minimiser itself: the expanded quadratic
+    # loses ~sqrt(eps) (up to 1e-7) where the segment grazes the box. The
+    # (1 - t) a + t b form is exact at the endpoints.
+    ts = t_star[..., None]
+    ps = (1.0 - ts) * a3[..., None, :] + ts * b[:, None, None, :]
+    gap = np.maximum(np.maximum(lo[..., None, :] - ps, ps - hi[..., None, :]), 0.0)
+    d2 = np.einsum("nbkd,nbkd->nbk", gap, gap)
+    return np.sqrt(d2.min(axis=2))
 
 
 class ObstacleSet:

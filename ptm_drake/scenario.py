@@ -110,7 +110,10 @@ class _Reader:
     def number(self, value: Any, key: str, *, positive=False, nonnegative=False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"expected a number, got {type(value).__name__} {value!r}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf  # an integer too large for a float
         if not math.isfinite(x):
             self.fail(key, f"expected a finite number, got {value!r}")
         if positive and x <= 0.0:
@@ -205,7 +208,7 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
     for k in _REQUIRED:
         r.required(data, k, "")
     dim = data["dim"]
-    if isinstance(dim, bool) or dim not in (2, 3):
+    if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
         r.fail("dim", f"must be 2 or 3, got {dim!r}")
     bounds = data["bounds"]
     if not isinstance(bounds, list) or len(bounds) != dim:
@@ -231,14 +234,16 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
     safe = r.number(data.get("safe_distance", 0.0), "safe_distance", nonnegative=True)
 
     obstacles: list[Sphere | Box] = []
-    raw = data.get("obstacles", []) or []
+    raw = data.get("obstacles")
+    raw = [] if raw is None else raw
     if not isinstance(raw, list):
         r.fail("obstacles", "expected a list")
     for i, item in enumerate(raw):
         obstacles.append(_build(_parse_shape(r, item, f"obstacles[{i}]", dim, dynamic=False)))
 
     dynamic: list[DynamicObstacle] = []
-    raw = data.get("dynamic_obstacles", []) or []
+    raw = data.get("dynamic_obstacles")
+    raw = [] if raw is None else raw
     if not isinstance(raw, list):
         r.fail("dynamic_obstacles", "expected a list")
     for i, item in enumerate(raw):
@@ -328,7 +333,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                             f"(bundled: {', '.join(bundled_scenarios())})")
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+    except Exception as exc:  # noqa: BLE001 - PyYAML's constructors also raise ValueError, KeyError, ...
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ScenarioError(source, where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None

@@ -46,8 +46,10 @@ def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: flo
     upper = np.asarray(upper, float)
     shape = tuple(int(max(1, np.ceil((u - l) / resolution - 1e-9))) for l, u in zip(lower, upper))
     grid = OccupancyGrid(lower, float(resolution), shape, np.zeros(shape, dtype=bool))
+    # A cell is free when its centre is a valid state: sensors are placed at
+    # centres, so a partial last cell whose centre lies past ``upper`` is not
+    # free (clipping the centre for the check put sensors outside the bounds).
     centers = grid.centers()
-    centers = np.minimum(centers, upper)
     free = validity.is_valid(centers).reshape(shape)
     return OccupancyGrid(lower, float(resolution), shape, free)
 

@@ -1,0 +1,273 @@
+"""Sensor coverage, dead zones, the occupancy grid and greedy deployment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ptm_drake.geometry import Box, ObstacleSet, Sphere
+from ptm_drake.sensors import OccupancyGrid, SensorField, deploy_greedy, occupancy_grid
+from ptm_drake.space import ObstacleValidityChecker, RealVectorSpace
+
+# --------------------------------------------------------------------------
+# Coverage and dead zones, by hand.
+
+
+def test_covered_and_dead_zone_by_hand():
+    dut = SensorField([[0.0, 0.0], [5.0, 0.0]], [1.0, 2.0])
+    points = [
+        [0.0, 1.0],  # on the first disc's border: covered (|x - s| <= r)
+        [0.0, 1.01],
+        [6.5, 0.0],
+        [3.0, 0.0],  # on the second disc's border
+        [2.9, 0.0],  # between the discs
+        [0.6, 0.6],  # sqrt(0.72) < 1
+        [5.0, -2.0],
+        [5.0, -2.01],
+    ]
+
+    covered = dut.covered(points)
+
+    np.testing.assert_array_equal(covered, [True, False, True, True, False, True, True, False])
+    np.testing.assert_array_equal(dut.dead_zone(points), ~covered)
+    assert len(dut) == 2
+
+
+def test_covered_in_3d_and_for_one_point():
+    dut = SensorField([[1.0, 1.0, 1.0]], [2.0])
+    assert dut.covered([1.0, 1.0, 3.0]).tolist() == [True]
+    assert dut.covered([2.0, 2.0, 2.5]).tolist() == [False]  # sqrt(1 + 1 + 2.25) > 2
+    assert dut.dead_zone([[2.0, 2.0, 2.0]]).tolist() == [False]  # sqrt(3) <= 2
+
+
+def test_no_sensors_is_all_dead_zone():
+    dut = SensorField(np.zeros((0, 2)), np.zeros(0))
+    assert len(dut) == 0
+    np.testing.assert_array_equal(dut.covered([[0, 0], [1, 1]]), [False, False])
+    np.testing.assert_array_equal(dut.dead_zone([[0, 0], [1, 1]]), [True, True])
+
+
+def test_sensor_field_rejects_mismatched_shapes():
+    with pytest.raises(ValueError):
+        SensorField([[0.0, 0.0], [1.0, 1.0]], [1.0])
+    with pytest.raises(ValueError):
+        SensorField([0.0, 0.0], [1.0, 1.0])
+
+
+# --------------------------------------------------------------------------
+# The occupancy grid.
+
+
+def _checker(lower, upper, spheres=(), boxes=(), safe=0.0):
+    space = RealVectorSpace(lower, upper)
+    return ObstacleValidityChecker(space, ObstacleSet(len(lower), spheres, boxes, safe_distance=safe))
+
+
+def test_occupancy_grid_shape_and_free_cells_by_hand():
+    validity = _checker([0, 0], [10, 5], boxes=[Box((2.0, 1.0), (4.0, 3.0))])
+
+    dut = occupancy_grid(validity, [0, 0], [10, 5], 1.0)
+
+    assert dut.shape == (10, 5)
+    assert dut.free.shape == (10, 5)
+    assert validity.state_checks == 50
+    occupied = {tuple(int(i) for i in ij) for ij in np.argwhere(~dut.free)}
+    # Cell (i, j) has centre (i + 0.5, j + 0.5); the box covers 4 centres.
+    assert occupied == {(2, 1), (3, 1), (2, 2), (3, 2)}
+    np.testing.assert_allclose(dut.centers()[:3], [[0.5, 0.5], [0.5, 1.5], [0.5, 2.5]])
+    assert dut.centers().shape == (50, 2)
+
+
+def test_occupancy_grid_counts_the_safe_distance():
+    # With d_safe 0.6 the centres 0.5 from a face are occupied, the corner
+    # neighbours (sqrt(0.5) ~ 0.71 away) stay free.
+    validity = _checker([0, 0], [10, 5], boxes=[Box((2.0, 1.0), (4.0, 3.0))], safe=0.6)
+
+    dut = occupancy_grid(validity, [0, 0], [10, 5], 1.0)
+
+    occupied = {tuple(int(i) for i in ij) for ij in np.argwhere(~dut.free)}
+    inner = {(2, 1), (3, 1), (2, 2), (3, 2)}
+    faces = {(1, 1), (1, 2), (4, 1), (4, 2), (2, 0), (3, 0), (2, 3), (3, 3)}
+    assert occupied == inner | faces
+
+
+def test_occupancy_grid_resolution_and_uneven_bounds():
+    validity = _checker([0, 0], [10.5, 4], spheres=[Sphere((5.0, 2.0), 1.0)])
+
+    coarse = occupancy_grid(validity, [0, 0], [10.5, 4], 2.0)
+    fine = occupancy_grid(validity, [0, 0], [10.5, 4], 0.5)
+
+    assert coarse.shape == (6, 2)  # ceil(10.5 / 2), 4 / 2
+    assert fine.shape == (21, 8)
+    # The coarse cell (2, 0) has centre (5, 1): on the circle's border, not free.
+    assert not coarse.free[2, 0]
+    # The last coarse column is 0.5 wide; its centres (x = 11) lie outside
+    # the bounds, so a sensor could not stand there: not free.
+    assert not coarse.free[5].any()
+    assert coarse.free.sum() == 12 - 2 - 2
+    np.testing.assert_allclose(coarse.centers()[-1], [11.0, 3.0])
+    np.testing.assert_array_equal(coarse.index_of([[5.0, 1.0], [0.1, 3.9], [99.0, -5.0]]), [[2, 0, 5], [0, 1, 0]])
+
+
+def test_occupancy_grid_in_3d():
+    validity = _checker([0, 0, 0], [4, 4, 2], boxes=[Box((0.0, 0.0, 0.0), (2.0, 2.0, 2.0))])
+
+    dut = occupancy_grid(validity, [0, 0, 0], [4, 4, 2], 1.0)
+
+    assert dut.shape == (4, 4, 2)
+    assert (~dut.free).sum() == 2 * 2 * 2
+    assert not dut.free[0, 0, 0] and dut.free[3, 3, 1]
+
+
+# --------------------------------------------------------------------------
+# Greedy deployment.
+
+
+def _brute_force_gains(grid: OccupancyGrid, radius: float, uncovered: np.ndarray) -> np.ndarray:
+    """For every cell, the uncovered free cells within radius of its centre (-1 if occupied)."""
+    c = grid.centers()
+    d2 = ((c[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)
+    within = d2 <= radius * radius + 1e-9
+    gains = (within & uncovered[None, :]).sum(axis=1).astype(float)
+    gains[~grid.free.ravel()] = -1
+    return gains
+
+
+def _brute_force_greedy(grid: OccupancyGrid, count: int, radius: float) -> np.ndarray:
+    c = grid.centers()
+    uncovered = grid.free.ravel().copy()
+    chosen = []
+    for _ in range(count):
+        gains = _brute_force_gains(grid, radius, uncovered)
+        gains[chosen] = -1
+        if gains.max() < 0:
+            break
+        best = int(np.argmax(gains))  # ties: lowest index
+        chosen.append(best)
+        uncovered &= ((c - c[best]) ** 2).sum(axis=1) > radius * radius + 1e-9
+    return c[chosen]
+
+
+def _map():
+    """A 12 x 8 map with a wall, a pillar and a round obstacle."""
+    lower, upper = [0.0, 0.0], [12.0, 8.0]
+    validity = _checker(
+        lower, upper,
+        spheres=[Sphere((9.0, 5.0), 1.3)],
+        boxes=[Box((3.0, 0.0), (4.0, 5.0)), Box((6.0, 6.0), (7.0, 7.0))],
+        safe=0.2,
+    )
+    return validity, occupancy_grid(validity, lower, upper, 1.0)
+
+
+def test_deploy_greedy_is_deterministic():
+    _, grid = _map()
+
+    first = deploy_greedy(grid, 6, 2.5)
+    second = deploy_greedy(grid, 6, 2.5)
+
+    np.testing.assert_array_equal(first.positions, second.positions)
+    np.testing.assert_array_equal(first.radii, second.radii)
+    assert len(first) == 6
+    np.testing.assert_array_equal(first.radii, np.full(6, 2.5))
+
+
+def test_deploy_greedy_never_places_a_sensor_in_an_occupied_cell():
+    validity, grid = _map()
+
+    dut = deploy_greedy(grid, 40, 1.5)
+
+    assert len(dut) == 40
+    assert np.all(grid.free[grid.index_of(dut.positions)])
+    assert np.all(validity.is_valid(dut.positions))
+    # Every sensor sits on a distinct cell centre.
+    assert len({tuple(p) for p in dut.positions}) == 40
+
+
+def test_deploy_greedy_first_sensor_maximises_coverage():
+    _, grid = _map()
+    gains = _brute_force_gains(grid, 2.5, grid.free.ravel())
+
+    dut = deploy_greedy(grid, 1, 2.5)
+
+    best = grid.centers()[int(np.argmax(gains))]
+    np.testing.assert_array_equal(dut.positions, [best])
+    covered = dut.covered(grid.centers()) & grid.free.ravel()
+    assert covered.sum() == gains.max()
+
+
+def test_deploy_greedy_matches_brute_force_greedy():
+    _, grid = _map()
+    for count, radius in [(5, 2.5), (8, 1.0), (3, 4.2)]:
+        dut = deploy_greedy(grid, count, radius)
+        np.testing.assert_array_equal(dut.positions, _brute_force_greedy(grid, count, radius))
+
+
+def test_coverage_grows_with_count():
+    _, grid = _map()
+    fractions = [deploy_greedy(grid, k, 2.0).coverage_fraction(grid) for k in range(0, 15)]
+
+    assert fractions[0] == 0.0
+    for before, after in zip(fractions, fractions[1:]):
+        assert after >= before
+        if before < 1.0:
+            assert after > before  # some free cell is still uncovered: a new sensor covers it
+    assert fractions[-1] == 1.0
+
+
+def test_deploy_greedy_degenerate_inputs():
+    _, grid = _map()
+    assert len(deploy_greedy(grid, 0, 2.0)) == 0
+    full = OccupancyGrid(np.zeros(2), 1.0, (3, 3), np.zeros((3, 3), dtype=bool))
+    assert len(deploy_greedy(full, 5, 2.0)) == 0
+    # More sensors than free cells: one per free cell, then it stops.
+    few = np.zeros((3, 3), dtype=bool)
+    few[0, 0] = few[2, 1] = True
+    dut = deploy_greedy(OccupancyGrid(np.zeros(2), 1.0, (3, 3), few), 5, 0.5)
+    np.testing.assert_array_equal(dut.positions, [[0.5, 0.5], [2.5, 1.5]])
+
+
+def test_deploy_greedy_in_3d_matches_brute_force():
+    validity = _checker([0, 0, 0], [5, 4, 3], spheres=[Sphere((2.5, 2.0, 1.5), 1.0)])
+    grid = occupancy_grid(validity, [0, 0, 0], [5, 4, 3], 1.0)
+
+    dut = deploy_greedy(grid, 4, 1.8)
+
+    np.testing.assert_array_equal(dut.positions, _brute_force_greedy(grid, 4, 1.8))
+    assert np.all(validity.is_valid(dut.positions))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    free=st.integers(2, 9).flatmap(
+        lambda nx: st.integers(2, 9).flatmap(
+            lambda ny: st.lists(st.booleans(), min_size=nx * ny, max_size=nx * ny).map(
+                lambda v: np.array(v, dtype=bool).reshape(nx, ny)))),
+    resolution=st.sampled_from([0.5, 1.0, 2.0]),
+    radius=st.floats(0.0, 6.0, allow_subnormal=False),
+    count=st.integers(0, 6),
+)
+def test_deploy_greedy_matches_brute_force_on_random_grids(free, resolution, radius, count):
+    grid = OccupancyGrid(np.array([-1.0, 2.0]), resolution, free.shape, free)
+
+    dut = deploy_greedy(grid, count, radius)
+
+    np.testing.assert_array_equal(dut.positions.reshape(-1, 2), _brute_force_greedy(grid, count, radius))
+    assert len(dut) == min(count, int(free.sum()))
+    if len(dut):
+        assert np.all(grid.free[grid.index_of(dut.positions)])
+
+
+def test_sensors_deployed_on_uneven_bounds_lie_inside_them():
+    # 10.2 x 5 with 1 m cells: the last column of cells is only 0.2 wide.
+    lower, upper = [0.0, 0.0], [10.2, 5.0]
+    validity = _checker(lower, upper, boxes=[Box((0.0, 0.0), (9.0, 5.0))])
+    grid = occupancy_grid(validity, lower, upper, 1.0)
+
+    dut = deploy_greedy(grid, 3, 1.0)
+
+    assert len(dut) == 3
+    assert np.all(validity.space.contains(dut.positions))
+    assert np.all(validity.is_valid(dut.positions))
