@@ -71,50 +71,66 @@ def segment_sphere_distance(a, b, centers, radii):
 
 
 def segment_box_distance(a, b, lowers, uppers):
-    """Exact minimum distance (N, B) from segments a->b (N, d) to solid boxes.
+    """Exact minimum distance (N, B) from segments a->b (N, d) to solid boxes."""
+    n, dim = a.shape
+    nb = lowers.shape[0]
+    pa = np.broadcast_to(a[:, None, :], (n, nb, dim)).reshape(-1, dim)
+    pb = np.broadcast_to(b[:, None, :], (n, nb, dim)).reshape(-1, dim)
+    lo = np.broadcast_to(lowers[None], (n, nb, dim)).reshape(-1, dim)
+    hi = np.broadcast_to(uppers[None], (n, nb, dim)).reshape(-1, dim)
+    return segment_box_distance_pairs(pa, pb, lo, hi).reshape(n, nb)
+
+
+def segment_box_distance_pairs(a, b, lo, hi):
+    """Exact minimum distance (P,) from each segment a[k]->b[k] to box [lo[k], hi[k]].
 
     Along p(t) = a + t (b - a) the squared distance to a box is a convex,
     piecewise-quadratic function of t whose pieces change where a coordinate
     crosses a face plane. We split [0, 1] at those crossings and minimise
     each quadratic in closed form on its piece.
     """
-    n, dim = a.shape
-    u = (b - a)[:, None, :]  # (N, 1, d)
-    a3 = a[:, None, :]
-    lo = lowers[None]
-    hi = uppers[None]
+    u = b - a  # (P, d)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        t_lo = (lo - a3) / u
-        t_hi = (hi - a3) / u
-    cuts = np.concatenate([t_lo, t_hi], axis=2)  # (N, B, 2d)
+        cuts = np.concatenate([(lo - a) / u, (hi - a) / u], axis=1)  # (P, 2d)
     cuts = np.where(np.isfinite(cuts), np.clip(cuts, 0.0, 1.0), 0.0)
-    nb = lowers.shape[0]
-    knots = np.concatenate([np.zeros((n, nb, 1)), np.sort(cuts, axis=2), np.ones((n, nb, 1))], axis=2)
-    t0 = knots[..., :-1]  # (N, B, K)
-    t1 = knots[..., 1:]
+    cuts.sort(axis=1)
+    p = a.shape[0]
+    knots = np.concatenate([np.zeros((p, 1)), cuts, np.ones((p, 1))], axis=1)
+    t0 = knots[:, :-1]  # (P, K)
+    t1 = knots[:, 1:]
     tm = 0.5 * (t0 + t1)
     # Coordinates at each piece's midpoint decide which face term is active.
-    pm = a3[..., None, :] + tm[..., None] * u[..., None, :]  # (N, B, K, d)
-    below = pm < lo[..., None, :]
-    above = pm > hi[..., None, :]
-    ref = np.where(below, lo[..., None, :], np.where(above, hi[..., None, :], 0.0))
-    active = below | above
+    a3, u3, lo3, hi3 = a[:, None, :], u[:, None, :], lo[:, None, :], hi[:, None, :]
+    pm = a3 + tm[..., None] * u3  # (P, K, d)
+    below = pm < lo3
+    above = pm > hi3
     # Active coordinate term: (a_i - ref_i + t u_i)^2 = A t^2 + B t + C.
-    c0 = np.where(active, a3[..., None, :] - ref, 0.0)
-    c1 = np.where(active, np.broadcast_to(u[..., None, :], c0.shape), 0.0)
-    qa = np.sum(c1 * c1, axis=-1)
-    qb = 2.0 * np.sum(c0 * c1, axis=-1)
+    c0 = np.where(below, a3 - lo3, np.where(above, a3 - hi3, 0.0))
+    c1 = np.where(below | above, u3, 0.0)
+    qa = np.einsum("pkd,pkd->pk", c1, c1)
+    qb = 2.0 * np.einsum("pkd,pkd->pk", c0, c1)
     with np.errstate(invalid="ignore", divide="ignore"):
         t_star = np.where(qa > 0.0, -qb / (2.0 * qa), t0)
-    t_star = np.clip(t_star, t0, t1)
+    t_star = np.minimum(np.maximum(t_star, t0), t1)
     # Evaluate the distance at the minimiser itself: the expanded quadratic
     # loses ~sqrt(eps) (up to 1e-7) where the segment grazes the box. The
     # (1 - t) a + t b form is exact at the endpoints.
     ts = t_star[..., None]
-    ps = (1.0 - ts) * a3[..., None, :] + ts * b[:, None, None, :]
-    gap = np.maximum(np.maximum(lo[..., None, :] - ps, ps - hi[..., None, :]), 0.0)
-    d2 = np.einsum("nbkd,nbkd->nbk", gap, gap)
-    return np.sqrt(d2.min(axis=2))
+    ps = (1.0 - ts) * a3 + ts * b[:, None, :]
+    gap = np.maximum(np.maximum(lo3 - ps, ps - hi3), 0.0)
+    d2 = np.einsum("pkd,pkd->pk", gap, gap)
+    return np.sqrt(d2.min(axis=1))
+
+
+def segment_sphere_distance_pairs(a, b, centers, radii):
+    """Exact minimum distance (P,) from each segment a[k]->b[k] to ball k."""
+    u = b - a
+    uu = np.einsum("pd,pd->p", u, u)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.einsum("pd,pd->p", centers - a, u) / uu
+    t = np.where(uu > 0.0, np.clip(t, 0.0, 1.0), 0.0)
+    diff = a + t[:, None] * u - centers
+    return np.maximum(np.sqrt(np.einsum("pd,pd->p", diff, diff)) - radii, 0.0)
 
 
 class ObstacleSet:
@@ -134,9 +150,14 @@ class ObstacleSet:
         self.radii = np.array([s.radius for s in self.spheres], dtype=float).reshape(-1)
         self.lowers = np.array([b.lower for b in self.boxes], dtype=float).reshape(-1, self.dim)
         self.uppers = np.array([b.upper for b in self.boxes], dtype=float).reshape(-1, self.dim)
-        # Cached for the Lipschitz pre-filter of segment checks.
-        self._box_centers = 0.5 * (self.lowers + self.uppers)
-        self._box_half = 0.5 * (self.uppers - self.lowers)
+        # Inflated bounding boxes, for the pre-filter of segment checks. The
+        # 1e-9 slack sends pairs that nearly touch to the exact test, so the
+        # filter never disagrees with segment_clearance through rounding.
+        reach = (self.radii + self.safe_distance + 1e-9)[:, None]
+        self._sphere_lo = (self.centers - reach)[None]
+        self._sphere_hi = (self.centers + reach)[None]
+        self._box_lo = (self.lowers - self.safe_distance - 1e-9)[None]
+        self._box_hi = (self.uppers + self.safe_distance + 1e-9)[None]
 
     @property
     def count(self) -> int:
@@ -188,34 +209,31 @@ class ObstacleSet:
     def segments_free(self, a, b) -> np.ndarray:
         """True where the whole segment keeps clearance > 0, (N,).
 
-        Distance is 1-Lipschitz, so a segment whose midpoint is farther than
-        half its length (plus d_safe) from an obstacle cannot touch it; only
-        the remaining segment/obstacle pairs get the exact test.
+        A segment whose bounding box misses an obstacle's inflated bounding
+        box cannot come within d_safe of it; only the remaining
+        segment/obstacle pairs get the exact distance.
         """
         a = self._as_points(a)
         b = self._as_points(b)
         n = a.shape[0]
-        if self.count == 0:
-            return np.ones(n, dtype=bool)
-        mid = 0.5 * (a + b)
-        half = 0.5 * np.linalg.norm(b - a, axis=1)
         free = np.ones(n, dtype=bool)
-        margin = half + self.safe_distance
+        if self.count == 0:
+            return free
+        seg_lo = np.minimum(a, b)[:, None, :]
+        seg_hi = np.maximum(a, b)[:, None, :]
+        d = self.safe_distance
         if len(self.spheres):
-            near = point_sphere_distance(mid, self.centers, self.radii) <= margin[:, None]
-            rows = np.nonzero(near.any(axis=1))[0]
+            rows, cols = np.nonzero(np.all((seg_lo <= self._sphere_hi) & (seg_hi >= self._sphere_lo), axis=2))
             if rows.size:
-                d = segment_sphere_distance(a[rows], b[rows], self.centers, self.radii)
-                hit = (d <= self.safe_distance) & near[rows]
-                free[rows[hit.any(axis=1)]] = False
+                dist = segment_sphere_distance_pairs(a[rows], b[rows], self.centers[cols], self.radii[cols])
+                free[rows[dist <= d]] = False
         if len(self.boxes):
-            near = point_box_distance(mid, self.lowers, self.uppers) <= margin[:, None]
-            rows = np.nonzero(near.any(axis=1) & free)[0]
+            overlap = np.all((seg_lo <= self._box_hi) & (seg_hi >= self._box_lo), axis=2)
+            overlap &= free[:, None]
+            rows, cols = np.nonzero(overlap)
             if rows.size:
-                cols = np.nonzero(near[rows].any(axis=0))[0]
-                d = segment_box_distance(a[rows], b[rows], self.lowers[cols], self.uppers[cols])
-                hit = (d <= self.safe_distance) & near[np.ix_(rows, cols)]
-                free[rows[hit.any(axis=1)]] = False
+                dist = segment_box_distance_pairs(a[rows], b[rows], self.lowers[cols], self.uppers[cols])
+                free[rows[dist <= d]] = False
         return free
 
     def translated(self, sphere_centers=None, box_offsets=None) -> "ObstacleSet":

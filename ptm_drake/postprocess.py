@@ -18,6 +18,7 @@ paper's iteration error Path_er and its 0.01 threshold).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -221,10 +222,11 @@ def _drop_collinear(path: np.ndarray, motion: MotionValidator, eps: float = 1e-9
     """
     if len(path) < 3:
         return path
+    pts = path.tolist()  # math.dist on lists is ~20x faster than np.linalg.norm per point
     keep = [0]
-    for i in range(1, len(path) - 1):
-        a, b, c = path[keep[-1]], path[i], path[i + 1]
-        if np.linalg.norm(b - a) + np.linalg.norm(c - b) - np.linalg.norm(c - a) > eps:
+    for i in range(1, len(pts) - 1):
+        a, b, c = pts[keep[-1]], pts[i], pts[i + 1]
+        if math.dist(a, b) + math.dist(b, c) - math.dist(a, c) > eps:
             keep.append(i)
     keep.append(len(path) - 1)
     keep = np.asarray(keep)

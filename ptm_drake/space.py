@@ -143,7 +143,9 @@ class ObstacleMotionValidator(MotionValidator):
 
     def _check_motions(self, a, b):
         # The bounds are a box, so a segment is inside them iff both ends are.
-        inside = self.space.contains(a) & self.space.contains(b)
+        inside = np.all((np.minimum(a, b) >= self.space.lower) & (np.maximum(a, b) <= self.space.upper), axis=1)
+        if inside.all():
+            return self.obstacles.segments_free(a, b)
         out = np.zeros(a.shape[0], dtype=bool)
         rows = np.nonzero(inside)[0]
         if rows.size:
