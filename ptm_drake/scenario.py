@@ -356,13 +356,10 @@ def build_problem(scenario: Scenario, time: float = 0.0):
     """
     from ptm_drake.problem import Problem
     from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
-    from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
+    from ptm_drake.space import TimeIndexedValidityChecker
 
     env = scenario.environment()
-    space = RealVectorSpace(env.lower, env.upper)
-    obstacles = env.obstacles_at(time)
-    validity = ObstacleValidityChecker(space, obstacles)
-    motion = ObstacleMotionValidator(space, obstacles)
+    validity, motion = TimeIndexedValidityChecker(env).at_time(time)
     sensors = None
     spec = scenario.sensors
     if isinstance(spec, AutoSensorSpec):
@@ -371,5 +368,5 @@ def build_problem(scenario: Scenario, time: float = 0.0):
         validity.state_checks = 0
     elif spec:
         sensors = SensorField([s.position for s in spec], [s.radius for s in spec])
-    return Problem(space, validity, motion, scenario.start, scenario.goal,
+    return Problem(validity.space, validity, motion, scenario.start, scenario.goal,
                    scenario.goal_tolerance, sensors=sensors, name=scenario.name)

@@ -23,6 +23,7 @@ __all__ = [
     "ObstacleValidityChecker",
     "ObstacleMotionValidator",
     "DiscreteMotionValidator",
+    "TimeIndexedValidityChecker",
 ]
 
 
@@ -131,6 +132,46 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
 
     def obstacle_clearances(self, states):
         return self.obstacles.distances(states) - self.obstacles.safe_distance
+
+
+class TimeIndexedValidityChecker:
+    """Validity of states at given times in an environment with moving obstacles.
+
+    ``is_valid_at(states, times)`` answers for each state at its own time
+    (times broadcast against the states); ``at_time(t)`` gives the static
+    snapshot checker and motion validator that planners use for one instant.
+    Snapshots are cached per time, so repeated queries at the same instants
+    (e.g. a fixed control period) build each obstacle set once.
+    """
+
+    def __init__(self, env: Environment):
+        self.env = env
+        self.space = RealVectorSpace(env.lower, env.upper)
+        self.state_checks = 0
+        self._snapshots: dict[float, ObstacleSet] = {}
+
+    def obstacles_at(self, t: float) -> ObstacleSet:
+        key = float(t)
+        if key not in self._snapshots:
+            if len(self._snapshots) > 4096:
+                self._snapshots.clear()
+            self._snapshots[key] = self.env.obstacles_at(key)
+        return self._snapshots[key]
+
+    def is_valid_at(self, states, times) -> np.ndarray:
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        t = np.broadcast_to(np.asarray(times, dtype=float), (s.shape[0],))
+        self.state_checks += s.shape[0]
+        out = self.space.contains(s)
+        for ti in np.unique(t):
+            rows = np.nonzero((t == ti) & out)[0]
+            if rows.size:
+                out[rows] = self.obstacles_at(ti).clearance(s[rows]) > 0.0
+        return out
+
+    def at_time(self, t: float) -> tuple["ObstacleValidityChecker", "ObstacleMotionValidator"]:
+        obstacles = self.obstacles_at(t)
+        return ObstacleValidityChecker(self.space, obstacles), ObstacleMotionValidator(self.space, obstacles)
 
 
 class ObstacleMotionValidator(MotionValidator):

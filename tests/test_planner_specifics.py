@@ -1,0 +1,130 @@
+"""Behaviour particular to single planners (the shared suite covers the rest)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ptm_drake.planners import ExtendedRRT, IRPA, IRPAOptions, RRTStar, make_planner, parse_options
+from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
+from ptm_drake.scenario import build_problem, load_scenario
+from ptm_drake.space import TimeIndexedValidityChecker
+
+
+def test_extended_rrt_keeps_its_waypoint_cache_across_replans(paper_2d):
+    first, second = [], []
+    for seed in range(8):
+        dut = ExtendedRRT(rng=np.random.default_rng(seed))
+        r1 = dut.solve(build_problem(paper_2d), TimeLimit(10.0))
+        assert r1.success
+        assert len(dut.waypoint_cache) == min(len(r1.path), dut.options.cache_size)
+        r2 = dut.solve(build_problem(paper_2d), TimeLimit(10.0))
+        assert r2.success
+        first.append(r1.iterations)
+        second.append(r2.iterations)
+    # Sampling the cached waypoints makes the replan cheaper.
+    assert np.mean(second) < 0.85 * np.mean(first)
+
+
+def test_extended_rrt_cache_is_bounded(paper_2d):
+    options = dataclasses.replace(ExtendedRRT.default_options(), cache_size=5)
+    dut = ExtendedRRT(rng=np.random.default_rng(0), options=options)
+    for _ in range(3):
+        dut.solve(build_problem(paper_2d), TimeLimit(10.0))
+    assert len(dut.waypoint_cache) == 5
+
+
+def test_rrt_star_refines_after_the_first_solution(paper_2d):
+    quick = make_planner("rrt_star", rng=np.random.default_rng(4))
+    r_first = quick.solve(build_problem(paper_2d), TimeLimit(10.0) | ExactSolution())
+    refined = make_planner("rrt_star", rng=np.random.default_rng(4))
+    r_refined = refined.solve(build_problem(paper_2d), TimeLimit(10.0))
+    assert r_first.success and r_refined.success
+    assert r_refined.iterations == r_first.iterations + refined.options.refine_iterations
+    assert r_refined.path_length <= r_first.path_length + 1e-9
+
+
+def _irpa(options=None, seed=0, scenario="paper-2d"):
+    problem = build_problem(load_scenario(scenario))
+    return IRPA(rng=np.random.default_rng(seed), options=options).solve(problem, TimeLimit(10.0)), problem
+
+
+def test_irpa_deploys_sensors_itself_when_the_problem_has_none():
+    problem = build_problem(load_scenario("paper-2d"))
+    problem.sensors = None
+    options = dataclasses.replace(IRPAOptions(), auto_sensor_count=7)
+    result = IRPA(rng=np.random.default_rng(0), options=options).solve(problem, TimeLimit(10.0))
+    assert result.success and result.extra["sensors"] == 7
+
+
+def test_irpa_without_sensors_returns_the_tree_path():
+    result, _ = _irpa(IRPAOptions(use_sensors=False))
+    assert result.success
+    assert np.array_equal(result.path, result.raw_path)
+    assert "refine_lengths" not in result.extra
+
+
+def test_irpa_sensor_strategies_shorten_the_tree_path():
+    result, _ = _irpa()
+    lengths = result.extra["refine_lengths"]
+    assert lengths[0] == pytest.approx(path_length(result.raw_path))
+    assert result.path_length == pytest.approx(lengths[-1])
+    assert result.path_length < 0.95 * path_length(result.raw_path)
+    # The iteration stops on the paper's 0.01 threshold (or the round cap).
+    assert abs(lengths[-1] - lengths[-2]) < 0.01 or len(lengths) == IRPAOptions().max_refine_rounds + 1
+
+
+def test_irpa_components_are_measurably_switched():
+    on, _ = _irpa()
+    assert on.extra["gated_rejections"] > 0
+    assert on.extra["certified_motions"] > 0
+    off, _ = _irpa(IRPAOptions(gating=False, adaptive_step=False, barrier_marks=False))
+    assert off.extra["gated_rejections"] == 0
+    assert off.extra["barrier_rejections"] == 0
+    assert off.expanded_nodes > 2 * on.expanded_nodes
+
+
+def test_irpa_adaptive_step_stays_within_its_limits():
+    result, _ = _irpa()
+    nodes, parents = result.tree_nodes, result.tree_parents
+    child = np.nonzero(parents >= 0)[0]
+    steps = np.linalg.norm(nodes[child] - nodes[parents[child]], axis=1)
+    o = IRPAOptions()
+    assert steps.max() <= o.step_max + 1e-9
+    assert steps.max() > 2 * o.step  # it does take long steps in open space
+
+
+def test_irpa_rejects_an_unknown_potential():
+    with pytest.raises(ValueError, match="potential"):
+        IRPA(rng=np.random.default_rng(0), options=IRPAOptions(potential="magic"))
+
+
+def test_planner_options_parse_with_clear_errors():
+    assert parse_options("irpa", {"gating": "false", "step_max": "4"}).step_max == 4.0
+    with pytest.raises(ValueError, match="no option 'bogus'"):
+        parse_options("irpa", {"bogus": "1"})
+    with pytest.raises(ValueError, match="expected float"):
+        parse_options("rrt", {"step": "big"})
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("astar", rng=np.random.default_rng(0))
+
+
+def test_planners_need_a_generator():
+    with pytest.raises(TypeError):
+        RRTStar(rng=0)
+
+
+def test_time_indexed_validity_sees_moving_obstacles():
+    scenario = load_scenario("paper-3d")
+    dut = TimeIndexedValidityChecker(scenario.environment())
+    mover = scenario.dynamic_obstacles[0]
+    env = scenario.environment()
+    c0 = mover.center_at(0.0, env.lower, env.upper)
+    c5 = mover.center_at(5.0, env.lower, env.upper)
+    assert not np.allclose(c0, c5)
+    states = np.stack([c0, c0, c5, c5])
+    valid = dut.is_valid_at(states, [0.0, 5.0, 0.0, 5.0])
+    assert not valid[0] and not valid[3]
+    checker, motion = dut.at_time(5.0)
+    assert not checker.is_valid(c5)[0]
+    assert not motion.check_motion(c5 - 0.01, c5 + 0.01)
