@@ -143,6 +143,7 @@ class IRPA(Planner):
         tree = Tree(dim)
         tree.add(problem.start, -1, 0.0)
         c_start = self._clearances(oracle, problem.start)
+        r_goal = self._radius(self._clearances(oracle, goal))
         radii = [self._radius(c_start)]  # per node: clearance R of the safety circle
         goal_dist = [float(np.linalg.norm(goal - problem.start))]
         phi = [self._phi(goal_dist[0], c_start)]
@@ -225,10 +226,14 @@ class IRPA(Planner):
                 rejections += 1
                 extra["gated_rejections"] += 1
                 continue
-            # Inside the safety circle the clearance certifies the motion.
-            if length < radius and bool(np.all((x_new >= lower) & (x_new <= upper))):
+            # The safety circles of x_near and x_new are obstacle-free; when
+            # together they cover the segment it needs no collision check.
+            r_new = self._radius(c_new)
+            in_bounds = bool(np.all((x_new >= lower) & (x_new <= upper)))
+            if in_bounds and length < radius + r_new:
                 extra["certified_motions"] += 1
-            elif not motion.check_motion(x_near, x_new):
+            elif (oracle is not None and r_new <= 0.0) or not motion.check_motion(x_near, x_new):
+                # (x_new inside an extended area needs no segment check to fail.)
                 failures[i_near] += 1
                 if prune and in_dead_zone[i_near] and failures[i_near] >= o.dead_end_failures and i_near != 0:
                     if dead_pen[i_near] == 0.0:
@@ -238,7 +243,6 @@ class IRPA(Planner):
                 continue
             rejections = 0
             i_new = tree.add(x_new, i_near, tree.costs[i_near] + length)
-            r_new = self._radius(c_new)
             radii.append(r_new)
             goal_dist.append(d_goal)
             phi.append(phi_new)
@@ -250,7 +254,7 @@ class IRPA(Planner):
                 return finish(i_new, False)
             if o.goal_connect and d_goal < best_goal_dist:
                 best_goal_dist = d_goal
-                if d_goal < r_new or motion.check_motion(x_new, goal):
+                if d_goal < r_new + r_goal or motion.check_motion(x_new, goal):
                     return finish(i_new, True)
             elif d_goal <= o.step and motion.check_motion(x_new, goal):
                 return finish(i_new, True)
