@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.learning.features import branch_sequence, expansion_features
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
@@ -105,6 +106,16 @@ class IRPAOptions:
     refine_tolerance: float = 0.01
     """Stop refining when the length changes less than this (paper: 0.01)."""
     max_refine_rounds: int = 30
+    screening: str = ""
+    """Learned screening with a Classification LSTM: "" (off), "pretrained" (the
+    model shipped in the package) or the path of a saved model. Candidates the
+    model classifies as dead end or collision (posterior >= its theta) are
+    dropped before their collision check."""
+    screen_batch: int = 16
+    """Candidates proposed against the same tree and screened in one model call."""
+    screen_max_rejections: int = 10
+    """After this many screened-out candidates in a row one is decided anyway
+    (the learned screen may be wrong; completeness must not depend on it)."""
 
 
 class IRPA(Planner):
@@ -114,8 +125,15 @@ class IRPA(Planner):
     def default_options(cls):
         return IRPAOptions()
 
-    def __init__(self, *, rng: np.random.Generator, options=None):
+    def __init__(self, *, rng: np.random.Generator, options=None, recorder=None):
+        """``recorder``, if given, sees every expansion step (see ptm_drake.learning.dataset)."""
         super().__init__(rng=rng, options=options)
+        self.recorder = recorder
+        self.screener = None
+        if self.options.screening:
+            from ptm_drake.learning.screening import load_screener
+
+            self.screener = load_screener(self.options.screening)
         if self.options.potential not in ("length", "ratio"):
             raise ValueError(f"IRPAOptions.potential must be 'length' or 'ratio', got {self.options.potential!r}")
 
@@ -149,14 +167,24 @@ class IRPA(Planner):
         phi = [self._phi(goal_dist[0], c_start)]
         failures = [0]
         dead_pen = np.zeros(1024)  # +inf once a node is pruned
-        n_dead = 0
         in_dead_zone = [bool(sensors is not None and sensors.dead_zone(problem.start)[0])]
+        recorder = self.recorder
+        track = recorder is not None
+        if track:
+            recorder.begin(problem)
+        node_features = []
+        if track or self.screener is not None:
+            node_features = [expansion_features(
+                problem.start, problem.start, goal, space.lower, space.upper, radius_near=radii[0],
+                clearances_new=c_start, covered=not in_dead_zone[0], step_max=o.step_max,
+                inhibition_band=o.inhibition_band)]
         best_goal_dist = float(np.linalg.norm(goal - problem.start))
         sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
-        rejections = 0
         extra = {"gated_rejections": 0, "barrier_rejections": 0, "certified_motions": 0, "pruned_nodes": 0}
 
         def finish(i_last: int, with_goal: bool) -> SearchOutcome:
+            if track:
+                recorder.end(tree.parents.copy(), i_last)
             raw = tree.path_to(i_last)
             if with_goal:
                 raw = np.vstack([raw, goal[None]])
@@ -179,15 +207,18 @@ class IRPA(Planner):
 
         lower, upper = space.lower, space.upper
         length_potential = o.potential == "length"
-        gx = goal
-        while not termination(progress):
-            if progress.iterations:
-                self._notify(progress, [tree])
-            progress.iterations += 1
+        screener = self.screener
+        need_seq = track or screener is not None
+        seq_len = recorder.seq_len if track else (screener.seq_len if screener is not None else 0)
+        state = {"rejections": 0, "screen_rejections": 0, "n_dead": 0, "dead_pen": dead_pen,
+                 "best_goal_dist": best_goal_dist}
+
+        def propose():
+            """One iteration up to the motion decision: a candidate tuple, or None."""
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             d2 = tree.sq_distances(x_rand)
-            if prune and n_dead:
-                d2 = d2 + dead_pen[: tree.size]
+            if prune and state["n_dead"]:
+                d2 = d2 + state["dead_pen"][: tree.size]
             i_near = int(np.argmin(d2))
             if d2[i_near] == np.inf:  # every node pruned: fall back to all of them
                 i_near = int(np.argmin(tree.sq_distances(x_rand)))
@@ -195,13 +226,13 @@ class IRPA(Planner):
             direction = x_rand - x_near
             dist = math.sqrt(float(direction @ direction))
             if dist == 0.0:
-                continue
+                return None
             direction = direction / dist
             # R: the real-time safety radius (0 when no clearance is known).
             radius = radii[i_near]
             if adaptive:
                 ng = goal_dist[i_near]
-                cos_goal = float(direction @ (gx - x_near)) / ng if ng > 0 else 0.0
+                cos_goal = float(direction @ (goal - x_near)) / ng if ng > 0 else 0.0
                 step = min(max(radius + o.equilibrium_gain * o.step * cos_goal, o.step_min), o.step_max)
             else:
                 step = o.step
@@ -209,55 +240,118 @@ class IRPA(Planner):
                 x_new, length = x_rand.copy(), dist
             else:
                 x_new, length = x_near + direction * step, step
-            d_goal = math.dist(x_new, gx)
-            gate_open = rejections >= o.max_rejections
+            d_goal = math.dist(x_new, goal)
+            gate_open = state["rejections"] >= o.max_rejections
             # Phi >= goal distance, so this cheap test rejects most bad moves early.
             if gating and not gate_open and length_potential and d_goal >= phi[i_near]:
-                rejections += 1
+                state["rejections"] += 1
                 extra["gated_rejections"] += 1
-                continue
+                return None
             if o.barrier_marks and tree.size > 1:
                 if float(tree.sq_distances(x_new).min()) < o.barrier_radius ** 2:
                     extra["barrier_rejections"] += 1
-                    continue
+                    return None
             c_new = self._clearances(oracle, x_new)
             phi_new = self._phi(d_goal, c_new)
             if gating and not gate_open and phi_new >= phi[i_near]:
-                rejections += 1
+                state["rejections"] += 1
                 extra["gated_rejections"] += 1
-                continue
+                return None
+            r_new = self._radius(c_new)
+            new_in_dead_zone = bool(sensors is not None and sensors.dead_zone(x_new)[0])
+            f_new = seq = None
+            # x_new inside an extended area is known invalid: no decision to learn or screen.
+            trivial = oracle is not None and r_new <= 0.0
+            if need_seq and not trivial:
+                f_new = expansion_features(
+                    x_near, x_new, goal, lower, upper, radius_near=radius, clearances_new=c_new,
+                    covered=not new_in_dead_zone, step_max=o.step_max, inhibition_band=o.inhibition_band)
+                seq = branch_sequence(node_features, tree.parents, i_near, f_new, seq_len)
+            return (i_near, x_new, length, radius, d_goal, c_new, phi_new, r_new, new_in_dead_zone,
+                    trivial, f_new, seq, progress.iterations)
+
+        def commit(cand):
+            """The motion decision for a candidate; a finished outcome, or None."""
+            (i_near, x_new, length, radius, d_goal, c_new, phi_new, r_new, new_in_dead_zone,
+             trivial, f_new, seq, iteration) = cand
+            x_near = tree.nodes[i_near]
             # The safety circles of x_near and x_new are obstacle-free; when
             # together they cover the segment it needs no collision check.
-            r_new = self._radius(c_new)
             in_bounds = bool(np.all((x_new >= lower) & (x_new <= upper)))
             if in_bounds and length < radius + r_new:
                 extra["certified_motions"] += 1
-            elif (oracle is not None and r_new <= 0.0) or not motion.check_motion(x_near, x_new):
-                # (x_new inside an extended area needs no segment check to fail.)
+            elif trivial or not motion.check_motion(x_near, x_new):
+                if track and not trivial:
+                    recorder.candidate(seq, i_near, -1, iteration)
                 failures[i_near] += 1
                 if prune and in_dead_zone[i_near] and failures[i_near] >= o.dead_end_failures and i_near != 0:
-                    if dead_pen[i_near] == 0.0:
+                    if state["dead_pen"][i_near] == 0.0:
                         extra["pruned_nodes"] += 1
-                        n_dead += 1
-                    dead_pen[i_near] = np.inf
-                continue
-            rejections = 0
+                        state["n_dead"] += 1
+                    state["dead_pen"][i_near] = np.inf
+                return None
+            state["rejections"] = 0
             i_new = tree.add(x_new, i_near, tree.costs[i_near] + length)
             radii.append(r_new)
             goal_dist.append(d_goal)
             phi.append(phi_new)
             failures.append(0)
-            if i_new >= len(dead_pen):
-                dead_pen = np.concatenate([dead_pen, np.zeros(len(dead_pen))])
-            in_dead_zone.append(bool(sensors is not None and sensors.dead_zone(x_new)[0]))
+            if i_new >= len(state["dead_pen"]):
+                state["dead_pen"] = np.concatenate([state["dead_pen"], np.zeros(len(state["dead_pen"]))])
+            in_dead_zone.append(new_in_dead_zone)
+            if need_seq:
+                node_features.append(f_new)
+            if track:
+                recorder.candidate(seq, i_near, i_new, iteration)
             if d_goal <= problem.goal_tolerance:
                 return finish(i_new, False)
-            if o.goal_connect and d_goal < best_goal_dist:
-                best_goal_dist = d_goal
+            if o.goal_connect and d_goal < state["best_goal_dist"]:
+                state["best_goal_dist"] = d_goal
                 if d_goal < r_new + r_goal or motion.check_motion(x_new, goal):
                     return finish(i_new, True)
             elif d_goal <= o.step and motion.check_motion(x_new, goal):
                 return finish(i_new, True)
+            return None
+
+        while not termination(progress):
+            if screener is None:
+                if progress.iterations:
+                    self._notify(progress, [tree])
+                progress.iterations += 1
+                cand = propose()
+                if cand is not None:
+                    done = commit(cand)
+                    if done is not None:
+                        return done
+                continue
+            # Learned screening: propose a batch against the current tree, ask
+            # the Classification LSTM once, then decide the survivors in order.
+            batch = []
+            while len(batch) < o.screen_batch and not termination(progress):
+                if progress.iterations:
+                    self._notify(progress, [tree])
+                progress.iterations += 1
+                cand = propose()
+                if cand is not None:
+                    batch.append(cand)
+            if not batch:
+                continue
+            real = [k for k, c in enumerate(batch) if c[11] is not None]
+            verdict = np.full(len(batch), -1)
+            if real:
+                verdict[real] = screener.predict(np.stack([batch[k][11] for k in real]))
+            extra["screened"] = extra.get("screened", 0) + len(real)
+            for cand, v in zip(batch, verdict):
+                if v in (1, 2) and state["screen_rejections"] < o.screen_max_rejections:
+                    state["screen_rejections"] += 1
+                    extra["screen_rejections"] = extra.get("screen_rejections", 0) + 1
+                    continue
+                state["screen_rejections"] = 0
+                done = commit(cand)
+                if done is not None:
+                    return done
+        if track:
+            recorder.end(tree.parents.copy(), None)
         return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
 
     @staticmethod

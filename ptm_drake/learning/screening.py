@@ -1,0 +1,50 @@
+"""The Classification LSTM as IRPA's screen of candidate expansions."""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Screener", "load_screener", "pretrained_model_path"]
+
+PRETRAINED = "pretrained"
+
+
+def pretrained_model_path() -> Path:
+    """Path stem (no suffix) of the model shipped in the package."""
+    return Path(str(resources.files("ptm_drake") / "models" / "classification_lstm"))
+
+
+class Screener:
+    """Batched class decisions (label or -1 when below theta) for branch sequences."""
+
+    def __init__(self, model, seq_len: int):
+        self.model = model
+        self.seq_len = int(seq_len)
+
+    def predict(self, sequences: np.ndarray) -> np.ndarray:
+        return np.asarray(self.model.predict(np.asarray(sequences, dtype=np.float32)))
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str) -> Screener:
+    import json
+
+    from ptm_drake.learning.io import load_model
+
+    model = load_model(path)
+    meta = json.loads(Path(path + ".json").read_text(encoding="utf-8"))
+    return Screener(model, int(meta.get("seq_len", 8)))
+
+
+def load_screener(spec: str) -> Screener:
+    """``"pretrained"`` or the path stem of a saved model (``X`` for X.safetensors + X.json)."""
+    path = pretrained_model_path() if spec == PRETRAINED else Path(spec)
+    stem = str(path)
+    for suffix in (".safetensors", ".json"):
+        if stem.endswith(suffix):
+            stem = stem[: -len(suffix)]
+    return _load(str(Path(stem).resolve()))
