@@ -122,6 +122,63 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    import math
+
+    if args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    for flag, value in (("--epochs", args.epochs), ("--patience", args.patience), ("--batch-size", args.batch_size)):
+        if value < 1:
+            raise CliError(f"{flag} must be >= 1, got {value}")
+    if not (0.0 < args.val_split < 1.0):
+        raise CliError(f"--val-split must be in (0, 1), got {args.val_split}")
+    if not (math.isfinite(args.lr) and args.lr > 0):
+        raise CliError(f"--lr must be > 0, got {args.lr}")
+    if not (0.0 <= args.theta <= 1.0):
+        raise CliError(f"--theta must be in [0, 1], got {args.theta}")
+    data_dir = Path(args.data)
+    if not data_dir.is_dir():
+        raise CliError(f"--data {data_dir}: not a dataset directory")
+    # torch and scikit-learn load only once the arguments are known to be good.
+    from ptm_drake.learning.dataset import load_dataset
+    from ptm_drake.learning.io import model_paths, save_model
+    from ptm_drake.learning.model import ClassificationLSTMConfig
+    from ptm_drake.learning.training import train_classification_lstm
+
+    tensors_path, json_path = model_paths(args.out)
+    report_path = json_path.with_name(json_path.name[: -len(".json")] + ".report.json")
+    for p in (tensors_path, json_path, report_path):
+        if p.is_dir():
+            raise CliError(f"--out {args.out}: {p} is a directory")
+    try:
+        data = load_dataset(data_dir)
+        config = ClassificationLSTMConfig(stages=args.stages, theta=args.theta)
+        model, report = train_classification_lstm(
+            data.sequences, data.labels, data.episode, config=config, seed=args.seed, epochs=args.epochs,
+            patience=args.patience, val_split=args.val_split, batch_size=args.batch_size, lr=args.lr,
+            progress=True)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    report["data"] = str(data_dir)
+    save_model(model, args.out)
+
+    def write_report(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(report, f, indent=2)
+            f.write("\n")
+
+    _atomic_write(report_path, write_report)
+    recall = ", ".join(f"{k} {'n/a' if v is None else f'{v:.3f}'}" for k, v in report["val_per_class_recall"].items())
+    print(f"trained stages={args.stages} seed={args.seed}: {report['epochs_run']} epochs, best {report['best_epoch']} "
+          f"(val loss {report['best_val_loss']:.4f}); {report['n_train']} train / {report['n_val']} val samples "
+          f"({report['n_train_episodes']} / {report['n_val_episodes']} episodes)")
+    print(f"val accuracy: head {report['val_accuracy_head']:.3f}, mixture {report['val_accuracy_gmm']:.3f}; "
+          f"ECE {report['val_ece']:.3f}; below theta={args.theta}: {report['val_fraction_below_theta']:.3f}")
+    print(f"val recall: {recall}")
+    print(f"-> {tensors_path}, {json_path}, {report_path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ptm-drake", description="IRPA and RRT-family motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -140,6 +197,19 @@ def build_parser() -> argparse.ArgumentParser:
     plan.set_defaults(func=cmd_plan)
     sc = sub.add_parser("scenarios", help="list the bundled scenarios")
     sc.set_defaults(func=cmd_scenarios)
+    tr = sub.add_parser("train", help="train the Classification LSTM on a dataset directory")
+    tr.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json + data.npz)")
+    tr.add_argument("--out", required=True, metavar="MODEL_PATH",
+                    help="writes MODEL_PATH.safetensors, MODEL_PATH.json and MODEL_PATH.report.json")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--epochs", type=int, default=30)
+    tr.add_argument("--patience", type=int, default=5, help="early-stopping patience in epochs (default 5)")
+    tr.add_argument("--val-split", type=float, default=0.2, help="share of episodes held out (default 0.2)")
+    tr.add_argument("--batch-size", type=int, default=256)
+    tr.add_argument("--lr", type=float, default=1e-3)
+    tr.add_argument("--stages", type=int, choices=(1, 2), default=1, help="LSTM modules in series (default 1)")
+    tr.add_argument("--theta", type=float, default=0.5, help="posterior threshold of the output gate")
+    tr.set_defaults(func=cmd_train)
     return p
 
 

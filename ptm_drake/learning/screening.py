@@ -31,13 +31,11 @@ class Screener:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: str) -> Screener:
-    import json
-
     from ptm_drake.learning.io import load_model
 
     model = load_model(path)
-    meta = json.loads(Path(path + ".json").read_text(encoding="utf-8"))
-    return Screener(model, int(meta.get("seq_len", 8)))
+    seq_len = getattr(model, "seq_len", None)
+    return Screener(model, int(seq_len) if seq_len else 8)
 
 
 def load_screener(spec: str) -> Screener:

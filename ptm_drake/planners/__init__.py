@@ -7,6 +7,8 @@ import dataclasses
 import numpy as np
 
 from ptm_drake.planners.base import Planner
+from ptm_drake.planners.bp_rrt_star import BPRRTStar, BPRRTStarOptions
+from ptm_drake.planners.dw_rrt import DWRRT, DWRRTOptions
 from ptm_drake.planners.extended_rrt import ExtendedRRT, ExtendedRRTOptions
 from ptm_drake.planners.goal_bias_rrt import GoalBiasRRT, GoalBiasRRTOptions
 from ptm_drake.planners.irpa import IRPA, IRPAOptions
@@ -18,10 +20,12 @@ __all__ = [
     "Planner", "PLANNERS", "make_planner", "parse_options",
     "RRT", "RRTOptions", "GoalBiasRRT", "GoalBiasRRTOptions", "ExtendedRRT", "ExtendedRRTOptions",
     "RRTStar", "RRTStarOptions", "RRTConnect", "RRTConnectOptions", "IRPA", "IRPAOptions",
+    "DWRRT", "DWRRTOptions",
+    "BPRRTStar", "BPRRTStarOptions",
 ]
 
 PLANNERS: dict[str, type[Planner]] = {
-    cls.name: cls for cls in (RRT, GoalBiasRRT, ExtendedRRT, RRTStar, RRTConnect, IRPA)
+    cls.name: cls for cls in (RRT, GoalBiasRRT, ExtendedRRT, RRTStar, RRTConnect, IRPA, DWRRT, BPRRTStar)
 }
 
 

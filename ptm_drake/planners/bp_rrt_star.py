@@ -1,0 +1,600 @@
+"""BP-RRT*: RRT* with sphere envelopes, a split adaptive sampling space and BP-sized stages.
+
+J. Gao, F. Xu, Y. Guan et al., "Path planning algorithm of robot arm based
+on improved RRT* and BP neural network algorithm", Journal of King Saud
+University - Computer and Information Sciences 35(8), 101650 (2023). Cui et
+al. 2024 (the PTM paper) compare IRPA against it in their Fig. 14.
+
+Only the paper's outline survives in the project notes ("RRT* with
+obstacles enveloped by spheres, an adaptive sampling probability from a
+split sampling space and a distance weight function, stepwise sampling whose
+per-stage sample count a BP network predicts"). This module is our reading of
+each part:
+
+* Obstacle envelopes (``envelopes``). When the problem's validity checker is
+  an :class:`~ptm_drake.space.ObstacleValidityChecker` and its motion
+  validator checks against the same obstacles (an
+  :class:`~ptm_drake.space.ObstacleMotionValidator` on the same
+  :class:`~ptm_drake.geometry.ObstacleSet`, or a
+  :class:`~ptm_drake.space.DiscreteMotionValidator` over that checker), every
+  obstacle is enveloped by spheres inflated by the safe distance: a sphere
+  obstacle by itself, a box by the circumscribed spheres of a grid of nearly
+  cubic cells (at most ``max_envelopes_per_box`` of them; an elongated wall
+  would make one bounding sphere cover most of the map). The envelopes
+  contain the extended areas O'_i, so a segment inside the bounds that misses
+  every envelope is valid without the exact check; a segment that hits an
+  envelope gets the exact motion check. Without obstacle information every
+  segment goes to the problem's motion validator. Envelope-certified motions
+  are not counted as collision checks; ``extra`` reports how many there were.
+  To keep the pre-test cheaper than the exact check, a lookup grid (cells of
+  side max(step, max_radius)) lists the envelopes near each cell, so a short
+  segment is tested against those few only.
+* Split sampling space. The bounds are cut into a grid of
+  ``regions_per_axis`` cells per axis (fewer when the total would exceed
+  ``max_regions``). A non-goal sample first picks a region, then a uniform
+  point in it. The region probabilities are
+  p_i = uniform_floor / k + (1 - uniform_floor) * w_i s_i / sum_j w_j s_j,
+  with s_i = (v_i + 1) / (a_i + 2) the smoothed rate of valid expansions
+  among the samples drawn from region i (a_i attempts, v_i valid, counts
+  discounted by ``region_decay`` per stage, so the probabilities follow the
+  growing tree), and w_i the distance weight at the cell centre. The uniform
+  floor keeps every region reachable, so the planner stays probabilistically
+  complete (bug traps are still escaped).
+* Distance weight function: w(x) = weight_floor + (1 - weight_floor)
+  exp(-d(x)^2 / (2 sigma^2)), d(x) the distance from x to the start-goal
+  segment and sigma = weight_width times the diagonal of the bounds; it
+  favours the corridor around the start-goal line.
+* Stepwise sampling. Sampling runs in stages; the region probabilities are
+  fixed within a stage and re-estimated at its end. The stage's sample count
+  comes from a BP network (a one-hidden-layer tanh perceptron with a sigmoid
+  output, in numpy, weights drawn from the planner's Generator): from the
+  stage features (log tree size, best distance to the goal relative to the
+  start's, the last stage's valid-expansion rate, the normalised entropy of
+  the region probabilities, solved or not) it predicts the valid-expansion
+  rate the coming stage will reach, and the stage gets
+  stage_min + (stage_max - stage_min) * prediction samples: a stage expected
+  to be productive keeps the current probabilities longer, an unproductive
+  one is cut short so they re-adapt sooner. Training data: none is loaded;
+  the network is fitted online, after every stage, by ``mlp_epochs``
+  full-batch gradient steps on the (features, observed rate) pairs of the
+  last ``mlp_memory`` stages of the current solve. Everything is
+  deterministic for a seed.
+
+The tree itself is :class:`~ptm_drake.planners.rrt_star.RRTStar`'s:
+choose-parent, rewiring with cost propagation, and ``refine_iterations``
+more iterations after the first solution (300 by default, against RRT*'s
+1000, to keep the baseline's runs short).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ptm_drake.geometry import ObstacleSet
+from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.planners.rrt_star import RRTStar
+from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+from ptm_drake.space import (
+    DiscreteMotionValidator,
+    MotionValidator,
+    ObstacleMotionValidator,
+    ObstacleValidityChecker,
+)
+
+__all__ = ["BPRRTStar", "BPRRTStarOptions", "SphereEnvelopes", "EnvelopedMotion", "SplitSampler",
+           "StageSizeNetwork"]
+
+
+@dataclass(frozen=True)
+class BPRRTStarOptions:
+    step: float = 0.5
+    """Extension length (as RRT*)."""
+    goal_bias: float = 0.1
+    """Probability of sampling the goal."""
+    gamma: float = 20.0
+    """Radius constant: r = min(gamma sqrt(ln n / n), max_radius)."""
+    max_radius: float = 1.0
+    """Upper bound of the neighbourhood radius."""
+    refine_iterations: int = 300
+    """Iterations spent improving the path after the first solution."""
+    envelopes: bool = True
+    """Sphere-envelope pre-test of motions (when the obstacles are known)."""
+    max_envelopes_per_box: int = 32
+    """At most this many envelope spheres per box obstacle."""
+    regions_per_axis: int = 4
+    """Grid cells per axis of the split sampling space."""
+    max_regions: int = 256
+    """Upper bound of the number of regions (fewer cells per axis in high dimension)."""
+    region_decay: float = 0.7
+    """Per-stage discount of the regions' attempt and success counts."""
+    uniform_floor: float = 0.25
+    """Share of the region probability mass spread uniformly over all regions."""
+    weight_width: float = 0.2
+    """sigma of the distance weight, as a fraction of the bounds' diagonal."""
+    weight_floor: float = 0.2
+    """Smallest distance weight, far from the start-goal line."""
+    stage_min: int = 16
+    """Fewest samples in a stage."""
+    stage_max: int = 128
+    """Most samples in a stage."""
+    mlp_hidden: int = 8
+    """Hidden units of the BP network."""
+    mlp_learning_rate: float = 0.5
+    """Gradient step of the BP network's online fit."""
+    mlp_epochs: int = 20
+    """Full-batch gradient steps after each stage."""
+    mlp_memory: int = 32
+    """Training pairs kept: the last this many stages."""
+
+    def __post_init__(self):
+        if not 1 <= self.stage_min <= self.stage_max:
+            raise ValueError("need 1 <= stage_min <= stage_max")
+        if self.regions_per_axis < 1 or self.max_regions < 1 or self.max_envelopes_per_box < 1:
+            raise ValueError("regions_per_axis, max_regions and max_envelopes_per_box must be >= 1")
+        if not 0.0 <= self.uniform_floor <= 1.0 or not 0.0 <= self.weight_floor <= 1.0:
+            raise ValueError("uniform_floor and weight_floor must be in [0, 1]")
+        if not 0.0 <= self.region_decay <= 1.0:
+            raise ValueError("region_decay must be in [0, 1]")
+
+
+class SphereEnvelopes:
+    """Spheres that contain every obstacle inflated by the safe distance.
+
+    :meth:`certify` is True only for segments that are certainly valid
+    (inside the bounds and farther than d_safe from every obstacle); False
+    means "unknown", not "invalid".
+
+    A lookup grid (cells of side ``reach``, when there are at most
+    ``max_grid_cells``) records which envelopes come within ``reach`` of each
+    cell: a segment no longer than ``reach`` that starts in a cell no
+    envelope comes near misses them all without any geometry. Other segments
+    get the exact segment-sphere distance to the envelopes whose bounding
+    boxes meet the batch's.
+    """
+
+    def __init__(self, obstacles: ObstacleSet, lower, upper, max_per_box: int = 32, *, reach: float = 1.0,
+                 max_grid_cells: int = 1 << 16):
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        dim = obstacles.dim
+        centers = [obstacles.centers]
+        radii = [obstacles.radii]
+        for lo, hi in zip(obstacles.lowers, obstacles.uppers):
+            c, r = self._cover_box(lo, hi, max_per_box)
+            centers.append(c)
+            radii.append(r)
+        self.centers = np.concatenate(centers).reshape(-1, dim)
+        # The slack sends segments that graze an envelope to the exact test.
+        self.radii = np.concatenate(radii) + obstacles.safe_distance + 1e-9
+        self._r2 = self.radii**2
+        self._lo = self.centers - self.radii[:, None]
+        self._hi = self.centers + self.radii[:, None]
+        self.reach = float(reach)
+        self._free_cells = None
+        span = self.upper - self.lower
+        if self.reach > 0.0 and np.all(span > 0.0):
+            shape = np.maximum(1, np.ceil(span / self.reach)).astype(int)
+            if int(np.prod(shape)) <= max_grid_cells:
+                self._shape = shape
+                self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(dim)])
+                self._build_grid(shape)
+
+    def _build_grid(self, shape) -> None:
+        """Per cell, the envelopes within ``reach`` of the cell's box."""
+        n_cells = int(np.prod(shape))
+        self._free_cells = np.ones(n_cells, dtype=bool)
+        # Plain-Python copies for single segments, where numpy's per-call cost dominates.
+        self._cell_envelopes = [[] for _ in range(n_cells)]
+        h = self.reach
+        for k, (c, r, r2) in enumerate(zip(self.centers, self.radii, self._r2.tolist())):
+            # Only the cells inside the envelope's bounding box grown by reach can be within reach.
+            first = np.clip(np.floor((c - r - h - self.lower) / h), 0, shape - 1).astype(int)
+            last = np.clip(np.floor((c + r + h - self.lower) / h), 0, shape - 1).astype(int)
+            axes = [np.arange(f, l + 1) for f, l in zip(first, last)]
+            idx = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, shape.size)
+            cell_lo = self.lower + idx * h
+            gap = np.maximum(np.maximum(cell_lo - c, c - (cell_lo + h)), 0.0)
+            cells = (idx[np.einsum("cd,cd->c", gap, gap) <= (r + h) ** 2] @ self._strides).tolist()
+            self._free_cells[cells] = False
+            entry = (tuple(c.tolist()), r2)
+            for cell in cells:
+                self._cell_envelopes[cell].append(entry)
+        self._py_lower = self.lower.tolist()
+        self._py_upper = self.upper.tolist()
+        self._py_shape = shape.tolist()
+        self._py_strides = self._strides.tolist()
+
+    @property
+    def count(self) -> int:
+        return int(self.radii.size)
+
+    @staticmethod
+    def _cover_box(lo, hi, max_cells):
+        extent = np.maximum(hi - lo, 0.0)
+        positive = extent[extent > 0.0]
+        side = float(positive.min()) if positive.size else 1.0
+        while True:
+            cells = np.maximum(1, np.ceil(extent / side - 1e-9)).astype(int)
+            if int(np.prod(cells)) <= max_cells:
+                break
+            side *= 1.25
+        size = extent / cells
+        axes = [lo[a] + size[a] * (np.arange(cells[a]) + 0.5) for a in range(lo.size)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lo.size)
+        return grid, np.full(len(grid), 0.5 * float(np.linalg.norm(size)))
+
+    def certify_one(self, a, b) -> bool:
+        """:meth:`certify` for one segment, in plain Python when the grid applies."""
+        if self._free_cells is None:
+            return bool(self.certify(a, b)[0])
+        al = a.tolist()
+        bl = b.tolist()
+        u = [y - x for x, y in zip(al, bl)]
+        uu = sum(v * v for v in u)
+        if uu > self.reach * self.reach:
+            return bool(self.certify(a, b)[0])
+        cell = 0
+        for x, y, lo, hi, n, stride in zip(al, bl, self._py_lower, self._py_upper, self._py_shape,
+                                           self._py_strides):
+            if not (lo <= x <= hi and lo <= y <= hi):
+                return False
+            cell += min(int((x - lo) / self.reach), n - 1) * stride
+        for c, r2 in self._cell_envelopes[cell]:
+            w = [ci - x for ci, x in zip(c, al)]
+            t = sum(wi * ui for wi, ui in zip(w, u)) / uu if uu > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            if sum((wi - t * ui) ** 2 for wi, ui in zip(w, u)) <= r2:
+                return False
+        return True
+
+    def certify(self, a, b) -> np.ndarray:
+        """Bool (N,): True where segment a -> b certainly misses every envelope."""
+        a = np.atleast_2d(np.asarray(a, float))
+        b = np.atleast_2d(np.asarray(b, float))
+        seg_lo = np.minimum(a, b)
+        seg_hi = np.maximum(a, b)
+        ok = ((seg_lo >= self.lower) & (seg_hi <= self.upper)).all(axis=1)
+        if self.count == 0 or a.shape[0] == 0:
+            return ok
+        u = b - a
+        uu = (u * u).sum(axis=1)
+        todo = ok
+        if self._free_cells is not None:
+            cell = np.minimum(((a - self.lower) / self.reach).astype(np.int64), self._shape - 1) @ self._strides
+            fast = ok & (uu <= self.reach * self.reach) & self._free_cells[cell]
+            todo = ok & ~fast
+            if not todo.any():
+                return ok
+        rows = todo.nonzero()[0]
+        a, u, uu = a[rows], u[rows], uu[rows]
+        # Only envelopes whose bounding boxes meet the remaining segments' can be hit.
+        near = ((self._lo <= seg_hi[rows].max(axis=0)) & (self._hi >= seg_lo[rows].min(axis=0))).all(axis=1)
+        near = near.nonzero()[0]
+        if near.size == 0:
+            return ok
+        uu = np.maximum(uu, 1e-300)  # a point segment has u = 0, so t = 0
+        w = self.centers[near][None, :, :] - a[:, None, :]
+        t = np.clip((w * u[:, None, :]).sum(axis=2) / uu[:, None], 0.0, 1.0)
+        diff = w - t[..., None] * u[:, None, :]
+        ok[rows] = ((diff * diff).sum(axis=2) > self._r2[near]).all(axis=1)
+        return ok
+
+
+class EnvelopedMotion:
+    """Envelope pre-test in front of the problem's motion validator.
+
+    Only segments the envelopes cannot certify reach ``exact`` (and its
+    check counter).
+    """
+
+    def __init__(self, exact: MotionValidator, envelopes: SphereEnvelopes | None):
+        self.exact = exact
+        self.envelopes = envelopes
+        self.certified = 0
+        self.tested = 0
+
+    def check_motions(self, a, b) -> np.ndarray:
+        if self.envelopes is None:
+            return self.exact.check_motions(a, b)
+        a = np.atleast_2d(np.asarray(a, float))
+        b = np.atleast_2d(np.asarray(b, float))
+        self.tested += a.shape[0]
+        ok = self.envelopes.certify(a, b)
+        self.certified += int(ok.sum())
+        rest = (~ok).nonzero()[0]
+        if rest.size:
+            ok[rest] = self.exact.check_motions(a[rest], b[rest])
+        return ok
+
+    def check_motion(self, a, b) -> bool:
+        if self.envelopes is None:
+            return self.exact.check_motion(a, b)
+        self.tested += 1
+        if self.envelopes.certify_one(np.asarray(a, float), np.asarray(b, float)):
+            self.certified += 1
+            return True
+        return self.exact.check_motion(a, b)
+
+    @classmethod
+    def for_problem(cls, problem: Problem, max_per_box: int = 32, enabled: bool = True,
+                    reach: float = 1.0) -> "EnvelopedMotion":
+        """Envelopes when the obstacles behind both validators are known to agree."""
+        validity, motion = problem.validity, problem.motion
+        envelopes = None
+        if enabled and isinstance(validity, ObstacleValidityChecker):
+            same = (isinstance(motion, ObstacleMotionValidator) and motion.obstacles is validity.obstacles) or (
+                isinstance(motion, DiscreteMotionValidator) and motion.validity is validity)
+            if same:
+                envelopes = SphereEnvelopes(validity.obstacles, validity.space.lower, validity.space.upper,
+                                            max_per_box, reach=reach)
+        return cls(motion, envelopes)
+
+
+def _segment_distance(points, a, b) -> np.ndarray:
+    u = b - a
+    uu = float(u @ u)
+    if uu == 0.0:
+        return np.linalg.norm(points - a, axis=1)
+    t = np.clip((points - a) @ u / uu, 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * u), axis=1)
+
+
+class SplitSampler:
+    """The split sampling space: a grid of regions with adaptive probabilities.
+
+    ``sample(unit_point, coin)`` maps a coin to a region by the current
+    probabilities and a unit-cube point into that region. ``record`` counts an
+    expansion attempt from a region; ``update`` (once per stage) discounts the
+    counts and recomputes the probabilities.
+    """
+
+    def __init__(self, lower, upper, start, goal, *, regions_per_axis: int = 4, max_regions: int = 256,
+                 decay: float = 0.7, uniform_floor: float = 0.25, weight_width: float = 0.2,
+                 weight_floor: float = 0.2):
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        dim = self.lower.size
+        per_axis = max(1, min(regions_per_axis, int(math.floor(max_regions ** (1.0 / dim) + 1e-9))))
+        self.per_axis = per_axis
+        self.cell = (self.upper - self.lower) / per_axis
+        idx = np.stack(np.meshgrid(*[np.arange(per_axis)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+        self.cell_lower = self.lower + idx * self.cell
+        centers = self.cell_lower + 0.5 * self.cell
+        sigma = max(weight_width * float(np.linalg.norm(self.upper - self.lower)), 1e-12)
+        d = _segment_distance(centers, np.asarray(start, float), np.asarray(goal, float))
+        self.weights = weight_floor + (1.0 - weight_floor) * np.exp(-0.5 * (d / sigma) ** 2)
+        self.decay = decay
+        self.uniform_floor = uniform_floor
+        k = len(centers)
+        self.attempts = np.zeros(k)
+        self.valid = np.zeros(k)
+        self._stage_attempts = np.zeros(k)
+        self._stage_valid = np.zeros(k)
+        self.probabilities = np.empty(k)
+        self._recompute()
+
+    @property
+    def count(self) -> int:
+        return int(self.weights.size)
+
+    def _recompute(self) -> None:
+        s = (self.valid + 1.0) / (self.attempts + 2.0)
+        ws = self.weights * s
+        self.probabilities = self.uniform_floor / self.count + (1.0 - self.uniform_floor) * ws / ws.sum()
+        self._cumulative = np.cumsum(self.probabilities)
+        self._cumulative[-1] = 1.0
+
+    def sample(self, unit_point: np.ndarray, coin: float) -> tuple[np.ndarray, int]:
+        i = min(int(np.searchsorted(self._cumulative, coin, side="right")), self.count - 1)
+        return self.cell_lower[i] + unit_point * self.cell, i
+
+    def record(self, region: int, valid: bool) -> None:
+        self._stage_attempts[region] += 1.0
+        if valid:
+            self._stage_valid[region] += 1.0
+
+    def update(self) -> None:
+        self.attempts = self.decay * self.attempts + self._stage_attempts
+        self.valid = self.decay * self.valid + self._stage_valid
+        self._stage_attempts[:] = 0.0
+        self._stage_valid[:] = 0.0
+        self._recompute()
+
+    def entropy(self) -> float:
+        """Entropy of the region probabilities over its maximum, in [0, 1]."""
+        if self.count == 1:
+            return 1.0
+        p = self.probabilities
+        return float(-(p * np.log(p)).sum() / math.log(self.count))
+
+
+class StageSizeNetwork:
+    """The BP network: features -> predicted valid-expansion rate in (0, 1).
+
+    One tanh hidden layer, a sigmoid output, squared-error loss, plain
+    full-batch gradient descent (back-propagation). Weights come from ``rng``.
+    """
+
+    def __init__(self, rng: np.random.Generator, n_inputs: int, hidden: int = 8, learning_rate: float = 0.5,
+                 epochs: int = 20, memory: int = 32):
+        self.w1 = rng.normal(0.0, 1.0 / math.sqrt(n_inputs), (n_inputs, hidden))
+        self.b1 = np.zeros(hidden)
+        self.w2 = rng.normal(0.0, 1.0 / math.sqrt(hidden), hidden)
+        self.b2 = 0.0
+        self.learning_rate = learning_rate
+        self.epochs = epochs
+        self.memory = memory
+        self._x: list[np.ndarray] = []
+        self._y: list[float] = []
+
+    def predict(self, x) -> float:
+        h = np.tanh(np.asarray(x, float) @ self.w1 + self.b1)
+        return float(1.0 / (1.0 + math.exp(-float(h @ self.w2 + self.b2))))
+
+    def observe(self, x, y: float) -> None:
+        """Add a (features, target) pair and refit on the remembered pairs."""
+        self._x.append(np.asarray(x, float))
+        self._y.append(float(y))
+        if len(self._x) > self.memory:
+            del self._x[0], self._y[0]
+        X = np.stack(self._x)
+        Y = np.asarray(self._y)
+        n = len(Y)
+        for _ in range(self.epochs):
+            h = np.tanh(X @ self.w1 + self.b1)
+            out = 1.0 / (1.0 + np.exp(-(h @ self.w2 + self.b2)))
+            g_out = (out - Y) * out * (1.0 - out) / n  # d(0.5 mse)/d(logit)
+            g_h = np.outer(g_out, self.w2) * (1.0 - h * h)
+            self.w2 -= self.learning_rate * (h.T @ g_out)
+            self.b2 -= self.learning_rate * float(g_out.sum())
+            self.w1 -= self.learning_rate * (X.T @ g_h)
+            self.b1 -= self.learning_rate * g_h.sum(axis=0)
+
+
+class BPRRTStar(RRTStar):
+    name = "bp_rrt_star"
+
+    MAX_REPORTED_STAGES = 20
+    """``extra["stage_sizes"]`` lists at most this many (the first) stages."""
+
+    @classmethod
+    def default_options(cls):
+        return BPRRTStarOptions()
+
+    def _stage_features(self, tree: Tree, best_goal: float, start_goal: float, rate: float,
+                        regions: SplitSampler, solved: bool) -> np.ndarray:
+        return np.array([
+            math.log1p(tree.size) / math.log1p(1e4),
+            min(best_goal / max(start_goal, 1e-12), 1.0),
+            rate,
+            regions.entropy(),
+            1.0 if solved else 0.0,
+        ])
+
+    def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
+        o = self.options
+        dim = problem.space.dim
+        goal = problem.goal
+        motion = EnvelopedMotion.for_problem(problem, o.max_envelopes_per_box, o.envelopes,
+                                           reach=max(o.step, o.max_radius))
+        regions = SplitSampler(problem.space.lower, problem.space.upper, problem.start, goal,
+                               regions_per_axis=o.regions_per_axis, max_regions=o.max_regions,
+                               decay=o.region_decay, uniform_floor=o.uniform_floor,
+                               weight_width=o.weight_width, weight_floor=o.weight_floor)
+        network = StageSizeNetwork(self.rng, 5, o.mlp_hidden, o.mlp_learning_rate, o.mlp_epochs, o.mlp_memory)
+        unit = UniformBatchSampler(self.rng, np.zeros(dim), np.ones(dim))
+
+        tree = Tree(dim)
+        tree.add(problem.start, -1, 0.0)
+        children: dict[int, list[int]] = defaultdict(list)
+        start_goal = float(np.linalg.norm(goal - problem.start))
+        best_goal = start_goal
+        goal_nodes: list[int] = []
+        solved_at = None
+        first_solution_s = 0.0
+
+        stage_sizes: list[int] = []
+        stage_left = 0
+        stage_size = 0
+        stage_valid = 0
+        stage_features = None
+        rate = 0.5  # no stage yet: an uninformative valid-expansion rate
+
+        while not termination(progress):
+            if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
+                break
+            if progress.iterations:
+                self._notify(progress, [tree])
+            if stage_left == 0:
+                if stage_features is not None:
+                    rate = stage_valid / stage_size
+                    network.observe(stage_features, rate)
+                    regions.update()
+                stage_features = self._stage_features(tree, best_goal, start_goal, rate, regions,
+                                                      solved_at is not None)
+                y = network.predict(stage_features)
+                stage_size = int(round(o.stage_min + (o.stage_max - o.stage_min) * y))
+                stage_sizes.append(stage_size)
+                stage_left = stage_size
+                stage_valid = 0
+            stage_left -= 1
+            progress.iterations += 1
+
+            region = -1
+            if o.goal_bias > 0 and unit.coin() < o.goal_bias:
+                x_rand = goal
+            else:
+                x_rand, region = regions.sample(unit.uniform(), unit.coin())
+            i_near = tree.nearest(x_rand)
+            x_near = tree.nodes[i_near]
+            x_new = steer(x_near, x_rand, o.step)
+            valid = motion.check_motion(x_near, x_new)
+            if region >= 0:
+                regions.record(region, valid)
+            if not valid:
+                continue
+            stage_valid += 1
+            cost, i_new = self._insert(tree, children, motion, i_near, x_new)
+            d_goal = float(np.linalg.norm(goal - x_new))
+            best_goal = min(best_goal, d_goal)
+            if d_goal <= o.step and motion.check_motion(x_new, goal):
+                goal_nodes.append(i_new)
+                if solved_at is None:
+                    solved_at = progress.iterations
+                    first_solution_s = progress.elapsed
+                    progress.solved = True
+
+        extra = {
+            "stages": len(stage_sizes),
+            "stage_sizes": stage_sizes[: self.MAX_REPORTED_STAGES],
+            "regions": regions.count,
+            "envelopes": motion.envelopes.count if motion.envelopes is not None else 0,
+            "envelope_tested": motion.tested,
+            "envelope_certified": motion.certified,
+        }
+        if solved_at is None:
+            return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
+        g = np.asarray(goal_nodes)
+        total = tree.costs[g] + np.linalg.norm(tree.nodes[g] - goal, axis=1)
+        best = int(g[int(np.argmin(total))])
+        path = tree.path_to(best)
+        if np.linalg.norm(path[-1] - goal) > 0.0:
+            path = np.vstack([path, goal[None]])
+        extra["first_solution_s"] = first_solution_s
+        return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed, extra=extra)
+
+    def _insert(self, tree: Tree, children, motion, i_near: int, x_new: np.ndarray) -> tuple[float, int]:
+        """RRT*'s choose-parent and rewiring for a new node x_new reached from i_near."""
+        o = self.options
+        x_near = tree.nodes[i_near]
+        n = tree.size + 1
+        radius = min(o.gamma * np.sqrt(np.log(n) / n), o.max_radius)
+        near = tree.near(x_new, radius)
+        near = near[near != i_near]
+        parent = i_near
+        cost = tree.costs[i_near] + float(np.linalg.norm(x_new - x_near))
+        ok = np.zeros(0, dtype=bool)
+        if near.size:
+            dist = np.linalg.norm(tree.nodes[near] - x_new, axis=1)
+            via = tree.costs[near] + dist
+            ok = motion.check_motions(tree.nodes[near], np.repeat(x_new[None], near.size, 0))
+            cand = np.where(ok, via, np.inf)
+            j = int(np.argmin(cand))
+            if cand[j] < cost:
+                parent, cost = int(near[j]), float(cand[j])
+        i_new = tree.add(x_new, parent, cost)
+        children[parent].append(i_new)
+        if near.size:
+            new_cost = cost + dist
+            better = ok & (new_cost < tree.costs[near] - 1e-12)
+            for j in np.nonzero(better)[0]:
+                k = int(near[j])
+                children[int(tree.parents[k])].remove(k)
+                tree.parents[k] = i_new
+                children[i_new].append(k)
+                self._propagate(tree, children, k, float(new_cost[j]))
+        return cost, i_new
