@@ -179,6 +179,41 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_dataset(args) -> int:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    if args.seq_len < 1:
+        raise CliError(f"--seq-len must be >= 1, got {args.seq_len}")
+    if not args.time_limit > 0:
+        raise CliError(f"--time-limit must be > 0, got {args.time_limit}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        raise CliError(f"--out {out}: directory is not empty")
+    from ptm_drake.learning.dataset import generate_dataset
+
+    # Written into a temporary sibling and renamed: an interrupted run leaves nothing half-written.
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent if str(out.parent) else "."))
+    try:
+        ds = generate_dataset(tmp, episodes=args.episodes, seed=args.seed, seq_len=args.seq_len,
+                              time_limit=args.time_limit, progress=True)
+        if out.is_dir():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    counts = ", ".join(f"{k} {v}" for k, v in zip(ds.manifest["labels"], ds.manifest["class_counts"]))
+    solved = sum(r["status"] == "exact_solution" for r in ds.manifest["episodes"])
+    print(f"{len(ds)} expansion steps from {solved}/{args.episodes} solved episodes ({counts}) -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ptm-drake", description="IRPA and RRT-family motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -210,6 +245,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--stages", type=int, choices=(1, 2), default=1, help="LSTM modules in series (default 1)")
     tr.add_argument("--theta", type=float, default=0.5, help="posterior threshold of the output gate")
     tr.set_defaults(func=cmd_train)
+    ds = sub.add_parser("dataset", help="generate Classification LSTM training data with IRPA")
+    ds.add_argument("--out", required=True, metavar="DIR", help="new (or empty) dataset directory")
+    ds.add_argument("--episodes", type=int, default=200, help="random scenarios to plan on (default 200)")
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--seq-len", type=int, default=8, help="branch sequence length (default 8)")
+    ds.add_argument("--time-limit", type=float, default=5.0, help="seconds per episode (default 5)")
+    ds.set_defaults(func=cmd_dataset)
     return p
 
 

@@ -100,3 +100,17 @@ def test_unknown_planner_is_rejected(tmp_path):
     dut = run_cli("plan", "paper-2d", "--planner", "astar", "--json", str(tmp_path / "r.json"))
     assert dut.returncode == 2
     assert "astar" in dut.stderr
+
+
+def test_dataset_command_writes_a_loadable_dataset(tmp_path):
+    from ptm_drake.learning.dataset import load_dataset
+
+    out = tmp_path / "ds"
+    dut = run_cli("dataset", "--out", str(out), "--episodes", "2", "--seed", "4")
+    assert dut.returncode == 0, dut.stderr
+    data = load_dataset(out)
+    assert len(data) > 0 and len(data.manifest["episodes"]) == 2
+    again = run_cli("dataset", "--out", str(out), "--episodes", "2")
+    assert again.returncode == 2 and "not empty" in again.stderr
+    bad = run_cli("dataset", "--out", str(tmp_path / "x"), "--episodes", "0")
+    assert bad.returncode == 2 and "--episodes" in bad.stderr and not (tmp_path / "x").exists()
