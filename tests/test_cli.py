@@ -106,7 +106,7 @@ def test_dataset_command_writes_a_loadable_dataset(tmp_path):
     from ptm_drake.learning.dataset import load_dataset
 
     out = tmp_path / "ds"
-    dut = run_cli("dataset", "--out", str(out), "--episodes", "2", "--seed", "4")
+    dut = run_cli("dataset", "--out", str(out), "--episodes", "2", "--seed", "1")
     assert dut.returncode == 0, dut.stderr
     data = load_dataset(out)
     assert len(data) > 0 and len(data.manifest["episodes"]) == 2
