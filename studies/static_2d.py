@@ -202,6 +202,8 @@ def ablation_configs() -> list[tuple[str, object]]:
     configs = [("default", parse_options("irpa", {}))]
     configs += [(f"no {s}", parse_options("irpa", {s: False})) for s in switches]
     configs.append(("all off", parse_options("irpa", {s: False for s in switches})))
+    # Learned screening is not a bool switch (it names a model); compare it on and off.
+    configs.append(("with screening=pretrained", parse_options("irpa", {"screening": "pretrained"})))
     return configs
 
 

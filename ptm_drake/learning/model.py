@@ -209,7 +209,16 @@ class ClassificationLSTM(nn.Module):
         }
 
     def fit_mixture(self, embeddings: np.ndarray, labels: np.ndarray, *, seed: int) -> None:
-        """Fit the mixture on training h_t (N, hidden) with their labels (N,)."""
+        """Fit the mixture on training h_t (N, hidden) with their labels (N,).
+
+        One component per decision class: component c is a (diagonal)
+        Gaussian fitted by sklearn's GaussianMixture to the h_t of class c,
+        weighted by the class's share of the training data. (Unsupervised EM
+        over all h_t let the majority class absorb every component on our
+        imbalanced data, so that every component mapped to ``dead_end``.)
+        A class absent from the training data gets the overall statistics and
+        a negligible weight.
+        """
         from sklearn.mixture import GaussianMixture
 
         cfg = self.config
@@ -219,26 +228,22 @@ class ClassificationLSTM(nn.Module):
             raise ValueError(f"embeddings must be (N, {cfg.hidden}) with N labels, got {h.shape} and {y.shape}")
         if len(h) < cfg.n_classes:
             raise ValueError(f"need at least {cfg.n_classes} training points for the mixture, got {len(h)}")
-        overall = h.mean(0)
-        spread = h.std(0) + 1e-3
-        rng = np.random.default_rng(seed)
-        means_init = np.empty((cfg.n_classes, cfg.hidden))
+        means = np.empty((cfg.n_classes, cfg.hidden))
+        variances = np.empty((cfg.n_classes, cfg.hidden))
+        weights = np.empty(cfg.n_classes)
+        overall_mean, overall_var = h.mean(0), h.var(0) + GMM_REG_COVAR
         for c in range(cfg.n_classes):
-            sel = y == c
-            # A class absent from the training data starts near the overall mean.
-            means_init[c] = h[sel].mean(0) if sel.any() else overall + 0.1 * spread * rng.standard_normal(cfg.hidden)
-        gmm = GaussianMixture(n_components=cfg.n_classes, covariance_type=cfg.gmm_covariance,
-                              means_init=means_init, reg_covar=GMM_REG_COVAR, random_state=seed, max_iter=200)
-        comp = gmm.fit(h).predict(h)
-        mapping = np.arange(cfg.n_classes)
-        for k in range(cfg.n_classes):
-            members = y[comp == k]
-            if len(members):  # an empty component keeps the class it was initialised at
-                mapping[k] = int(np.bincount(members, minlength=cfg.n_classes).argmax())
-        variances = gmm.covariances_
-        if cfg.gmm_covariance == "spherical":
-            variances = np.repeat(variances[:, None], cfg.hidden, axis=1)
-        self.set_mixture(gmm.weights_, gmm.means_, variances, mapping)
+            hc = h[y == c]
+            if len(hc) >= 2:
+                g = GaussianMixture(n_components=1, covariance_type=cfg.gmm_covariance, reg_covar=GMM_REG_COVAR,
+                                    random_state=seed).fit(hc)
+                means[c] = g.means_[0]
+                cov = g.covariances_[0]
+                variances[c] = np.full(cfg.hidden, float(cov)) if np.ndim(cov) == 0 else cov
+                weights[c] = len(hc) / len(h)
+            else:
+                means[c], variances[c], weights[c] = overall_mean, overall_var, 1e-3
+        self.set_mixture(weights, means, variances, np.arange(cfg.n_classes))
 
     def fit_temperature(self, embeddings: np.ndarray, labels: np.ndarray) -> float:
         """Choose the mixture temperature minimising the NLL of held-out (h_t, label) pairs."""

@@ -25,8 +25,8 @@ class Screener:
         self.model = model
         self.seq_len = int(seq_len)
 
-    def predict(self, sequences: np.ndarray) -> np.ndarray:
-        return np.asarray(self.model.predict(np.asarray(sequences, dtype=np.float32)))
+    def predict(self, sequences: np.ndarray, theta: float | None = None) -> np.ndarray:
+        return np.asarray(self.model.predict(np.asarray(sequences, dtype=np.float32), theta=theta))
 
 
 @functools.lru_cache(maxsize=8)

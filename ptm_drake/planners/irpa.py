@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.learning.features import branch_sequence, expansion_features
+from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
@@ -111,7 +111,12 @@ class IRPAOptions:
     model shipped in the package) or the path of a saved model. Candidates the
     model classifies as dead end or collision (posterior >= its theta) are
     dropped before their collision check."""
-    screen_batch: int = 16
+    screen_theta: float = 0.9
+    """Posterior a screened-out decision needs (the model's own theta gates its
+    output; screening a move away needs more confidence than that)."""
+    screen_classes: str = "dead_end,collision"
+    """Predicted classes that drop a candidate (comma-separated label names)."""
+    screen_batch: int = 1
     """Candidates proposed against the same tree and screened in one model call."""
     screen_max_rejections: int = 10
     """After this many screened-out candidates in a row one is decided anyway
@@ -134,6 +139,9 @@ class IRPA(Planner):
             from ptm_drake.learning.screening import load_screener
 
             self.screener = load_screener(self.options.screening)
+            unknown = [c for c in self.options.screen_classes.split(",") if c.strip() and c.strip() not in LABELS]
+            if unknown:
+                raise ValueError(f"IRPAOptions.screen_classes: unknown class {unknown[0]!r} (classes: {', '.join(LABELS)})")
         if self.options.potential not in ("length", "ratio"):
             raise ValueError(f"IRPAOptions.potential must be 'length' or 'ratio', got {self.options.potential!r}")
 
@@ -208,6 +216,7 @@ class IRPA(Planner):
         lower, upper = space.lower, space.upper
         length_potential = o.potential == "length"
         screener = self.screener
+        drop_classes = {LABELS.index(c.strip()) for c in o.screen_classes.split(",") if c.strip()}
         need_seq = track or screener is not None
         seq_len = recorder.seq_len if track else (screener.seq_len if screener is not None else 0)
         state = {"rejections": 0, "screen_rejections": 0, "n_dead": 0, "dead_pen": dead_pen,
@@ -339,10 +348,10 @@ class IRPA(Planner):
             real = [k for k, c in enumerate(batch) if c[11] is not None]
             verdict = np.full(len(batch), -1)
             if real:
-                verdict[real] = screener.predict(np.stack([batch[k][11] for k in real]))
+                verdict[real] = screener.predict(np.stack([batch[k][11] for k in real]), theta=o.screen_theta)
             extra["screened"] = extra.get("screened", 0) + len(real)
             for cand, v in zip(batch, verdict):
-                if v in (1, 2) and state["screen_rejections"] < o.screen_max_rejections:
+                if v in drop_classes and state["screen_rejections"] < o.screen_max_rejections:
                     state["screen_rejections"] += 1
                     extra["screen_rejections"] = extra.get("screen_rejections", 0) + 1
                     continue
