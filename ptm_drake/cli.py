@@ -77,7 +77,10 @@ def cmd_plan(args) -> int:
         raise CliError(str(exc)) from None
     scenario = load_scenario(args.scenario)
     problem = build_problem(scenario)
-    planner = make_planner(args.planner, rng=np.random.default_rng(args.seed), options=options)
+    try:
+        planner = make_planner(args.planner, rng=np.random.default_rng(args.seed), options=options)
+    except ValueError as exc:  # e.g. a screening model file that is missing or corrupted
+        raise CliError(str(exc)) from None
     termination = TimeLimit(args.time_limit)
     if args.max_iterations is not None:
         termination = termination | IterationLimit(args.max_iterations)

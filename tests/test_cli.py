@@ -114,3 +114,14 @@ def test_dataset_command_writes_a_loadable_dataset(tmp_path):
     assert again.returncode == 2 and "not empty" in again.stderr
     bad = run_cli("dataset", "--out", str(tmp_path / "x"), "--episodes", "0")
     assert bad.returncode == 2 and "--episodes" in bad.stderr and not (tmp_path / "x").exists()
+
+
+def test_plan_with_the_pretrained_screen_and_a_missing_model(tmp_path):
+    out = tmp_path / "r.json"
+    dut = run_cli("plan", "paper-2d", "--planner", "irpa", "--option", "screening=pretrained", "--json", str(out))
+    assert dut.returncode == 0, dut.stderr
+    assert json.loads(out.read_text())["extra"]["screened"] > 0
+    missing = run_cli("plan", "paper-2d", "--planner", "irpa", "--option", f"screening={tmp_path / 'nope'}",
+                      "--json", str(tmp_path / "m.json"))
+    assert missing.returncode == 2
+    assert len(missing.stderr.strip().splitlines()) == 1 and "nope.json" in missing.stderr

@@ -35,7 +35,10 @@ def _load(path: str) -> Screener:
 
     model = load_model(path)
     seq_len = getattr(model, "seq_len", None)
-    return Screener(model, int(seq_len) if seq_len else 8)
+    screener = Screener(model, int(seq_len) if seq_len else 8)
+    # torch's first call sets up its kernels (seconds); do it here, not inside a timed solve.
+    screener.predict(np.zeros((1, screener.seq_len, model.config.input_dim), dtype=np.float32))
+    return screener
 
 
 def load_screener(spec: str) -> Screener:
