@@ -64,6 +64,16 @@ The tree itself is :class:`~ptm_drake.planners.rrt_star.RRTStar`'s:
 choose-parent, rewiring with cost propagation, and ``refine_iterations``
 more iterations after the first solution (300 by default, against RRT*'s
 1000, to keep the baseline's runs short).
+
+An optional ``recorder`` (constructor keyword) sees the stages and the
+expansion attempts: ``recorder.begin(problem)``, then at the start of every
+stage ``recorder.stage(iteration, features, predicted_rate, size)`` (the
+stage's first iteration, the BP network's input features, its predicted
+valid-expansion rate and the resulting sample count), and per iteration
+``recorder.attempt(iteration, valid)`` with the extension's collision-check
+answer (a valid extension adds exactly one node). It draws no random
+numbers, so the search is the same with or without it
+(studies/data_prediction.py uses it).
 """
 
 from __future__ import annotations
@@ -465,6 +475,11 @@ class BPRRTStar(RRTStar):
     def default_options(cls):
         return BPRRTStarOptions()
 
+    def __init__(self, *, rng: np.random.Generator, options=None, recorder=None):
+        """``recorder``, if given, sees every stage and attempt (module docstring)."""
+        super().__init__(rng=rng, options=options)
+        self.recorder = recorder
+
     def _stage_features(self, tree: Tree, best_goal: float, start_goal: float, rate: float,
                         regions: SplitSampler, solved: bool) -> np.ndarray:
         return np.array([
@@ -503,6 +518,9 @@ class BPRRTStar(RRTStar):
         stage_valid = 0
         stage_features = None
         rate = 0.5  # no stage yet: an uninformative valid-expansion rate
+        recorder = self.recorder
+        if recorder is not None:
+            recorder.begin(problem)
 
         while not termination(progress):
             if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
@@ -521,6 +539,8 @@ class BPRRTStar(RRTStar):
                 stage_sizes.append(stage_size)
                 stage_left = stage_size
                 stage_valid = 0
+                if recorder is not None:
+                    recorder.stage(progress.iterations + 1, stage_features, y, stage_size)
             stage_left -= 1
             progress.iterations += 1
 
@@ -533,6 +553,8 @@ class BPRRTStar(RRTStar):
             x_near = tree.nodes[i_near]
             x_new = steer(x_near, x_rand, o.step)
             valid = motion.check_motion(x_near, x_new)
+            if recorder is not None:
+                recorder.attempt(progress.iterations, valid)
             if region >= 0:
                 regions.record(region, valid)
             if not valid:

@@ -44,6 +44,16 @@ Otherwise it is :mod:`ptm_drake.planners.rrt`: fixed ``step``, a new node
 within ``step`` of the goal tries to connect to it, the first connection ends
 the search. The map of the last solve stays readable as
 :attr:`DWRRT.last_weight_map` (and :attr:`DWRRT.weight_map` during a solve).
+
+An optional ``recorder`` (constructor keyword) sees every extension decision:
+``recorder.begin(problem)`` once the map is built, then per extension
+``recorder.attempt(iteration, w_max, checked, valid)`` with ``w_max`` the
+edge's maximum cell weight (computed even when ``prereject_threshold`` is 1),
+``checked`` False for a pre-rejected edge (then ``valid`` is False: no node)
+and ``valid`` the collision check's answer otherwise. A successful goal
+connection adds the goal as one more node in the same iteration; it is not
+reported. The recorder draws no random numbers, so the search is the same
+with or without it (studies/data_prediction.py uses it).
 """
 
 from __future__ import annotations
@@ -253,8 +263,10 @@ class DWRRT(Planner):
     def default_options(cls):
         return DWRRTOptions()
 
-    def __init__(self, *, rng: np.random.Generator, options=None):
+    def __init__(self, *, rng: np.random.Generator, options=None, recorder=None):
+        """``recorder``, if given, sees every extension decision (module docstring)."""
         super().__init__(rng=rng, options=options)
+        self.recorder = recorder
         o = self.options
         if not 0.0 <= o.decay <= 1.0 or not 0.0 <= o.collision_rise <= 1.0:
             raise ValueError("DWRRTOptions.decay and collision_rise must lie in [0, 1]")
@@ -286,6 +298,9 @@ class DWRRT(Planner):
         sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
         threshold = o.prereject_threshold
         in_a_row = 0
+        recorder = self.recorder
+        if recorder is not None:
+            recorder.begin(problem)
 
         def done(status: Status, path: np.ndarray) -> SearchOutcome:
             it = progress.iterations
@@ -313,14 +328,20 @@ class DWRRT(Planner):
             i_near = tree.nearest(x_rand)
             x_near = tree.nodes[i_near]
             x_new = steer(x_near, x_rand, step)
-            if threshold < 1.0 and wmap.edge_weight(x_near, x_new, it) > threshold:
+            w_max = wmap.edge_weight(x_near, x_new, it) if threshold < 1.0 or recorder is not None else 0.0
+            if threshold < 1.0 and w_max > threshold:
                 if in_a_row < o.max_prerejections:
                     in_a_row += 1
                     extra["prerejected_edges"] += 1
+                    if recorder is not None:
+                        recorder.attempt(it, w_max, False, False)
                     continue
                 extra["forced_checks"] += 1
             in_a_row = 0
-            if not motion.check_motion(x_near, x_new):
+            valid = motion.check_motion(x_near, x_new)
+            if recorder is not None:
+                recorder.attempt(it, w_max, True, valid)
+            if not valid:
                 extra["observed_collisions"] += 1
                 wmap.observe_collision(x_near, x_new, it)
                 continue
