@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import dense_path_valid
-from ptm_drake.geometry import Box, ObstacleSet, Sphere
+from ptm_drake.geometry import Box, ObstacleSet
 from ptm_drake.planners import BPRRTStar, BPRRTStarOptions, make_planner
 from ptm_drake.planners.bp_rrt_star import EnvelopedMotion, SphereEnvelopes, SplitSampler, StageSizeNetwork
 from ptm_drake.problem import ExactSolution, IterationLimit, Problem, TimeLimit

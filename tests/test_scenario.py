@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ptm_drake.environment import LinearMotion, WaypointMotion

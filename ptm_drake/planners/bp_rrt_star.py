@@ -580,43 +580,6 @@ class BPRRTStar(RRTStar):
         }
         if solved_at is None:
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
-        g = np.asarray(goal_nodes)
-        total = tree.costs[g] + np.linalg.norm(tree.nodes[g] - goal, axis=1)
-        best = int(g[int(np.argmin(total))])
-        path = tree.path_to(best)
-        if np.linalg.norm(path[-1] - goal) > 0.0:
-            path = np.vstack([path, goal[None]])
+        path = self._goal_path(tree, goal_nodes, goal)
         extra["first_solution_s"] = first_solution_s
         return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed, extra=extra)
-
-    def _insert(self, tree: Tree, children, motion, i_near: int, x_new: np.ndarray) -> tuple[float, int]:
-        """RRT*'s choose-parent and rewiring for a new node x_new reached from i_near."""
-        o = self.options
-        x_near = tree.nodes[i_near]
-        n = tree.size + 1
-        radius = min(o.gamma * np.sqrt(np.log(n) / n), o.max_radius)
-        near = tree.near(x_new, radius)
-        near = near[near != i_near]
-        parent = i_near
-        cost = tree.costs[i_near] + float(np.linalg.norm(x_new - x_near))
-        ok = np.zeros(0, dtype=bool)
-        if near.size:
-            dist = np.linalg.norm(tree.nodes[near] - x_new, axis=1)
-            via = tree.costs[near] + dist
-            ok = motion.check_motions(tree.nodes[near], np.repeat(x_new[None], near.size, 0))
-            cand = np.where(ok, via, np.inf)
-            j = int(np.argmin(cand))
-            if cand[j] < cost:
-                parent, cost = int(near[j]), float(cand[j])
-        i_new = tree.add(x_new, parent, cost)
-        children[parent].append(i_new)
-        if near.size:
-            new_cost = cost + dist
-            better = ok & (new_cost < tree.costs[near] - 1e-12)
-            for j in np.nonzero(better)[0]:
-                k = int(near[j])
-                children[int(tree.parents[k])].remove(k)
-                tree.parents[k] = i_new
-                children[i_new].append(k)
-                self._propagate(tree, children, k, float(new_cost[j]))
-        return cost, i_new

@@ -11,7 +11,6 @@ tries to connect to it; the search ends at the first connection.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
