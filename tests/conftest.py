@@ -2,6 +2,26 @@ import numpy as np
 import pytest
 
 from ptm_drake.scenario import build_problem, load_scenario
+from ptm_drake.space import MotionValidator, StateValidityChecker
+
+
+class OnlyEndpointsValid(StateValidityChecker):
+    """Valid only within 0.1 of the start or the goal: nothing can be planned."""
+
+    def __init__(self, start, goal):
+        super().__init__()
+        self.points = np.stack([start, goal])
+
+    def _is_valid(self, states):
+        d = np.linalg.norm(states[:, None, :] - self.points[None], axis=2)
+        return d.min(axis=1) <= 0.1
+
+
+class NoMotion(MotionValidator):
+    """Every motion is invalid."""
+
+    def _check_motions(self, a, b):
+        return np.zeros(len(a), dtype=bool)
 
 
 @pytest.fixture(scope="session")

@@ -5,6 +5,7 @@ import time
 import numpy as np
 import pytest
 
+from conftest import NoMotion, OnlyEndpointsValid
 from ptm_drake.planners import DWRRT, DWRRTOptions, make_planner
 from ptm_drake.planners.dw_rrt import WeightMap
 from ptm_drake.problem import IterationLimit, Problem, TimeLimit
@@ -35,21 +36,7 @@ class _RecordingMotion(MotionValidator):
         return ok
 
 
-class _OnlyEndpointsValid(StateValidityChecker):
-    """Valid only within 0.1 of the start or the goal (no cell centre is)."""
 
-    def __init__(self, start, goal):
-        super().__init__()
-        self.points = np.stack([start, goal])
-
-    def _is_valid(self, states):
-        d = np.linalg.norm(states[:, None, :] - self.points[None], axis=2)
-        return d.min(axis=1) <= 0.1
-
-
-class _NoMotion(MotionValidator):
-    def _check_motions(self, a, b):
-        return np.zeros(len(a), dtype=bool)
 
 
 def _static_map(problem):
@@ -154,7 +141,7 @@ def test_prerejection_saves_collision_checks(paper_2d):
 def test_forced_check_after_k_prerejections_in_a_row():
     space = RealVectorSpace(np.zeros(2), np.full(2, 10.0))
     start, goal = np.array([1.0, 1.0]), np.array([9.0, 9.0])
-    problem = Problem(space, _OnlyEndpointsValid(start, goal), _NoMotion(), start, goal, 0.5)
+    problem = Problem(space, OnlyEndpointsValid(start, goal), NoMotion(), start, goal, 0.5)
     # Cells of 0.25: every step of 0.5 leaves the start's cell for cells of weight 1.
     dut = DWRRT(rng=np.random.default_rng(0), options=DWRRTOptions(max_prerejections=4, resolution=0.25))
     result = dut.solve(problem, IterationLimit(50))
@@ -175,7 +162,7 @@ def test_map_is_coarsened_to_the_cell_cap_and_respects_the_budget():
             time.sleep(0.02)
             return np.ones(len(states), dtype=bool)
 
-    problem = Problem(space, _Slow(), _NoMotion(), np.full(3, 1.0), np.full(3, 99.0), 0.5)
+    problem = Problem(space, _Slow(), NoMotion(), np.full(3, 1.0), np.full(3, 99.0), 0.5)
     t0 = time.perf_counter()
     result = make_planner("dw_rrt", rng=np.random.default_rng(0)).solve(problem, TimeLimit(0.1))
     assert time.perf_counter() - t0 < 0.25

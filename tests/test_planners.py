@@ -5,18 +5,12 @@ import time
 import numpy as np
 import pytest
 
-from conftest import dense_path_valid
+from conftest import NoMotion, OnlyEndpointsValid, dense_path_valid
 from ptm_drake.geometry import ObstacleSet
 from ptm_drake.planners import PLANNERS, make_planner
 from ptm_drake.problem import IterationLimit, Problem, Status, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario, parse_scenario
-from ptm_drake.space import (
-    MotionValidator,
-    ObstacleMotionValidator,
-    ObstacleValidityChecker,
-    RealVectorSpace,
-    StateValidityChecker,
-)
+from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
 
 NAMES = sorted(PLANNERS)
 
@@ -28,21 +22,7 @@ def _empty_problem(dim=2):
                    np.full(dim, 1.0), np.full(dim, 9.0), 0.5)
 
 
-class _OnlyEndpointsValid(StateValidityChecker):
-    """Valid only within 0.1 of the start or the goal: nothing can be planned."""
 
-    def __init__(self, start, goal):
-        super().__init__()
-        self.points = np.stack([start, goal])
-
-    def _is_valid(self, states):
-        d = np.linalg.norm(states[:, None, :] - self.points[None], axis=2)
-        return d.min(axis=1) <= 0.1
-
-
-class _NoMotion(MotionValidator):
-    def _check_motions(self, a, b):
-        return np.zeros(len(a), dtype=bool)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -69,7 +49,7 @@ def test_trivial_problem_3d(name):
 def test_never_valid_space_stops_within_budget(name):
     space = RealVectorSpace(np.zeros(2), np.full(2, 10.0))
     start, goal = np.array([1.0, 1.0]), np.array([9.0, 9.0])
-    problem = Problem(space, _OnlyEndpointsValid(start, goal), _NoMotion(), start, goal, 0.5)
+    problem = Problem(space, OnlyEndpointsValid(start, goal), NoMotion(), start, goal, 0.5)
     dut = make_planner(name, rng=np.random.default_rng(0))
     budget = 0.3
     t0 = time.perf_counter()
@@ -85,7 +65,7 @@ def test_never_valid_space_stops_within_budget(name):
 def test_iteration_limit_is_respected(name):
     space = RealVectorSpace(np.zeros(2), np.full(2, 10.0))
     start, goal = np.array([1.0, 1.0]), np.array([9.0, 9.0])
-    problem = Problem(space, _OnlyEndpointsValid(start, goal), _NoMotion(), start, goal, 0.5)
+    problem = Problem(space, OnlyEndpointsValid(start, goal), NoMotion(), start, goal, 0.5)
     result = make_planner(name, rng=np.random.default_rng(0)).solve(problem, IterationLimit(50) | TimeLimit(5.0))
     assert result.status == Status.TIMEOUT
     assert result.iterations == 50
