@@ -54,9 +54,11 @@ DISPLAY = {
     "rrt_star": "RRT*",
     "rrt_connect": "RRT-Connect",
     "irpa": "IRPA",
+    "dw_rrt": "DW-RRT",
+    "bp_rrt_star": "BP-RRT*",
 }
 FIG10_PANELS = (("a", "extended_rrt"), ("b", "goal_bias_rrt"), ("c", "rrt_star"), ("d", "irpa"))
-BASELINES = ("rrt", "goal_bias_rrt", "extended_rrt", "rrt_star", "rrt_connect")
+BASELINES = ("rrt", "goal_bias_rrt", "extended_rrt", "rrt_star", "rrt_connect", "dw_rrt", "bp_rrt_star")
 # The paper's claimed IRPA reductions; it does not say against which baseline.
 PAPER_CLAIMS = {"planning_time_s": -76.4, "response_cycle_s": -82.3, "expanded_nodes": -86.7}
 METRIC_LABELS = {
