@@ -166,3 +166,28 @@ def test_bug_trap_is_escaped(name):
     result = make_planner(name, rng=np.random.default_rng(2)).solve(problem, TimeLimit(10.0))
     assert result.success
     assert dense_path_valid(result.path, scenario)
+
+
+class _BrokenChecker(OnlyEndpointsValid):
+    """Raises once planning is under way, as a faulty user checker might."""
+
+    def _is_valid(self, states):
+        if self.state_checks > 2:
+            raise RuntimeError("sensor offline")
+        return super()._is_valid(states)
+
+
+class _BrokenMotion(NoMotion):
+    def _check_motions(self, a, b):
+        raise RuntimeError("sensor offline")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_failing_checker_gives_status_error(name):
+    space = RealVectorSpace(np.zeros(2), np.full(2, 10.0))
+    start, goal = np.array([1.0, 1.0]), np.array([9.0, 9.0])
+    problem = Problem(space, _BrokenChecker(start, goal), _BrokenMotion(), start, goal, 0.5)
+    result = make_planner(name, rng=np.random.default_rng(0)).solve(problem, TimeLimit(1.0))
+    assert result.status == Status.ERROR and not result.success
+    assert "sensor offline" in result.extra["error"]
+    assert result.to_json_dict()["status"] == "error"

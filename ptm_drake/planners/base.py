@@ -157,7 +157,14 @@ class Planner(ABC):
         if status is not None:
             return PlanResult(self.name, status, empty, time.perf_counter() - t0, 0, 0,
                               problem.checks - checks0, scenario=problem.name)
-        out = self._search(problem, termination, progress)
+        try:
+            out = self._search(problem, termination, progress)
+        except (KeyboardInterrupt, MemoryError):
+            raise
+        except Exception as exc:  # a failing checker or planner bug: report, don't crash the caller
+            return PlanResult(self.name, Status.ERROR, empty, time.perf_counter() - t0, 0, progress.iterations,
+                              problem.checks - checks0, scenario=problem.name,
+                              extra={"error": f"{type(exc).__name__}: {exc}"})
         if progress.iterations:
             self._notify(progress, out.trees)
         elapsed = time.perf_counter() - t0
