@@ -151,6 +151,9 @@ class IRPA(Planner):
             return None
         if problem.sensors is not None:
             return problem.sensors
+        if problem.space.dim > 3:
+            # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
+            return None
         grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper, o.auto_sensor_resolution)
         return deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius)
 

@@ -1,0 +1,524 @@
+"""Drake collision checking for the ddr_arm robot, behind ptm_drake's interfaces.
+
+The robot (``urdf/ddr_arm.urdf``: a differential-drive base on a planar
+joint carrying a 6-DOF arm) and a scene (by default ``urdf/scene_paper2d.urdf``,
+the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
+:class:`SceneGraphCollisionChecker` answers the queries. Two wrappers make it
+"just another" validity checker and motion validator, so every planner in
+:mod:`ptm_drake.planners` runs on the real robot:
+
+* :class:`DrakeValidityChecker` - ``CheckConfigsCollisionFree`` for batches
+  of states, plus clearances from ``CalcRobotClearance`` (the
+  :class:`~ptm_drake.space.ClearanceOracle` that IRPA's safety circles and
+  gating use);
+* :class:`DrakeMotionValidator` - ``CheckEdgeCollisionFree`` per segment.
+
+Planning happens in a *subspace* of the plant's 9 positions (x, y, theta of
+the base, then the six arm joints): :class:`JointSubspace` holds which
+positions are planned and the values of the others. :func:`make_drake_problem`
+builds a :class:`~ptm_drake.problem.Problem` for ``joints="base"`` (arm held
+folded), ``"arm"`` (base held at a pose) or ``"all"``.
+
+Clearance is a configuration-space distance. IRPA skips the collision check
+of a segment shorter than the sum of its endpoints' clearances, so a
+clearance must bound how far the *configuration* may move before anything
+touches. It is the workspace distance from ``CalcRobotClearance`` divided by
+a Lipschitz constant L of the robot's geometry (no robot point moves more than
+L * |dq| when the planned coordinates move by dq), computed from the model by
+:func:`motion_bound`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydrake.common import Parallelism
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex, JointIndex, ModelInstanceIndex
+from pydrake.planning import (
+    CollisionChecker,
+    LinearDistanceAndInterpolationProvider,
+    RobotCollisionType,
+    RobotDiagram,
+    RobotDiagramBuilder,
+    SceneGraphCollisionChecker,
+)
+
+from ptm_drake.problem import Problem
+from ptm_drake.scenario import load_scenario
+from ptm_drake.sensors import SensorField
+from ptm_drake.space import ClearanceOracle, MotionValidator, RealVectorSpace, StateValidityChecker
+
+__all__ = [
+    "PACKAGE_XML",
+    "ROBOT_URL",
+    "SCENE_URL",
+    "BASE_JOINT",
+    "ARM_JOINTS",
+    "FOLDED_ARM",
+    "TOOL_FRAME",
+    "JointSubspace",
+    "build_robot_diagram",
+    "make_collision_checker",
+    "motion_bound",
+    "DrakeValidityChecker",
+    "DrakeMotionValidator",
+    "make_drake_problem",
+]
+
+PACKAGE_XML = Path(__file__).resolve().parents[1] / "urdf" / "package.xml"
+"""The ``ptm_drake_models`` package (robot and scene models)."""
+ROBOT_URL = "package://ptm_drake_models/ddr_arm.urdf"
+SCENE_URL = "package://ptm_drake_models/scene_paper2d.urdf"
+SCENE_ROOT = "map"
+"""The scene's root link, welded to the world."""
+BASE_JOINT = "base_planar"
+"""The base's planar joint: positions x, y, theta (plant positions 0, 1, 2)."""
+ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+FOLDED_ARM = np.array([0.0, -1.0, 2.6, 0.0, 0.0, 0.0])
+"""Arm tucked over the chassis: inside the base's footprint, 0.58 m tall, 6 cm self-clearance."""
+TOOL_FRAME = "tool0"
+PAPER_2D = "paper-2d"
+
+Joints = Literal["base", "arm", "all"]
+
+
+# --------------------------------------------------------------------------- model
+
+
+def build_robot_diagram(
+    *,
+    robot_url: str = ROBOT_URL,
+    scene_url: str | None = SCENE_URL,
+    scene_root: str = SCENE_ROOT,
+    package_xml: Path | str = PACKAGE_XML,
+) -> tuple[RobotDiagram, ModelInstanceIndex, ModelInstanceIndex | None]:
+    """The finalized robot + scene diagram, the robot's and the scene's model instances.
+
+    The package map gets ``package_xml`` (``ptm_drake_models``), so models
+    refer to each other by ``package://`` URIs only. The scene's frame
+    ``scene_root`` is welded to the world; ``scene_url=None`` gives the robot alone.
+    """
+    builder = RobotDiagramBuilder(time_step=0.0)
+    parser = builder.parser()
+    parser.package_map().AddPackageXml(str(package_xml))
+    (robot,) = parser.AddModelsFromUrl(robot_url)
+    scene = None
+    plant = builder.plant()
+    if scene_url is not None:
+        (scene,) = parser.AddModelsFromUrl(scene_url)
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(scene_root, scene), RigidTransform())
+    plant.Finalize()
+    return builder.Build(), robot, scene
+
+
+def make_collision_checker(
+    *,
+    diagram: RobotDiagram,
+    robot: ModelInstanceIndex,
+    distance_weights: np.ndarray | None = None,
+    edge_step_size: float = 0.05,
+    padding: float = 0.05,
+) -> SceneGraphCollisionChecker:
+    """A :class:`SceneGraphCollisionChecker` for ``robot``; it takes ownership of ``diagram``.
+
+    The configuration distance is the weighted Euclidean norm
+    ``|w * (q1 - q2)|`` over the plant's positions (Drake's
+    ``LinearDistanceAndInterpolationProvider``: the same metric as a Python
+    ``configuration_distance_function`` but evaluated in C++, with no
+    callback into Python per edge step); ``edge_step_size`` is in its units.
+    ``padding`` (m) inflates every robot-environment pair: a configuration
+    closer than that to an obstacle is in collision.
+    """
+    plant = diagram.plant()
+    if distance_weights is None:
+        distance_weights = np.ones(plant.num_positions())
+    provider = LinearDistanceAndInterpolationProvider(plant, np.asarray(distance_weights, dtype=float))
+    return SceneGraphCollisionChecker(
+        model=diagram,
+        robot_model_instances=[robot],
+        distance_and_interpolation_provider=provider,
+        edge_step_size=float(edge_step_size),
+        env_collision_padding=float(padding),
+        self_collision_padding=0.0,
+    )
+
+
+# --------------------------------------------------------------------------- subspace
+
+
+class JointSubspace:
+    """Planning coordinates as a subset of the plant's positions.
+
+    ``indices`` are the plant position indices being planned, in the order of
+    the planning state; ``nominal`` is a full plant configuration that gives
+    every other position its fixed value.
+    """
+
+    def __init__(self, *, indices: Sequence[int], nominal: np.ndarray, names: Sequence[str] = ()):
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.nominal = np.asarray(nominal, dtype=float).copy()
+        self.names = tuple(names)
+        if self.nominal.ndim != 1 or np.any(self.indices < 0) or np.any(self.indices >= self.nominal.size):
+            raise ValueError("indices must index into the nominal configuration")
+        if len(set(self.indices.tolist())) != self.indices.size:
+            raise ValueError("indices must be distinct")
+
+    @property
+    def dim(self) -> int:
+        return int(self.indices.size)
+
+    def full(self, states) -> np.ndarray:
+        """Plant configurations (N, nq) for planning states (N, dim)."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        q = np.repeat(self.nominal[None], s.shape[0], axis=0)
+        q[:, self.indices] = s
+        return q
+
+
+# --------------------------------------------------------------------------- motion bound
+
+
+def _shape_radius(shape) -> float:
+    """Radius of a ball about the shape's frame origin that contains it."""
+    if isinstance(shape, Sphere):
+        return shape.radius()
+    if isinstance(shape, Box):
+        return 0.5 * float(np.linalg.norm(shape.size()))
+    if isinstance(shape, Cylinder):
+        return math.hypot(shape.radius(), 0.5 * shape.length())
+    if isinstance(shape, Capsule):
+        return shape.radius() + 0.5 * shape.length()
+    if isinstance(shape, Ellipsoid):
+        return max(shape.a(), shape.b(), shape.c())
+    raise TypeError(f"no bounding radius for {type(shape).__name__} collision geometry")
+
+
+def _body_balls(plant, inspector, body) -> list[tuple[np.ndarray, float]]:
+    """(centre in the body frame, radius) of balls bounding the body's collision geometries."""
+    balls = []
+    for g in plant.GetCollisionGeometriesForBody(body):
+        balls.append((inspector.GetPoseInFrame(g).translation(), _shape_radius(inspector.GetShape(g))))
+    return balls
+
+
+def motion_bound(
+    checker: CollisionChecker, subspace: JointSubspace, *, base_joint: str = BASE_JOINT
+) -> tuple[float, np.ndarray]:
+    """A Lipschitz constant L of the robot's motion, and per-position lever arms.
+
+    Moving the planned coordinates by dq (straight line) moves no point of the
+    robot's collision geometry by more than ``L * |dq|``. Per coordinate:
+
+    * base x, y: 1 (a translation moves every point by |dxy|);
+    * a revolute joint J: the largest distance from J's axis to any geometry
+      outboard of J, bounded configuration-independently along the kinematic
+      tree (joint-to-joint offsets plus each link's bounding balls);
+    * base theta: the same tree bound about the base origin, or, when no arm
+      joint is planned, the exact horizontal reach of the (rigid) robot at the
+      held configuration.
+
+    Then |displacement| <= |dxy| + sum_k c_k |dq_k| <= sqrt(1 + sum c_k^2) |dq|
+    (Cauchy-Schwarz); the 1 is dropped when the base does not translate.
+    Returns ``(L, c)`` with ``c`` the lever arm of every plant position
+    (1 for x and y): a natural choice of configuration distance weights.
+    """
+    plant = checker.plant()
+    inspector = checker.model().scene_graph().model_inspector()
+    robot_instances = set(checker.robot_model_instances())
+    children: dict[int, list] = {}
+    for i in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(i))
+        children.setdefault(int(joint.parent_body().index()), []).append(joint)
+
+    def reach(body, origin) -> float:
+        r = 0.0
+        for centre, radius in _body_balls(plant, inspector, body):
+            r = max(r, float(np.linalg.norm(centre - origin)) + radius)
+        for joint in children.get(int(body.index()), []):
+            if joint.child_body().model_instance() not in robot_instances:
+                continue
+            if joint.type_name() not in ("revolute", "weld"):
+                raise ValueError(f"motion_bound: joint {joint.name()!r} of type {joint.type_name()} inside the robot")
+            p_parent = joint.frame_on_parent().GetFixedPoseInBodyFrame().translation()
+            p_child = joint.frame_on_child().GetFixedPoseInBodyFrame().translation()
+            r = max(r, float(np.linalg.norm(p_parent - origin)) + reach(joint.child_body(), p_child))
+        return r
+
+    base = plant.GetJointByName(base_joint)
+    base_start = base.position_start()
+    planned = set(subspace.indices.tolist())
+    arm_planned = any(not (base_start <= i < base_start + 3) for i in planned)
+    lever = np.ones(plant.num_positions())
+    for i in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(i))
+        if joint.num_positions() == 0 or joint.child_body().model_instance() not in robot_instances:
+            continue
+        if joint.index() == base.index():
+            body = base.child_body()
+            origin = base.frame_on_child().GetFixedPoseInBodyFrame().translation()
+            if arm_planned:
+                lever[base_start + 2] = reach(body, origin)
+            else:
+                lever[base_start + 2] = _horizontal_reach(checker, subspace, body, origin, robot_instances)
+        elif joint.type_name() == "revolute":
+            lever[joint.position_start()] = reach(
+                joint.child_body(), joint.frame_on_child().GetFixedPoseInBodyFrame().translation())
+        else:
+            raise ValueError(f"motion_bound: unsupported joint type {joint.type_name()} ({joint.name()!r})")
+    translation = {base_start, base_start + 1} & planned
+    rotations = [lever[i] for i in planned if i not in translation]
+    lipschitz = math.sqrt((1.0 if translation else 0.0) + float(np.sum(np.square(rotations))))
+    return lipschitz, lever
+
+
+def _horizontal_reach(checker, subspace, base_body, origin, robot_instances) -> float:
+    """Largest horizontal distance of robot geometry from the base axis, robot held rigid."""
+    plant = checker.plant()
+    inspector = checker.model().scene_graph().model_inspector()
+    context = checker.UpdatePositions(subspace.nominal)
+    X_WBase = plant.EvalBodyPoseInWorld(context, base_body)
+    X_BaseW = X_WBase.inverse()
+    r = 0.0
+    for b in (b for instance in robot_instances for b in plant.GetBodyIndices(instance)):
+        body = plant.get_body(b)
+        X_BaseB = X_BaseW.multiply(plant.EvalBodyPoseInWorld(context, body))
+        for centre, radius in _body_balls(plant, inspector, body):
+            p = X_BaseB.multiply(centre) - origin
+            r = max(r, math.hypot(p[0], p[1]) + radius)
+    return r
+
+
+# --------------------------------------------------------------------------- wrappers
+
+
+class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
+    """Valid = inside the space's bounds and collision-free under the Drake checker.
+
+    States are planning coordinates (see :class:`JointSubspace`). Batches go
+    through ``CheckConfigsCollisionFree`` (serial by default: drake#20759
+    reports deadlocks when Drake's parallel checks are driven from Python
+    threads).
+
+    Clearances come from ``CalcRobotClearance(q, influence_distance)``: per
+    obstacle body of the scene (one column each, in body order, named by
+    :attr:`obstacle_names`) the least padded distance to any robot body,
+    divided by the Lipschitz constant ``lipschitz`` so that it is a distance
+    in the planning space (see :func:`motion_bound`). Obstacles farther than
+    ``influence_distance`` report ``influence_distance / lipschitz`` (a lower
+    bound). When the planned joints move the robot's bodies relative to one
+    another (``self_collision=True``), one more column, ``"self"``, holds the
+    least self-collision distance divided by ``2 * lipschitz`` (both bodies of
+    a pair may move).
+    """
+
+    def __init__(
+        self,
+        *,
+        checker: CollisionChecker,
+        space: RealVectorSpace,
+        subspace: JointSubspace,
+        lipschitz: float,
+        influence_distance: float = 3.0,
+        self_collision: bool = False,
+        parallelize: bool = False,
+    ):
+        super().__init__()
+        if space.dim != subspace.dim:
+            raise ValueError(f"space has {space.dim} dimensions, subspace {subspace.dim}")
+        if not lipschitz > 0:
+            raise ValueError("lipschitz must be > 0")
+        if not influence_distance > 0:
+            raise ValueError("influence_distance must be > 0")
+        self.checker = checker
+        self.space = space
+        self.subspace = subspace
+        self.lipschitz = float(lipschitz)
+        self.influence_distance = float(influence_distance)
+        self.self_collision = bool(self_collision)
+        self._parallelism = Parallelism(bool(parallelize))
+        plant = checker.plant()
+        robot_instances = set(checker.robot_model_instances())
+        bodies = [
+            plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
+            if plant.get_body(BodyIndex(i)).model_instance() not in robot_instances
+            and plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(i)))
+        ]
+        self.obstacle_names = tuple(b.name() for b in bodies) + (("self",) if self.self_collision else ())
+        self._column = np.full(plant.num_bodies(), -1, dtype=np.int64)
+        for k, b in enumerate(bodies):
+            self._column[int(b.index())] = k
+        self._n_env = len(bodies)
+
+    def _is_valid(self, states):
+        out = self.space.contains(states)
+        rows = np.nonzero(out)[0]
+        if rows.size:
+            q = self.subspace.full(states[rows])
+            free = self.checker.CheckConfigsCollisionFree(list(q), parallelize=self._parallelism)
+            out[rows] = np.asarray(free, dtype=bool)
+        return out
+
+    def obstacle_clearances(self, states) -> np.ndarray:
+        """(N, M) clearance to each obstacle (and ``"self"``) in planning-space units."""
+        q = self.subspace.full(states)
+        m = self._n_env + (1 if self.self_collision else 0)
+        out = np.full((q.shape[0], m), self.influence_distance)
+        env = int(RobotCollisionType.kEnvironmentCollision)
+        for n in range(q.shape[0]):
+            rc = self.checker.CalcRobotClearance(q[n], self.influence_distance)
+            if rc.size() == 0:
+                continue
+            d = np.asarray(rc.distances(), dtype=float).reshape(-1)
+            other = np.fromiter((int(i) for i in rc.other_indices()), dtype=np.int64, count=d.size)
+            is_env = np.fromiter((int(t) == env for t in rc.collision_types()), dtype=bool, count=d.size)
+            col = self._column[other]
+            keep = is_env & (col >= 0)
+            np.minimum.at(out[n], col[keep], d[keep])
+            if self.self_collision and (~is_env).any():
+                out[n, -1] = min(out[n, -1], float(d[~is_env].min()))
+        out[:, : self._n_env] /= self.lipschitz
+        if self.self_collision:
+            out[:, -1] /= 2.0 * self.lipschitz
+        return out
+
+    def clearance(self, states) -> np.ndarray:
+        """(N,) least clearance in planning-space units; > 0 means no contact within it."""
+        c = self.obstacle_clearances(states)
+        return c.min(axis=1) if c.shape[1] else np.full(c.shape[0], np.inf)
+
+
+class DrakeMotionValidator(MotionValidator):
+    """Straight segments in the planning space, checked by ``CheckEdgeCollisionFree``.
+
+    Drake checks both ends and configurations spaced ``edge_step_size``
+    apart in its (weighted) configuration distance, so obstacles thinner than
+    a step can be missed, as with any discrete edge check. Segments are first
+    checked against the space's bounds (a box: a segment is inside iff both
+    ends are).
+    """
+
+    def __init__(
+        self, *, checker: CollisionChecker, space: RealVectorSpace, subspace: JointSubspace, parallelize: bool = False
+    ):
+        super().__init__()
+        if space.dim != subspace.dim:
+            raise ValueError(f"space has {space.dim} dimensions, subspace {subspace.dim}")
+        self.checker = checker
+        self.space = space
+        self.subspace = subspace
+        self._parallelism = Parallelism(bool(parallelize))
+
+    def _check_motions(self, a, b):
+        out = self.space.contains(a) & self.space.contains(b)
+        rows = np.nonzero(out)[0]
+        if rows.size == 1:
+            i = rows[0]
+            qa, qb = self.subspace.full(a[i])[0], self.subspace.full(b[i])[0]
+            out[i] = self.checker.CheckEdgeCollisionFree(qa, qb)
+        elif rows.size:
+            qa, qb = self.subspace.full(a[rows]), self.subspace.full(b[rows])
+            free = self.checker.CheckEdgesCollisionFree(list(zip(qa, qb)), parallelize=self._parallelism)
+            out[rows] = np.asarray(free, dtype=bool)
+        return out
+
+
+# --------------------------------------------------------------------------- problem
+
+
+def make_drake_problem(
+    *,
+    joints: Joints,
+    start,
+    goal,
+    base_pose=(2.0, 2.0, 0.0),
+    arm_configuration=FOLDED_ARM,
+    goal_tolerance: float | None = None,
+    bounds=None,
+    padding: float = 0.05,
+    edge_step_size: float = 0.05,
+    influence_distance: float = 3.0,
+    robot_url: str = ROBOT_URL,
+    scene_url: str | None = SCENE_URL,
+    sensors: SensorField | None = None,
+    parallelize: bool = False,
+    name: str | None = None,
+) -> Problem:
+    """A planning problem for ddr_arm in the scene, checked by Drake.
+
+    ``joints`` selects the planning coordinates:
+
+    * ``"base"``: (x, y, theta) of the planar base; the arm is held at
+      ``arm_configuration`` (folded by default). ``start``/``goal`` have 3 entries.
+    * ``"arm"``: the six arm joints, in :data:`ARM_JOINTS` order; the base is
+      held at ``base_pose`` (x, y, theta). 6 entries.
+    * ``"all"``: base then arm, 9 entries.
+
+    The space is the box of the selected joints' limits: the arm joints' URDF
+    limits, theta in [-pi, pi], and x, y within ``bounds`` (default: the
+    paper-2d scenario's bounds, [0, 51] x [0, 31]); ``bounds`` may instead be
+    a (dim, 2) array for the whole planning space. ``goal_tolerance``
+    defaults to the scenario's 0.5 for ``"base"`` and 0.1 otherwise.
+    ``padding`` (m) is the robot-environment safety margin, ``edge_step_size``
+    the motion check resolution in the configuration distance (weights: 1 m
+    per m for x and y, and each joint's lever arm from :func:`motion_bound`
+    per radian, so a step of 0.05 moves the robot by roughly 5 cm).
+    ``sensors``, if given, are attached to the problem (IRPA deploys its own
+    otherwise, on a grid over the planning space).
+    """
+    if joints not in ("base", "arm", "all"):
+        raise ValueError(f"joints must be 'base', 'arm' or 'all', got {joints!r}")
+    diagram, robot, _ = build_robot_diagram(robot_url=robot_url, scene_url=scene_url)
+    plant = diagram.plant()
+    base = plant.GetJointByName(BASE_JOINT, robot)
+    arm = [plant.GetJointByName(n, robot) for n in ARM_JOINTS]
+    base_idx = [base.position_start() + k for k in range(3)]
+    arm_idx = [j.position_start() for j in arm]
+    nominal = np.zeros(plant.num_positions())
+    nominal[base_idx] = np.asarray(base_pose, dtype=float).reshape(3)
+    nominal[arm_idx] = np.asarray(arm_configuration, dtype=float).reshape(6)
+    indices = {"base": base_idx, "arm": arm_idx, "all": base_idx + arm_idx}[joints]
+    names = {"base": ("x", "y", "theta"), "arm": ARM_JOINTS, "all": ("x", "y", "theta") + ARM_JOINTS}[joints]
+    subspace = JointSubspace(indices=indices, nominal=nominal, names=names)
+
+    paper = load_scenario(PAPER_2D)
+    arm_lo = np.array([j.position_lower_limits()[0] for j in arm])
+    arm_hi = np.array([j.position_upper_limits()[0] for j in arm])
+    if bounds is not None and np.asarray(bounds).shape == (len(indices), 2):
+        lower, upper = np.asarray(bounds, float)[:, 0], np.asarray(bounds, float)[:, 1]
+    else:
+        xy = np.asarray(bounds, float) if bounds is not None else paper.bounds
+        base_lo = np.array([xy[0, 0], xy[1, 0], -math.pi])
+        base_hi = np.array([xy[0, 1], xy[1, 1], math.pi])
+        lower = {"base": base_lo, "arm": arm_lo, "all": np.concatenate([base_lo, arm_lo])}[joints]
+        upper = {"base": base_hi, "arm": arm_hi, "all": np.concatenate([base_hi, arm_hi])}[joints]
+    space = RealVectorSpace(lower, upper)
+    if np.any(nominal[arm_idx] < arm_lo) or np.any(nominal[arm_idx] > arm_hi):
+        raise ValueError(f"arm_configuration {nominal[arm_idx]} is outside the joint limits")
+
+    # The lever arms need the checker's model, so the distance weights are
+    # set once it exists (they only matter for edge checks).
+    checker = make_collision_checker(diagram=diagram, robot=robot, edge_step_size=edge_step_size, padding=padding)
+    lipschitz, lever = motion_bound(checker, subspace)
+    checker.SetDistanceAndInterpolationProvider(LinearDistanceAndInterpolationProvider(checker.plant(), lever))
+    # With the arm held, the robot is rigid: self-collision is decided once, here.
+    self_collision = joints != "base"
+    if not self_collision:
+        rc = checker.CalcRobotClearance(nominal, 0.01)
+        touching = [d for d, t in zip(rc.distances(), rc.collision_types())
+                    if t == RobotCollisionType.kSelfCollision and d <= 0.0]
+        if touching:
+            raise ValueError(f"arm_configuration {nominal[arm_idx]} is in self-collision")
+    validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
+                                    influence_distance=influence_distance, self_collision=self_collision,
+                                    parallelize=parallelize)
+    motion = DrakeMotionValidator(checker=checker, space=space, subspace=subspace, parallelize=parallelize)
+    if goal_tolerance is None:
+        goal_tolerance = paper.goal_tolerance if joints == "base" else 0.1
+    return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors,
+                   name=name or f"ddr_arm-{joints}")

@@ -1,0 +1,233 @@
+"""systems/collision.py: the ddr_arm model, the Drake checker wrappers and planning on them."""
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pydrake.multibody.tree import JointIndex
+
+from ptm_drake.geometry import Box, Sphere
+from ptm_drake.planners import make_planner
+from ptm_drake.problem import TimeLimit
+from ptm_drake.scenario import load_scenario
+from ptm_drake.space import ObstacleValidityChecker, RealVectorSpace
+from systems.collision import (
+    ARM_JOINTS,
+    BASE_JOINT,
+    FOLDED_ARM,
+    TOOL_FRAME,
+    build_robot_diagram,
+    make_drake_problem,
+)
+
+# Footprint of the base seen from above (urdf/ddr_arm.urdf): x in [-0.40, 0.20],
+# y in [-0.25, 0.25] about base_link, with the folded arm inside it. It contains
+# the disc of radius R_IN = 0.20 about the base origin and lies inside the disc
+# of radius R_OUT = |(-0.40, 0.20)|, whatever the heading.
+R_IN = 0.20
+R_OUT = math.hypot(0.40, 0.20)
+PADDING = 0.05  # make_drake_problem's default robot-environment padding
+OBSTACLES = ("wall_left", "wall_top", "wall_bottom", "wall_right", "box_1", "box_2", "box_3", "box_4",
+             "circle_1", "circle_2", "circle_3", "circle_4", "circle_5")
+# The arm problem: the base parked 0.3 m in front of box_1 (y = 12), facing it;
+# the arm swings from pointing left to pointing right, and the straight swing
+# sweeps it through the box, so the planner must lift it over.
+ARM_BASE = (18.0, 11.5, math.pi / 2)
+ARM_START = np.array([1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
+ARM_GOAL = np.array([-1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def paper_2d():
+    return load_scenario("paper-2d")
+
+
+@pytest.fixture
+def base_problem():
+    return make_drake_problem(joints="base", start=[3.0, 8.0, 0.0], goal=[11.0, 16.0, 1.0])
+
+
+@pytest.fixture
+def arm_problem():
+    return make_drake_problem(joints="arm", start=ARM_START, goal=ARM_GOAL, base_pose=ARM_BASE)
+
+
+def _dense_path_free(problem, path, spacing=0.01) -> bool:
+    """Every edge again through CheckEdgeCollisionFree, and densely (5x finer than its step)."""
+    checker, subspace = problem.validity.checker, problem.validity.subspace
+    if not problem.space.contains(path).all():
+        return False
+    for a, b in zip(path[:-1], path[1:]):
+        qa, qb = subspace.full(a)[0], subspace.full(b)[0]
+        if not checker.CheckEdgeCollisionFree(qa, qb):
+            return False
+        n = max(2, int(np.ceil(checker.ComputeConfigurationDistance(qa, qb) / spacing)) + 1)
+        qs = [qa + t * (qb - qa) for t in np.linspace(0.0, 1.0, n)]
+        if not all(checker.CheckConfigsCollisionFree(qs, parallelize=False)):
+            return False
+    return True
+
+
+def test_urdf_parses_with_planar_base_and_six_arm_joints():
+    diagram, robot, scene = build_robot_diagram(scene_url=None)
+    dut = diagram.plant()
+    assert scene is None
+    assert dut.num_positions() == 3 + 6 == dut.num_velocities()
+    base = dut.GetJointByName(BASE_JOINT, robot)
+    assert base.type_name() == "planar" and base.num_positions() == 3 and base.position_start() == 0
+    expected = {
+        "shoulder_pan": (-math.pi, math.pi), "shoulder_lift": (-2.0, 2.0), "elbow": (-2.8, 2.8),
+        "wrist_1": (-math.pi, math.pi), "wrist_2": (-math.pi, math.pi), "wrist_3": (-math.pi, math.pi),
+    }
+    assert tuple(expected) == ARM_JOINTS
+    for k, name in enumerate(ARM_JOINTS):
+        joint = dut.GetJointByName(name, robot)
+        assert joint.type_name() == "revolute" and joint.position_start() == 3 + k
+        lo, hi = expected[name]
+        assert joint.position_lower_limits()[0] == pytest.approx(lo, abs=1e-4)
+        assert joint.position_upper_limits()[0] == pytest.approx(hi, abs=1e-4)
+        assert joint.velocity_upper_limits()[0] > 0
+        actuator = dut.GetJointActuatorByName(f"{name}_motor", robot)
+        assert actuator.joint().name() == name and actuator.effort_limit() > 0
+    # The only other joints are welds (wheels, caster, tool frame): nothing else moves.
+    others = [dut.get_joint(JointIndex(i)) for i in range(dut.num_joints())]
+    assert sum(j.num_positions() for j in others) == 9
+    dut.GetFrameByName(TOOL_FRAME, robot)
+    context = dut.CreateDefaultContext()
+    assert 25.0 < dut.CalcTotalMass(context) < 35.0
+    for body_name in ("base_link", "left_wheel", "right_wheel", "caster") + (
+            "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"):
+        body = dut.GetBodyByName(body_name, robot)
+        assert body.default_mass() > 0 and dut.GetCollisionGeometriesForBody(body)
+        assert body.default_spatial_inertia().IsPhysicallyValid()
+
+
+def test_models_use_package_uris_only():
+    for path in (ROOT / "urdf").glob("*.urdf"):
+        text = path.read_text()
+        for key in ("filename=", "<uri>"):
+            for part in text.split(key)[1:]:
+                assert part.lstrip("\"'").startswith("package://"), f"{path.name}: non-package URI"
+
+
+def test_obstacle_inside_is_invalid_free_space_is_valid(base_problem):
+    dut = base_problem.validity
+    assert dut.obstacle_names == OBSTACLES
+    inside = [[7.0, 12.0, 0.0], [18.0, 13.0, 0.5], [37.0, 23.0, -1.0], [0.5, 15.0, 0.0], [27.0, 10.0, 2.0]]
+    free = [[10.0, 20.0, 0.3], [2.0, 2.0, 0.0], [30.0, 4.0, -2.5], [45.0, 10.0, 1.0]]
+    assert not dut.is_valid(inside).any()
+    assert dut.is_valid(free).all()
+    assert (dut.clearance(inside) <= 0).all() and (dut.clearance(free) > 0).all()
+    # Outside the planning space's bounds is invalid, whatever Drake says.
+    assert not dut.is_valid([[10.0, 20.0, 4.0]])[0]
+
+
+def test_edge_through_a_wall_is_invalid(base_problem):
+    dut = base_problem.motion
+    a, b = np.array([24.0, 10.0, 0.0]), np.array([30.0, 10.0, 0.0])  # across box_3, x in [26, 28]
+    assert base_problem.validity.is_valid([a, b]).all()
+    assert not dut.check_motion(a, b)
+    assert dut.check_motion([24.0, 5.0, 0.0], [30.0, 5.0, 0.5])  # below the box: free
+    # Batches agree with single checks.
+    assert dut.check_motions([a, [24.0, 5.0, 0.0]], [b, [30.0, 5.0, 0.5]]).tolist() == [False, True]
+    assert dut.motion_checks == 4
+
+
+def test_agrees_with_pure_python_paper_2d_checker(paper_2d, base_problem):
+    # The python checker sees a point robot with obstacles inflated by its safe
+    # distance; the Drake checker sees the real footprint plus PADDING. A
+    # footprint that contains the disc R_IN and lies in the disc R_OUT (any
+    # heading) is surely in collision when the base point is closer than
+    # R_IN + PADDING to an obstacle and surely free when it is farther than
+    # R_OUT + PADDING. Between the two, the answer depends on the heading, so
+    # the test keeps points whose point clearance is outside that band by more
+    # than TOL (1 cm, for rounding; obstacles are 1 m tall and the robot's
+    # geometry is below 0.6 m, so the contact question is planar).
+    tol = 0.01
+    space2d = RealVectorSpace(paper_2d.lower, paper_2d.upper)
+    env = dataclasses.replace(paper_2d, safe_distance=0.0).environment()
+    point = ObstacleValidityChecker(space2d, env.obstacles_at(0.0))
+    surely_free = ObstacleValidityChecker(
+        space2d, dataclasses.replace(paper_2d, safe_distance=R_OUT + PADDING).environment().obstacles_at(0.0))
+    rng = np.random.default_rng(20240917)
+    pts = space2d.sample_uniform(rng, 2000)
+    c = point.clearance(pts)
+    away = (c < R_IN + PADDING - tol) | (c > R_OUT + PADDING + tol)
+    pts = pts[away][:200]
+    assert len(pts) == 200
+    states = np.column_stack([pts, rng.uniform(-math.pi, math.pi, len(pts))])
+    expected = surely_free.is_valid(pts)
+    assert 20 <= expected.sum() <= 190  # both answers are exercised
+    got = base_problem.validity.is_valid(states)
+    assert np.array_equal(got, expected), f"disagree at {states[got != expected]}"
+
+    # Per obstacle, out of contact, the footprint's distance lies between the
+    # point's distance minus R_OUT and minus R_IN (less the padding;
+    # clearances are scaled by the Lipschitz constant into configuration-space
+    # units, and obstacles beyond the influence distance are not measured).
+    dut = base_problem.validity
+    drake = dut.obstacle_clearances(states[:50]) * dut.lipschitz
+    d_point = np.column_stack([_distance(pts[:50], ob) for ob in paper_2d.obstacles])
+    seen = (drake < dut.influence_distance - 1e-9) & (d_point > R_OUT + tol)
+    lo, hi = d_point - R_OUT - PADDING - tol, d_point - R_IN - PADDING + tol
+    assert seen.any()
+    assert np.all((drake >= lo) | ~seen) and np.all((drake <= hi) | ~seen)
+
+
+def _distance(points, ob):
+    if isinstance(ob, Sphere):
+        return np.linalg.norm(points - np.asarray(ob.center), axis=1) - ob.radius
+    assert isinstance(ob, Box)
+    gap = np.maximum(np.maximum(np.asarray(ob.lower) - points, points - np.asarray(ob.upper)), 0.0)
+    return np.linalg.norm(gap, axis=1)
+
+
+@pytest.mark.parametrize("which", ["base", "arm"])
+def test_clearance_certifies_a_free_ball(which, base_problem, arm_problem):
+    # IRPA skips the motion check of a segment shorter than its endpoints'
+    # clearances, so any straight move shorter than clearance(x) must be free.
+    problem = base_problem if which == "base" else arm_problem
+    dut = problem.validity
+    rng = np.random.default_rng(5)
+    x = problem.space.sample_uniform(rng, 400)
+    x = x[dut.is_valid(x)][:40]
+    r = dut.clearance(x)
+    assert (r > 0).all() and len(x) >= 20
+    u = rng.normal(size=x.shape)
+    y = x + 0.999 * r[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True)
+    y = np.clip(y, problem.space.lower, problem.space.upper)  # a shorter move in the same ball
+    for a, b in zip(x, y):
+        assert _dense_path_free(problem, np.stack([a, b]), spacing=0.005)
+
+
+def test_arm_problem_needs_a_detour(arm_problem):
+    assert arm_problem.validity.is_valid([ARM_START, ARM_GOAL]).all()
+    assert not arm_problem.motion.check_motion(ARM_START, ARM_GOAL)
+    assert arm_problem.validity.obstacle_names[-1] == "self"
+
+
+def test_base_problem_holds_the_arm_folded(base_problem):
+    q = base_problem.validity.subspace.full([[5.0, 6.0, 0.5]])[0]
+    assert np.array_equal(q[:3], [5.0, 6.0, 0.5]) and np.array_equal(q[3:], FOLDED_ARM)
+
+
+@pytest.mark.parametrize("planner", ["irpa", "rrt_connect"])
+@pytest.mark.parametrize("which", ["base", "arm"])
+def test_planners_solve_drake_problems(planner, which, base_problem, arm_problem):
+    problem = base_problem if which == "base" else arm_problem
+    # IRPA deploys sensors on a grid of the planning space; on the 6-D arm
+    # space that grid is 7^6 cells, so the arm run goes without sensors.
+    options = {"use_sensors": False} if (planner == "irpa" and which == "arm") else {}
+    dut = make_planner(planner, rng=np.random.default_rng(0), **options)
+    result = dut.solve(problem, TimeLimit(15.0))
+    assert result.success, result.status
+    path = result.path
+    assert np.allclose(path[0], problem.start)
+    assert np.linalg.norm(path[-1] - problem.goal) <= problem.goal_tolerance
+    assert result.collision_checks > 0
+    assert _dense_path_free(problem, path)
