@@ -113,3 +113,21 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float) -> SensorField
         d2 = ((centers - centers[best]) ** 2).sum(axis=1)
         uncovered.ravel()[d2 <= radius * radius + 1e-9] = 0.0
     return SensorField(centers[chosen], np.full(len(chosen), float(radius)))
+
+
+UNKNOWN, FREE, OCCUPIED = -1, 0, 1
+
+
+def sensed_map_update(previous: np.ndarray, covered: np.ndarray, observed_occupied: np.ndarray) -> np.ndarray:
+    """The paper's m(t) = L(m(t-1), S, D(t)): covered cells take the sensors' data,
+    dead-zone cells keep their previous state (UNKNOWN until first seen).
+
+    ``previous`` int8 grid of UNKNOWN/FREE/OCCUPIED; ``covered`` and
+    ``observed_occupied`` bool grids of the same shape.
+    """
+    previous = np.asarray(previous)
+    if previous.shape != np.shape(covered) or previous.shape != np.shape(observed_occupied):
+        raise ValueError(f"grids differ in shape: {previous.shape}, {np.shape(covered)}, {np.shape(observed_occupied)}")
+    out = previous.astype(np.int8, copy=True)
+    out[covered] = np.where(np.asarray(observed_occupied)[covered], OCCUPIED, FREE)
+    return out
