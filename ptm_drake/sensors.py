@@ -17,7 +17,8 @@ from scipy.signal import fftconvolve
 
 from ptm_drake.space import StateValidityChecker
 
-__all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy"]
+__all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
+           "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED"]
 
 
 @dataclass(frozen=True)
@@ -130,4 +131,62 @@ def sensed_map_update(previous: np.ndarray, covered: np.ndarray, observed_occupi
         raise ValueError(f"grids differ in shape: {previous.shape}, {np.shape(covered)}, {np.shape(observed_occupied)}")
     out = previous.astype(np.int8, copy=True)
     out[covered] = np.where(np.asarray(observed_occupied)[covered], OCCUPIED, FREE)
+    return out
+
+
+def _index_window(grid: OccupancyGrid, lo, hi) -> tuple[slice, ...] | None:
+    """Index slices of the cells whose centres may lie in the box [lo, hi]; None when empty."""
+    shape = np.asarray(grid.shape)
+    first = np.ceil((np.asarray(lo, float) - grid.lower) / grid.resolution - 0.5).astype(int)
+    last = np.floor((np.asarray(hi, float) - grid.lower) / grid.resolution - 0.5).astype(int)
+    first = np.maximum(first, 0)
+    last = np.minimum(last, shape - 1)
+    if np.any(last < first):
+        return None
+    return tuple(slice(int(a), int(b) + 1) for a, b in zip(first, last))
+
+
+def _window_centres(grid: OccupancyGrid, window: tuple[slice, ...]) -> np.ndarray:
+    axes = [grid.lower[i] + (np.arange(w.start, w.stop) + 0.5) * grid.resolution for i, w in enumerate(window)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+def rasterize_obstacles(obstacles, grid: OccupancyGrid, margin: float = 0.0) -> np.ndarray:
+    """Bool grid: cells whose centre lies within ``margin`` of some obstacle.
+
+    ``obstacles`` is a :class:`ptm_drake.geometry.ObstacleSet` (its own
+    ``safe_distance`` is ignored: distances are to the real surfaces). With
+    ``margin`` = half the cell diagonal, every cell that touches an obstacle
+    is marked, so the marked cells' boxes cover every obstacle (a conservative
+    map). Only the cells inside each obstacle's bounding box (plus margin) are
+    tested, so the cost follows the obstacles' volume, not the map's.
+    """
+    out = np.zeros(grid.shape, dtype=bool)
+    shapes = [(np.asarray(s.center, float) - s.radius, np.asarray(s.center, float) + s.radius, s)
+              for s in obstacles.spheres]
+    shapes += [(np.asarray(b.lower, float), np.asarray(b.upper, float), b) for b in obstacles.boxes]
+    for lo, hi, shape in shapes:
+        window = _index_window(grid, lo - margin, hi + margin)
+        if window is None:
+            continue
+        c = _window_centres(grid, window)
+        if hasattr(shape, "radius"):
+            d = np.maximum(np.linalg.norm(c - np.asarray(shape.center, float), axis=1) - shape.radius, 0.0)
+        else:
+            gap = np.maximum(np.maximum(np.asarray(shape.lower, float) - c, c - np.asarray(shape.upper, float)), 0.0)
+            d = np.linalg.norm(gap, axis=1)
+        out[window] |= (d <= margin).reshape(out[window].shape)
+    return out
+
+
+def disc_cells(grid: OccupancyGrid, centre, radius: float) -> np.ndarray:
+    """Bool grid: cells whose centre lies within ``radius`` of ``centre`` (a ball in 3D)."""
+    out = np.zeros(grid.shape, dtype=bool)
+    c0 = np.asarray(centre, float)
+    window = _index_window(grid, c0 - radius, c0 + radius)
+    if window is None:
+        return out
+    c = _window_centres(grid, window)
+    out[window] = (np.linalg.norm(c - c0, axis=1) <= radius).reshape(out[window].shape)
     return out

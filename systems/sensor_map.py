@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from ptm_drake.geometry import ObstacleSet
-from ptm_drake.sensors import UNKNOWN, OccupancyGrid, SensorField, sensed_map_update
+from ptm_drake.sensors import UNKNOWN, OccupancyGrid, SensorField, disc_cells, rasterize_obstacles, sensed_map_update
 
 __all__ = ["SensorMapSystem"]
 
@@ -20,45 +20,64 @@ class SensorMapSystem(LeafSystem):
         name: SensorMapSystem
         input_ports:
         - obstacles
+        - sensor_position (only with onboard_radius > 0)
         output_ports:
         - occupancy_map
 
     ``obstacles`` is an abstract ``ptm_drake.geometry.ObstacleSet`` (the
     world at the current time, e.g. ``Environment.obstacles_at(t)``). Every
-    ``period`` seconds the cells whose centres a sensor covers take the
-    observed state (OCCUPIED where the centre lies inside an obstacle, FREE
-    otherwise); dead-zone cells keep their last state, UNKNOWN (-1) until
-    first seen. The map (an int8 numpy array of the grid's shape) is abstract
-    state in the Context; ``occupancy_map`` outputs a copy of it.
+    ``period`` seconds the cells a sensor covers take the observed state:
+    OCCUPIED where the cell centre lies within ``cell_margin`` of an obstacle
+    (0: the centre is inside; half the cell diagonal: the cell touches it, so
+    the occupied cells cover every seen obstacle), FREE otherwise; dead-zone
+    cells keep their last state, UNKNOWN (-1) until first seen. The map (an
+    int8 numpy array of the grid's shape) is abstract state in the Context;
+    ``occupancy_map`` outputs a copy of it.
+
+    ``onboard_radius`` > 0 adds a sensor carried by the robot (our addition to
+    the paper's fixed deployment: a robot that only trusted fixed sensors
+    would drive blind through the dead zones); its position is the
+    ``sensor_position`` input (the map's dimension; a ground robot in a 3D map
+    passes its position at sensor height).
     """
 
-    def __init__(self, *, sensors: SensorField, grid: OccupancyGrid, period: float = 0.1):
+    def __init__(self, *, sensors: SensorField, grid: OccupancyGrid, period: float = 0.1,
+                 cell_margin: float = 0.0, onboard_radius: float = 0.0):
         super().__init__()
         if not period > 0:
             raise ValueError("period must be > 0")
+        if cell_margin < 0 or onboard_radius < 0:
+            raise ValueError("cell_margin and onboard_radius must be >= 0")
         self._grid = grid
-        centers = grid.centers()
-        self._centers = centers
-        self._covered = sensors.covered(centers).reshape(grid.shape)
-        self._obstacles = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make(ObstacleSet(len(grid.shape))))
+        self._margin = float(cell_margin)
+        self._onboard_radius = float(onboard_radius)
+        self._covered = sensors.covered(grid.centers()).reshape(grid.shape)
+        dim = len(grid.shape)
+        self._obstacles = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make(ObstacleSet(dim)))
+        self._position = (self.DeclareVectorInputPort("sensor_position", dim)
+                          if self._onboard_radius > 0 else None)
         self._map_index = self.DeclareAbstractState(AbstractValue.Make(np.full(grid.shape, UNKNOWN, dtype=np.int8)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
         self.DeclareAbstractOutputPort(
             "occupancy_map", lambda: AbstractValue.Make(np.full(grid.shape, UNKNOWN, dtype=np.int8)), self._calc_map)
 
     @property
+    def grid(self) -> OccupancyGrid:
+        return self._grid
+
+    @property
     def covered(self) -> np.ndarray:
-        """Bool grid of the cells some sensor covers (False: dead zone)."""
+        """Bool grid of the cells some fixed sensor covers (False: dead zone)."""
         return self._covered.copy()
 
     def _update(self, context, state):
         obstacles: ObstacleSet = self._obstacles.Eval(context)
         previous = context.get_abstract_state(self._map_index).get_value()
-        inside = np.zeros(self._grid.shape, dtype=bool)
-        if obstacles.count:
-            inside = (obstacles.distances(self._centers).min(axis=1) <= 0.0).reshape(self._grid.shape)
-        state.get_mutable_abstract_state(self._map_index).set_value(
-            sensed_map_update(previous, self._covered, inside))
+        covered = self._covered
+        if self._position is not None:
+            covered = covered | disc_cells(self._grid, np.asarray(self._position.Eval(context)), self._onboard_radius)
+        inside = rasterize_obstacles(obstacles, self._grid, self._margin)
+        state.get_mutable_abstract_state(self._map_index).set_value(sensed_map_update(previous, covered, inside))
         return EventStatus.Succeeded()
 
     def _calc_map(self, context, output):
