@@ -1,7 +1,8 @@
 """Drake collision checking for the ddr_arm robot, behind ptm_drake's interfaces.
 
-The robot (``urdf/ddr_arm.urdf``: a differential-drive base on a planar
-joint carrying a 6-DOF arm) and a scene (by default ``urdf/scene_paper2d.urdf``,
+The robot (``urdf/ddr_arm.urdf``, see :mod:`systems.robot` and
+``docs/robot.md``: a differential-drive base on a planar joint with two
+driven wheels, carrying a 6-DOF arm) and a scene (by default ``urdf/scene_paper2d.urdf``,
 the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
 :class:`SceneGraphCollisionChecker` answers the queries. Two wrappers make it
 "just another" validity checker and motion validator, so every planner in
@@ -13,11 +14,14 @@ the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
   gating use);
 * :class:`DrakeMotionValidator` - ``CheckEdgeCollisionFree`` per segment.
 
-Planning happens in a *subspace* of the plant's 9 positions (x, y, theta of
-the base, then the six arm joints): :class:`JointSubspace` holds which
-positions are planned and the values of the others. :func:`make_drake_problem`
-builds a :class:`~ptm_drake.problem.Problem` for ``joints="base"`` (arm held
-folded), ``"arm"`` (base held at a pose) or ``"all"``.
+Planning happens in a *subspace* of the plant's 11 positions (x, y, theta of
+the base, the two wheel angles, the six arm joints): :class:`JointSubspace`
+holds which positions are planned and the values of the others.
+:func:`make_drake_problem` builds a :class:`~ptm_drake.problem.Problem` for
+``joints="base"`` (arm held folded), ``"arm"`` (base held at a pose) or
+``"all"`` (base and arm). The wheel angles are never planned: they are held
+at 0, and since a wheel's geometry is a cylinder about its own axle its
+spin changes no distance and no collision.
 
 Clearance is a configuration-space distance. IRPA skips the collision check
 of a segment shorter than the sum of its endpoints' clearances, so a
@@ -39,6 +43,7 @@ import numpy as np
 from pydrake.common import Parallelism
 from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Sphere
 from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
 from pydrake.multibody.tree import BodyIndex, JointIndex, ModelInstanceIndex
 from pydrake.planning import (
     CollisionChecker,
@@ -53,15 +58,44 @@ from ptm_drake.problem import Problem
 from ptm_drake.scenario import load_scenario
 from ptm_drake.sensors import SensorField
 from ptm_drake.space import ClearanceOracle, MotionValidator, RealVectorSpace, StateValidityChecker
+from systems.robot import (
+    ARM_ACTUATORS,
+    ARM_JOINTS,
+    BASE_JOINT,
+    FOLDED_ARM,
+    FOOTPRINT_RADIUS,
+    PACKAGE_XML,
+    ROBOT_HEIGHT,
+    ROBOT_URL,
+    TOOL_FRAME,
+    TRACK_WIDTH,
+    WHEEL_ACTUATORS,
+    WHEEL_JOINTS,
+    WHEEL_RADIUS,
+    add_ddr_arm,
+    arm_position_indices,
+    base_position_indices,
+    default_configuration,
+)
 
 __all__ = [
+    # re-exported from systems.robot, for compatibility
     "PACKAGE_XML",
     "ROBOT_URL",
-    "SCENE_URL",
     "BASE_JOINT",
+    "WHEEL_JOINTS",
+    "WHEEL_ACTUATORS",
     "ARM_JOINTS",
+    "ARM_ACTUATORS",
     "FOLDED_ARM",
     "TOOL_FRAME",
+    "WHEEL_RADIUS",
+    "TRACK_WIDTH",
+    "FOOTPRINT_RADIUS",
+    "ROBOT_HEIGHT",
+    # defined here
+    "SCENE_URL",
+    "SCENE_ROOT",
     "JointSubspace",
     "build_robot_diagram",
     "make_collision_checker",
@@ -71,18 +105,9 @@ __all__ = [
     "make_drake_problem",
 ]
 
-PACKAGE_XML = Path(__file__).resolve().parents[1] / "urdf" / "package.xml"
-"""The ``ptm_drake_models`` package (robot and scene models)."""
-ROBOT_URL = "package://ptm_drake_models/ddr_arm.urdf"
 SCENE_URL = "package://ptm_drake_models/scene_paper2d.urdf"
 SCENE_ROOT = "map"
 """The scene's root link, welded to the world."""
-BASE_JOINT = "base_planar"
-"""The base's planar joint: positions x, y, theta (plant positions 0, 1, 2)."""
-ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
-FOLDED_ARM = np.array([0.0, -1.0, 2.6, 0.0, 0.0, 0.0])
-"""Arm tucked over the chassis: inside the base's footprint, 0.58 m tall, 6 cm self-clearance."""
-TOOL_FRAME = "tool0"
 PAPER_2D = "paper-2d"
 
 Joints = Literal["base", "arm", "all"]
@@ -101,15 +126,19 @@ def build_robot_diagram(
     """The finalized robot + scene diagram, the robot's and the scene's model instances.
 
     The package map gets ``package_xml`` (``ptm_drake_models``), so models
-    refer to each other by ``package://`` URIs only. The scene's frame
+    refer to each other by ``package://`` URIs only; the default robot is
+    loaded by :func:`systems.robot.add_ddr_arm`. The scene's frame
     ``scene_root`` is welded to the world; ``scene_url=None`` gives the robot alone.
     """
     builder = RobotDiagramBuilder(time_step=0.0)
-    parser = builder.parser()
-    parser.package_map().AddPackageXml(str(package_xml))
-    (robot,) = parser.AddModelsFromUrl(robot_url)
-    scene = None
+    parser: Parser = builder.parser()
     plant = builder.plant()
+    parser.package_map().AddPackageXml(str(package_xml))
+    if robot_url == ROBOT_URL:
+        robot = add_ddr_arm(plant, parser=parser)
+    else:
+        (robot,) = parser.AddModelsFromUrl(robot_url)
+    scene = None
     if scene_url is not None:
         (scene,) = parser.AddModelsFromUrl(scene_url)
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(scene_root, scene), RigidTransform())
@@ -219,9 +248,14 @@ def motion_bound(
     * a revolute joint J: the largest distance from J's axis to any geometry
       outboard of J, bounded configuration-independently along the kinematic
       tree (joint-to-joint offsets plus each link's bounding balls);
-    * base theta: the same tree bound about the base origin, or, when no arm
-      joint is planned, the exact horizontal reach of the (rigid) robot at the
-      held configuration.
+    * base theta: the same tree bound about the base origin, or, when only
+      base coordinates are planned, the horizontal reach of the (then rigid)
+      robot at the held configuration (each geometry bounded by a ball).
+
+    The drive wheels are revolute children of the base like the arm's
+    shoulder: they enter the tree bounds of the base (and get lever arms of
+    their own, about 0.10 m, used only if a caller plans them;
+    :func:`make_drake_problem` never does).
 
     Then |displacement| <= |dxy| + sum_k c_k |dq_k| <= sqrt(1 + sum c_k^2) |dq|
     (Cauchy-Schwarz); the 1 is dropped when the base does not translate.
@@ -253,7 +287,8 @@ def motion_bound(
     base = plant.GetJointByName(base_joint)
     base_start = base.position_start()
     planned = set(subspace.indices.tolist())
-    arm_planned = any(not (base_start <= i < base_start + 3) for i in planned)
+    # Anything but the base planned: the robot is not rigid, use the tree bound for theta.
+    articulated = any(not (base_start <= i < base_start + 3) for i in planned)
     lever = np.ones(plant.num_positions())
     for i in range(plant.num_joints()):
         joint = plant.get_joint(JointIndex(i))
@@ -262,7 +297,7 @@ def motion_bound(
         if joint.index() == base.index():
             body = base.child_body()
             origin = base.frame_on_child().GetFixedPoseInBodyFrame().translation()
-            if arm_planned:
+            if articulated:
                 lever[base_start + 2] = reach(body, origin)
             else:
                 lever[base_start + 2] = _horizontal_reach(checker, subspace, body, origin, robot_instances)
@@ -459,6 +494,9 @@ def make_drake_problem(
       held at ``base_pose`` (x, y, theta). 6 entries.
     * ``"all"``: base then arm, 9 entries.
 
+    The wheel angles are held at 0 in every mode (a wheel's spin moves no
+    geometry: it is a cylinder about its axle).
+
     The space is the box of the selected joints' limits: the arm joints' URDF
     limits, theta in [-pi, pi], and x, y within ``bounds`` (default: the
     paper-2d scenario's bounds, [0, 51] x [0, 31]); ``bounds`` may instead be
@@ -473,15 +511,16 @@ def make_drake_problem(
     """
     if joints not in ("base", "arm", "all"):
         raise ValueError(f"joints must be 'base', 'arm' or 'all', got {joints!r}")
+    if np.shape(base_pose) != (3,):
+        raise ValueError(f"base_pose must be (x, y, theta), got {base_pose!r}")
+    if np.shape(arm_configuration) != (len(ARM_JOINTS),):
+        raise ValueError(f"arm_configuration must have {len(ARM_JOINTS)} joint angles, got {arm_configuration!r}")
     diagram, robot, _ = build_robot_diagram(robot_url=robot_url, scene_url=scene_url)
     plant = diagram.plant()
-    base = plant.GetJointByName(BASE_JOINT, robot)
     arm = [plant.GetJointByName(n, robot) for n in ARM_JOINTS]
-    base_idx = [base.position_start() + k for k in range(3)]
-    arm_idx = [j.position_start() for j in arm]
-    nominal = np.zeros(plant.num_positions())
-    nominal[base_idx] = np.asarray(base_pose, dtype=float).reshape(3)
-    nominal[arm_idx] = np.asarray(arm_configuration, dtype=float).reshape(6)
+    base_idx = base_position_indices(plant, robot).tolist()
+    arm_idx = arm_position_indices(plant, robot).tolist()
+    nominal = default_configuration(plant, robot, base_pose=base_pose, arm=arm_configuration)
     indices = {"base": base_idx, "arm": arm_idx, "all": base_idx + arm_idx}[joints]
     names = {"base": ("x", "y", "theta"), "arm": ARM_JOINTS, "all": ("x", "y", "theta") + ARM_JOINTS}[joints]
     subspace = JointSubspace(indices=indices, nominal=nominal, names=names)

@@ -4,7 +4,8 @@ Kinematic playback: the planned waypoints become a first-order-hold
 trajectory of the robot's positions, which a ``MultibodyPositionToGeometryPose``
 sends to SceneGraph; ``MeshcatVisualizer`` records the run and
 ``meshcat.StaticHtml()`` gives a self-contained page. (Recordings hold
-poses, not geometry changes, so pages stay small.)
+poses, not geometry changes, so pages stay small.) The wheels are held at 0
+and nothing is simulated: for dynamics see ``docs/robot.md``.
 """
 
 from __future__ import annotations
@@ -20,25 +21,28 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.trajectories import PiecewisePolynomial
 
-from systems.collision import ARM_JOINTS, BASE_JOINT, FOLDED_ARM, PACKAGE_XML, ROBOT_URL, SCENE_ROOT, SCENE_URL
+from systems.collision import SCENE_ROOT, SCENE_URL
+from systems.robot import BASE_JOINT, FOLDED_ARM, add_ddr_arm, base_position_indices, default_configuration
 
 __all__ = ["base_path_positions", "record_base_path"]
 
 
-def base_path_positions(plant, path, arm_configuration=FOLDED_ARM) -> np.ndarray:
-    """Full plant positions (nq, N) for base waypoints (N, 3) = (x, y, theta), arm fixed."""
+def base_path_positions(plant, path, arm_configuration=FOLDED_ARM, *, robot=None) -> np.ndarray:
+    """Full plant positions (nq, N) for base waypoints (N, 3) = (x, y, theta).
+
+    The arm is held at ``arm_configuration`` and the wheels at 0 (a wheel's
+    spin is invisible: it is a cylinder about its axle). ``robot`` is the
+    ddr_arm model instance; by default the one that has the joint ``base_planar``.
+    """
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or path.shape[1] != 3 or len(path) < 1:
         raise ValueError(f"path must be (N, 3) base poses (x, y, theta), got shape {path.shape}")
-    context = plant.CreateDefaultContext()
-    base = plant.GetJointByName(BASE_JOINT)
-    for name, angle in zip(ARM_JOINTS, arm_configuration):
-        plant.GetJointByName(name).set_angle(context, float(angle))
-    out = []
-    for x, y, theta in path:
-        base.set_pose(context, np.array([x, y]), theta)
-        out.append(plant.GetPositions(context).copy())
-    return np.asarray(out).T
+    if robot is None:
+        robot = plant.GetJointByName(BASE_JOINT).model_instance()
+    q0 = default_configuration(plant, robot, arm=arm_configuration)
+    q = np.repeat(q0[:, None], len(path), axis=1)
+    q[base_position_indices(plant, robot), :] = path.T
+    return q
 
 
 def record_base_path(path, *, meshcat: Meshcat, speed: float = 5.0, arm_configuration=FOLDED_ARM) -> float:
@@ -52,12 +56,11 @@ def record_base_path(path, *, meshcat: Meshcat, speed: float = 5.0, arm_configur
     plant = MultibodyPlant(time_step=0.0)
     plant.RegisterAsSourceForSceneGraph(scene_graph)
     parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(PACKAGE_XML))
-    parser.AddModelsFromUrl(ROBOT_URL)
+    robot = add_ddr_arm(plant, parser=parser)
     (scene,) = parser.AddModelsFromUrl(SCENE_URL)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(SCENE_ROOT, scene), RigidTransform())
     plant.Finalize()
-    q = base_path_positions(plant, path, arm_configuration)
+    q = base_path_positions(plant, path, arm_configuration, robot=robot)
     xy = np.asarray(path, dtype=float)[:, :2]
     seg = np.linalg.norm(np.diff(xy, axis=0), axis=1) / speed
     times = np.concatenate([[0.0], np.cumsum(np.maximum(seg, 1e-3))])

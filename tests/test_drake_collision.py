@@ -18,17 +18,21 @@ from systems.collision import (
     ARM_JOINTS,
     BASE_JOINT,
     FOLDED_ARM,
+    FOOTPRINT_RADIUS,
     TOOL_FRAME,
+    WHEEL_JOINTS,
     build_robot_diagram,
     make_drake_problem,
 )
+from systems.robot import arm_position_indices, base_position_indices, wheel_position_indices
 
 # Footprint of the base seen from above (urdf/ddr_arm.urdf): x in [-0.40, 0.20],
 # y in [-0.25, 0.25] about base_link, with the folded arm inside it. It contains
 # the disc of radius R_IN = 0.20 about the base origin and lies inside the disc
 # of radius R_OUT = |(-0.40, 0.20)|, whatever the heading.
 R_IN = 0.20
-R_OUT = math.hypot(0.40, 0.20)
+R_OUT = FOOTPRINT_RADIUS
+assert R_OUT == pytest.approx(math.hypot(0.40, 0.20))
 PADDING = 0.05  # make_drake_problem's default robot-environment padding
 OBSTACLES = ("wall_left", "wall_top", "wall_bottom", "wall_right", "box_1", "box_2", "box_3", "box_4",
              "circle_1", "circle_2", "circle_3", "circle_4", "circle_5")
@@ -73,13 +77,16 @@ def _dense_path_free(problem, path, spacing=0.01) -> bool:
     return True
 
 
-def test_urdf_parses_with_planar_base_and_six_arm_joints():
+def test_urdf_parses_with_planar_base_wheels_and_six_arm_joints():
     diagram, robot, scene = build_robot_diagram(scene_url=None)
     dut = diagram.plant()
     assert scene is None
-    assert dut.num_positions() == 3 + 6 == dut.num_velocities()
+    assert dut.num_positions() == 3 + 2 + 6 == dut.num_velocities()
     base = dut.GetJointByName(BASE_JOINT, robot)
     assert base.type_name() == "planar" and base.num_positions() == 3 and base.position_start() == 0
+    for k, name in enumerate(WHEEL_JOINTS):
+        wheel = dut.GetJointByName(name, robot)
+        assert wheel.type_name() == "revolute" and wheel.position_start() == 3 + k
     expected = {
         "shoulder_pan": (-math.pi, math.pi), "shoulder_lift": (-2.0, 2.0), "elbow": (-2.8, 2.8),
         "wrist_1": (-math.pi, math.pi), "wrist_2": (-math.pi, math.pi), "wrist_3": (-math.pi, math.pi),
@@ -87,20 +94,20 @@ def test_urdf_parses_with_planar_base_and_six_arm_joints():
     assert tuple(expected) == ARM_JOINTS
     for k, name in enumerate(ARM_JOINTS):
         joint = dut.GetJointByName(name, robot)
-        assert joint.type_name() == "revolute" and joint.position_start() == 3 + k
+        assert joint.type_name() == "revolute" and joint.position_start() == 5 + k
         lo, hi = expected[name]
         assert joint.position_lower_limits()[0] == pytest.approx(lo, abs=1e-4)
         assert joint.position_upper_limits()[0] == pytest.approx(hi, abs=1e-4)
         assert joint.velocity_upper_limits()[0] > 0
         actuator = dut.GetJointActuatorByName(f"{name}_motor", robot)
         assert actuator.joint().name() == name and actuator.effort_limit() > 0
-    # The only other joints are welds (wheels, caster, tool frame): nothing else moves.
+    # The only other joints are welds (casters, tool frame): nothing else moves.
     others = [dut.get_joint(JointIndex(i)) for i in range(dut.num_joints())]
-    assert sum(j.num_positions() for j in others) == 9
+    assert sum(j.num_positions() for j in others) == 11
     dut.GetFrameByName(TOOL_FRAME, robot)
     context = dut.CreateDefaultContext()
     assert 25.0 < dut.CalcTotalMass(context) < 35.0
-    for body_name in ("base_link", "left_wheel", "right_wheel", "caster") + (
+    for body_name in ("base_link", "left_wheel", "right_wheel", "caster_rear", "caster_front") + (
             "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"):
         body = dut.GetBodyByName(body_name, robot)
         assert body.default_mass() > 0 and dut.GetCollisionGeometriesForBody(body)
@@ -211,9 +218,76 @@ def test_arm_problem_needs_a_detour(arm_problem):
     assert arm_problem.validity.obstacle_names[-1] == "self"
 
 
-def test_base_problem_holds_the_arm_folded(base_problem):
-    q = base_problem.validity.subspace.full([[5.0, 6.0, 0.5]])[0]
-    assert np.array_equal(q[:3], [5.0, 6.0, 0.5]) and np.array_equal(q[3:], FOLDED_ARM)
+@pytest.mark.parametrize("which", ["base", "arm", "all"])
+def test_subspaces_hold_the_wheels_at_zero(which):
+    base_pose, arm = (5.0, 6.0, 0.5), np.array([0.3, 1.0, 0.5, 0.0, 0.2, 0.0])
+    dim = {"base": 3, "arm": 6, "all": 9}[which]
+    start = {"base": base_pose, "arm": arm, "all": np.concatenate([base_pose, arm])}[which]
+    problem = make_drake_problem(joints=which, start=start, goal=start, base_pose=(2.0, 2.0, 0.0))
+    dut = problem.validity.subspace
+    assert dut.dim == problem.space.dim == dim
+    plant = problem.validity.checker.plant()
+    (robot,) = problem.validity.checker.robot_model_instances()
+    q = dut.full([start])[0]
+    assert q.shape == (plant.num_positions(),) == (11,)
+    assert np.array_equal(q[wheel_position_indices(plant, robot)], [0.0, 0.0])
+    assert not set(dut.indices.tolist()) & set(wheel_position_indices(plant, robot).tolist())
+    expected_base = (2.0, 2.0, 0.0) if which == "arm" else base_pose
+    expected_arm = FOLDED_ARM if which == "base" else arm
+    assert np.array_equal(q[base_position_indices(plant, robot)], expected_base)
+    assert np.array_equal(q[arm_position_indices(plant, robot)], expected_arm)
+
+
+def test_motion_bound_is_a_lipschitz_bound_for_all_joints():
+    # Random straight moves in the 9-D "all" space: no collision-geometry
+    # vertex (box corners, points on cylinder rims, sphere centres +- r) moves
+    # farther than L |dq|. Wheels and casters are part of the robot.
+    problem = make_drake_problem(joints="all", start=np.zeros(9), goal=np.zeros(9), base_pose=(5.0, 5.0, 0.0))
+    lipschitz = problem.validity.lipschitz
+    checker, subspace = problem.validity.checker, problem.validity.subspace
+    plant = checker.plant()
+    inspector = checker.model().scene_graph().model_inspector()
+    (robot,) = checker.robot_model_instances()
+    points = []  # (body, point in body frame)
+    for b in plant.GetBodyIndices(robot):
+        body = plant.get_body(b)
+        for g in plant.GetCollisionGeometriesForBody(body):
+            X_BG = inspector.GetPoseInFrame(g)
+            for p in _sample_surface(inspector.GetShape(g)):
+                points.append((body, X_BG.multiply(p)))
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([4.0, 4.0, -math.pi]), np.array([6.0, 6.0, math.pi])
+    arm_lo = problem.space.lower[3:]
+    arm_hi = problem.space.upper[3:]
+    worst = 0.0
+    for _ in range(30):
+        a = np.concatenate([rng.uniform(lo, hi), rng.uniform(arm_lo, arm_hi)])
+        b = a + rng.normal(scale=0.05, size=9)
+        pa = _world_points(plant, subspace.full(a)[0], points)
+        pb = _world_points(plant, subspace.full(b)[0], points)
+        worst = max(worst, float(np.max(np.linalg.norm(pb - pa, axis=1)) / np.linalg.norm(b - a)))
+    assert 0.25 * lipschitz < worst <= lipschitz  # the bound holds and is not vacuous
+
+
+def _sample_surface(shape):
+    from pydrake.geometry import Box as DBox, Cylinder as DCylinder, Sphere as DSphere
+
+    if isinstance(shape, DSphere):
+        r = shape.radius()
+        return [np.array(v) * r for v in np.vstack([np.eye(3), -np.eye(3)])]
+    if isinstance(shape, DBox):
+        h = 0.5 * np.asarray(shape.size())
+        return [h * np.array([sx, sy, sz]) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    assert isinstance(shape, DCylinder)
+    r, h = shape.radius(), 0.5 * shape.length()
+    return [np.array([r * math.cos(t), r * math.sin(t), z]) for t in np.linspace(0, 2 * math.pi, 12, endpoint=False)
+            for z in (-h, h)]
+
+
+def _world_points(plant, q, points):
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q)
+    return np.array([plant.EvalBodyPoseInWorld(context, body).multiply(p) for body, p in points])
 
 
 @pytest.mark.parametrize("planner", ["irpa", "rrt_connect"])

@@ -4,6 +4,7 @@ from pydrake.geometry import Meshcat
 
 from systems.collision import build_robot_diagram
 from systems.playback import base_path_positions, record_base_path
+from systems.robot import FOLDED_ARM, arm_position_indices, wheel_position_indices
 
 
 def test_base_path_positions_put_the_base_where_asked():
@@ -17,6 +18,10 @@ def test_base_path_positions_put_the_base_where_asked():
     base = plant.GetJointByName("base_planar")
     assert np.allclose(base.get_translation(context), [5.0, 3.0])
     assert base.get_rotation(context) == pytest.approx(0.5)
+    # 11 positions: the wheels stay at 0 and the arm folded, whatever the base does.
+    np.testing.assert_array_equal(q[wheel_position_indices(plant, robot)], np.zeros((2, 2)))
+    np.testing.assert_array_equal(q[arm_position_indices(plant, robot)], np.column_stack([FOLDED_ARM] * 2))
+    np.testing.assert_array_equal(base_path_positions(plant, path, robot=robot), q)
     with pytest.raises(ValueError):
         base_path_positions(plant, np.zeros((3, 2)))
 

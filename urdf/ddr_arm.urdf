@@ -5,21 +5,25 @@
 
   Base: the frame base_link sits on the ground, midway between the two drive
   wheels (the base's centre of rotation). Its pose in the plane (x, y, theta)
-  is one Drake planar joint to the world (<drake:joint type="planar">), the
-  kinematic abstraction of differential drive: the wheels and the caster are
-  welded to the chassis (no wheel spin positions), so the plant has
-  3 (planar) + 6 (arm) = 9 positions.
+  is one Drake planar joint to the world (<drake:joint type="planar">); the
+  two drive wheels spin on continuous joints with motors (transmissions
+  left_wheel_motor, right_wheel_motor, declared before the arm's, so they are
+  actuators 0 and 1); two ball casters are welded to the chassis. The
+  non-holonomic rolling constraint is not a joint: the simulation applies
+  wheel-ground traction forces (systems/ddr_drive.py, docs/robot.md).
+  Positions: 3 (planar) + 2 (wheels) + 6 (arm) = 11.
     chassis  box 0.60 x 0.40 x 0.20 m, 20 kg, centre (-0.10, 0, 0.15)
-    wheels   cylinders r 0.10 m, width 0.05 m, 1.0 kg, at y = +-0.225
-    caster   sphere r 0.05 m, 0.3 kg, at (-0.32, 0, 0.05)
+    wheels   cylinders r 0.10 m, width 0.05 m, 1.0 kg, at y = +-0.225 (track 0.45 m)
+    casters  spheres r 0.05 m, 0.3 kg, at (-0.32, 0, 0.05) and (0.15, 0, 0.05)
   Footprint seen from above: x in [-0.40, 0.20], y in [-0.25, 0.25]
   (largest inscribed disc about base_link: r 0.20 m; circumscribed: 0.447 m).
 
   Arm: six revolute joints (z, y, y, y, z, y, as a UR-style arm) on top of
   the chassis at (-0.05, 0, 0.25); reach from the shoulder about 0.9 m;
-  6.2 kg in all. Inertias are those of the solid collision primitives.
+  6.3 kg in all (robot total 28.9 kg). Inertias are those of the solid collision
+  primitives (tests/test_robot_model.py checks each against Drake's CalcSpatialInertia).
   Tool frame: link tool0, 0.10 m beyond the last joint along its z axis.
-  Geometry is simple boxes and cylinders; visual = collision.
+  Geometry is simple boxes, cylinders and spheres; visual = collision.
 -->
 <robot name="ddr_arm" xmlns:drake="http://drake.mit.edu">
   <material name="grey"><color rgba="0.55 0.57 0.60 1"/></material>
@@ -27,7 +31,7 @@
   <material name="orange"><color rgba="0.95 0.55 0.15 1"/></material>
   <material name="blue"><color rgba="0.20 0.40 0.80 1"/></material>
 
-  <!-- Mobile base: chassis; wheels and caster are welded links below. -->
+  <!-- Mobile base: chassis; driven wheels and ball casters below. -->
   <link name="base_link">
     <inertial>
       <origin xyz="-0.1 0 0.15" rpy="0 0 0"/>
@@ -69,11 +73,19 @@
       <geometry><cylinder radius="0.1" length="0.05"/></geometry>
     </collision>
   </link>
-  <joint name="left_wheel_mount" type="fixed">
+  <!-- Driven wheel: spins about the axle (base y axis); positive spin drives the base forward. -->
+  <joint name="left_wheel_joint" type="continuous">
     <parent link="base_link"/>
     <child link="left_wheel"/>
     <origin xyz="0 0.225 0.1" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit effort="20" velocity="25"/>
+    <dynamics damping="0.01"/>
   </joint>
+  <transmission type="SimpleTransmission" name="left_wheel_transmission">
+    <joint name="left_wheel_joint"/>
+    <actuator name="left_wheel_motor"/>
+  </transmission>
 
   <link name="right_wheel">
     <inertial>
@@ -91,13 +103,22 @@
       <geometry><cylinder radius="0.1" length="0.05"/></geometry>
     </collision>
   </link>
-  <joint name="right_wheel_mount" type="fixed">
+  <!-- Driven wheel: spins about the axle (base y axis); positive spin drives the base forward. -->
+  <joint name="right_wheel_joint" type="continuous">
     <parent link="base_link"/>
     <child link="right_wheel"/>
     <origin xyz="0 -0.225 0.1" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit effort="20" velocity="25"/>
+    <dynamics damping="0.01"/>
   </joint>
+  <transmission type="SimpleTransmission" name="right_wheel_transmission">
+    <joint name="right_wheel_joint"/>
+    <actuator name="right_wheel_motor"/>
+  </transmission>
 
-  <link name="caster">
+  <!-- Ball casters (passive, frictionless support: a ball caster has no swivel to model). -->
+  <link name="caster_rear">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="0.3"/>
@@ -113,10 +134,32 @@
       <geometry><sphere radius="0.05"/></geometry>
     </collision>
   </link>
-  <joint name="caster_mount" type="fixed">
+  <joint name="caster_rear_mount" type="fixed">
     <parent link="base_link"/>
-    <child link="caster"/>
+    <child link="caster_rear"/>
     <origin xyz="-0.32 0 0.05" rpy="0 0 0"/>
+  </joint>
+
+  <link name="caster_front">
+    <inertial>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <mass value="0.3"/>
+      <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0003" iyz="0" izz="0.0003"/>
+    </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.05"/></geometry>
+      <material name="dark"/>
+    </visual>
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.05"/></geometry>
+    </collision>
+  </link>
+  <joint name="caster_front_mount" type="fixed">
+    <parent link="base_link"/>
+    <child link="caster_front"/>
+    <origin xyz="0.15 0 0.05" rpy="0 0 0"/>
   </joint>
 
   <!-- 6-DOF arm. Limits: position (rad), effort (N m), velocity (rad/s). -->
