@@ -54,7 +54,18 @@ __all__ = [
 ]
 
 PACKAGE_NAME = "ptm_drake_models"
-PACKAGE_XML = Path(__file__).resolve().parents[1] / "urdf" / "package.xml"
+def _package_xml() -> Path:
+    # A checkout has urdf/ beside systems/; an installed wheel carries the same
+    # files as the data-only Python package ptm_drake_models.
+    checkout = Path(__file__).resolve().parents[1] / "urdf" / "package.xml"
+    if checkout.is_file():
+        return checkout
+    from importlib import resources
+
+    return Path(str(resources.files("ptm_drake_models") / "package.xml"))
+
+
+PACKAGE_XML = _package_xml()
 """The ``ptm_drake_models`` package (robot and scene models)."""
 ROBOT_URL = f"package://{PACKAGE_NAME}/ddr_arm.urdf"
 

@@ -2,7 +2,8 @@
 
 The algorithms are ``ptm_drake.markov`` and ``ptm_drake.barrier``
 (docs/markov.md); these systems put them in a Drake Diagram, with all state
-in the Context.
+in the Context. The monitor also gives the safety boundary curve
+(ptm_drake.markov.safety_curve) of the robot's predicted next position.
 """
 
 from __future__ import annotations
@@ -11,44 +12,87 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from ptm_drake.barrier import barrier_penalty
-from ptm_drake.markov import MarkovSafetyMonitor, MarkovSafetyParams
+from ptm_drake.markov import (MarkovSafetyMonitor, MarkovSafetyParams, SafetyCurveParams, equilibrium_error,
+                              safety_curve)
 
 __all__ = ["MarkovSafetyMonitorSystem", "BarrierPenaltySystem"]
 
 
 class MarkovSafetyMonitorSystem(LeafSystem):
-    """Classifies the robot's clearance every ``period`` seconds (Remark 1) and
-    estimates the class transition matrix PR online.
+    """Classifies the robot's clearance every ``period`` seconds (Remark 1),
+    estimates the class transition matrix PR online, and gives the safety
+    boundary curve of the robot's predicted next position.
 
     .. pydrake_system::
 
         name: MarkovSafetyMonitorSystem
         input_ports:
         - clearance
+        - position
+        - predicted_position
         output_ports:
         - safety_class
         - leave_probability
         - transition_matrix
+        - safety_radius
+        - equilibrium_error
+        - predicted_safe
 
     ``clearance`` (size 1) is the distance to the nearest obstacle surface.
     ``safety_class`` (size 1) is 0 absolutely stable, 1 relatively stable,
-    2 unstable; ``leave_probability`` (size 1) is PR[class, unstable];
-    ``transition_matrix`` (size 9) is PR row-major. The discrete state is the
-    monitor's (10,) count vector (ptm_drake.markov.MarkovSafetyMonitor.state).
+    2 unstable, -1 before the first update; ``leave_probability`` (size 1) is
+    PR[class, unstable]; ``transition_matrix`` (size 9) is PR row-major. These
+    three are functions of the discrete state alone (the monitor's (10,) count
+    vector, ptm_drake.markov.MarkovSafetyMonitor.state), which the periodic
+    update fills from ``clearance``: they evaluate with no input connected,
+    and a simulation needs ``clearance`` connected.
+
+    The safety boundary curve (ptm_drake.markov.safety_curve, docs/markov.md)
+    is computed from the current inputs (direct feedthrough, no state):
+    ``position`` and ``predicted_position`` (size ``dim``, 2 or 3) are the
+    robot's position p and its predicted next position p_pred;
+    ``safety_radius`` (size 1) is R(t) = clip(|p_pred - p| + k_t, 0,
+    (c - d_safe) / L) and needs ``clearance``, ``position`` and
+    ``predicted_position``; ``equilibrium_error`` (size 1) is k_t (0 when no
+    ``goal`` was given) and needs ``position`` and ``predicted_position``;
+    ``predicted_safe`` (size 1) is 1.0 when L |p_pred - p| < c - d_safe (the
+    clearance at the prediction is certainly above d_safe), else 0.0, and
+    needs all three inputs. Evaluating one of these with a needed input
+    unconnected raises Drake's error naming the port.
     """
 
-    def __init__(self, *, params: MarkovSafetyParams = MarkovSafetyParams(), period: float = 0.1):
+    def __init__(self, *, params: MarkovSafetyParams = MarkovSafetyParams(), period: float = 0.1,
+                 goal=None, dim: int | None = None, curve: SafetyCurveParams = SafetyCurveParams()):
+        """``goal`` (size 2 or 3) sets ``dim``; without it ``dim`` (default 2) sizes the position ports."""
         super().__init__()
         if not period > 0:
             raise ValueError("period must be > 0")
-        self._params = params
+        if goal is not None:
+            goal = np.asarray(goal, dtype=float)
+            if goal.ndim != 1 or goal.size not in (2, 3) or not np.all(np.isfinite(goal)):
+                raise ValueError(f"goal must be a finite vector of size 2 or 3, got {goal.tolist()!r}")
+            if dim is not None and dim != goal.size:
+                raise ValueError(f"dim ({dim}) does not match the goal's size ({goal.size})")
+            dim = goal.size
+        dim = 2 if dim is None else dim
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        self._params, self._curve_params, self._goal, self._dim = params, curve, goal, int(dim)
         self._clearance = self.DeclareVectorInputPort("clearance", 1)
+        self._position = self.DeclareVectorInputPort("position", self._dim)
+        self._predicted = self.DeclareVectorInputPort("predicted_position", self._dim)
         initial = MarkovSafetyMonitor(params).state()
         self._state_index = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
-        self.DeclareVectorOutputPort("safety_class", 1, self._calc_class)
-        self.DeclareVectorOutputPort("leave_probability", 1, self._calc_leave)
-        self.DeclareVectorOutputPort("transition_matrix", 9, self._calc_matrix)
+        state_only = {self.discrete_state_ticket(self._state_index)}
+        self.DeclareVectorOutputPort("safety_class", 1, self._calc_class, state_only)
+        self.DeclareVectorOutputPort("leave_probability", 1, self._calc_leave, state_only)
+        self.DeclareVectorOutputPort("transition_matrix", 9, self._calc_matrix, state_only)
+        tickets = {name: self.input_port_ticket(port.get_index())
+                   for name, port in (("c", self._clearance), ("p", self._position), ("q", self._predicted))}
+        self.DeclareVectorOutputPort("safety_radius", 1, self._calc_radius, {tickets["c"], tickets["p"], tickets["q"]})
+        self.DeclareVectorOutputPort("equilibrium_error", 1, self._calc_equilibrium, {tickets["p"], tickets["q"]})
+        self.DeclareVectorOutputPort("predicted_safe", 1, self._calc_safe, {tickets["c"], tickets["p"], tickets["q"]})
 
     def _monitor(self, context) -> MarkovSafetyMonitor:
         state = context.get_discrete_state(self._state_index).get_value()
@@ -69,6 +113,22 @@ class MarkovSafetyMonitorSystem(LeafSystem):
 
     def _calc_matrix(self, context, output: BasicVector):
         output.SetFromVector(self._monitor(context).transition_matrix.ravel())
+
+    def _curve(self, context):
+        return safety_curve(self._position.Eval(context), self._predicted.Eval(context),
+                            float(self._clearance.Eval(context)[0]), safe_distance=self._params.safe_distance,
+                            goal=self._goal, params=self._curve_params)
+
+    def _calc_radius(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._curve(context).safety_radius)
+
+    def _calc_equilibrium(self, context, output: BasicVector):
+        k = 0.0 if self._goal is None else equilibrium_error(
+            self._position.Eval(context), self._predicted.Eval(context), self._goal, self._curve_params)
+        output.SetAtIndex(0, k)
+
+    def _calc_safe(self, context, output: BasicVector):
+        output.SetAtIndex(0, 1.0 if self._curve(context).predicted_safe else 0.0)
 
 
 class BarrierPenaltySystem(LeafSystem):

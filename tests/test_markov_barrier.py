@@ -95,3 +95,69 @@ def test_penalty_opposes_approach():
         barrier_penalty(q, obstacle, d=1.0, gain=-1.0)
     with pytest.raises(ValueError):
         complex_obstacle_value(q, obstacle, d=0.0)
+
+
+# -- safety boundary curve ----------------------------------------------------------------------
+
+from ptm_drake.markov import SafetyCurveParams, equilibrium_error, safety_curve  # noqa: E402
+
+
+def test_safety_curve_hand_computed_cases():
+    p, q = [0.0, 0.0], [0.3, 0.4]  # |q - p| = 0.5
+    # Toward the goal: cos = 0.6, k_t = 2 * 0.5 * 0.6 = 0.6; R = min(0.5 + 0.6, 3 - 0.5).
+    dut = safety_curve(p, q, 3.0, safe_distance=0.5, goal=[10.0, 0.0])
+    assert dut.equilibrium_error == pytest.approx(0.6)
+    assert dut.free_radius == pytest.approx(2.5)
+    assert dut.safety_radius == pytest.approx(1.1)
+    assert dut.predicted_safe
+    # Away from the goal: k_t = -0.6, the radius 0.5 - 0.6 is clipped at 0.
+    away = safety_curve(p, q, 3.0, safe_distance=0.5, goal=[-10.0, 0.0])
+    assert away.equilibrium_error == pytest.approx(-0.6) and away.safety_radius == 0.0 and away.predicted_safe
+    # Near an obstacle: the free radius 0.8 - 0.5 = 0.3 caps R, and the move of 0.5 is not certified.
+    near = safety_curve(p, q, 0.8, safe_distance=0.5, goal=[10.0, 0.0])
+    assert near.safety_radius == pytest.approx(0.3) and not near.predicted_safe
+    # Lipschitz constant 2: free radius (2.5 - 0.5) / 2 = 1.0; certified iff 2 * 0.5 < c - 0.5.
+    lip = SafetyCurveParams(lipschitz=2.0)
+    assert safety_curve(p, q, 2.5, safe_distance=0.5, goal=[10.0, 0.0], params=lip).safety_radius == pytest.approx(1.0)
+    assert safety_curve(p, q, 1.6, safe_distance=0.5, goal=[10.0, 0.0], params=lip).predicted_safe
+    assert not safety_curve(p, q, 1.4, safe_distance=0.5, goal=[10.0, 0.0], params=lip).predicted_safe
+    # Without a goal k_t = 0: the circle passes through the prediction.
+    plain = safety_curve(p, q, 3.0, safe_distance=0.5)
+    assert plain.equilibrium_error == 0.0 and plain.safety_radius == pytest.approx(0.5)
+    # Inside the extended area (c <= d_safe) nothing is free.
+    inside = safety_curve(p, q, 0.2, safe_distance=0.5, goal=[10.0, 0.0])
+    assert inside.free_radius == 0.0 and inside.safety_radius == 0.0 and not inside.predicted_safe
+
+
+def test_equilibrium_error_in_3d_and_degenerate_moves():
+    params = SafetyCurveParams(equilibrium_gain=1.5, step=0.2)
+    assert equilibrium_error([0, 0, 0], [0, 0, 1], [0, 0, 5], params) == pytest.approx(0.3)
+    assert equilibrium_error([0, 0, 0], [1, 0, 0], [0, 0, 5], params) == pytest.approx(0.0)
+    assert equilibrium_error([1, 1, 1], [1, 1, 1], [0, 0, 5], params) == 0.0  # no move
+    assert equilibrium_error([0, 0, 5], [1, 1, 1], [0, 0, 5], params) == 0.0  # at the goal
+    with pytest.raises(ValueError, match="one size"):
+        equilibrium_error([0, 0], [0, 0, 1], [0, 0, 5])
+    with pytest.raises(ValueError, match="lipschitz"):
+        SafetyCurveParams(lipschitz=0.5)
+    with pytest.raises(ValueError, match="step"):
+        SafetyCurveParams(step=0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=8, max_size=8), st.floats(0.1, 2.0), st.floats(0.0, 1.0))
+def test_safety_curve_properties_against_a_disc_obstacle(xs, r, d_safe):
+    p, q, goal, obstacle = (np.array(xs[i:i + 2]) for i in range(0, 8, 2))
+    c = float(np.linalg.norm(p - obstacle)) - r  # exact clearance to a disc obstacle
+    dut = safety_curve(p, q, c, safe_distance=d_safe, goal=goal)
+    assert 0.0 <= dut.safety_radius <= dut.free_radius + 1e-12
+    progress = float((q - p) @ (goal - p))
+    if abs(progress) > 1e-9:
+        assert np.sign(dut.equilibrium_error) == np.sign(progress)
+    if dut.predicted_safe:  # certified: the exact clearance at the prediction exceeds d_safe
+        assert float(np.linalg.norm(q - obstacle)) - r > d_safe
+    if dut.free_radius == 0.0:
+        return  # p itself is outside the safety set: the curve is the point p
+    # Every point of the safety circle is in the safety set (closure).
+    for angle in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+        x = p + dut.safety_radius * np.array([np.cos(angle), np.sin(angle)])
+        assert float(np.linalg.norm(x - obstacle)) - r >= d_safe - 1e-9
