@@ -1,0 +1,270 @@
+"""Saved Meshcat pages: atomic, budgeted, self-contained, and drawn by headless Chromium."""
+
+import logging
+import os
+import stat
+
+import numpy as np
+import pytest
+from pydrake.geometry import Box, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph, Sphere
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+from pydrake.trajectories import PiecewisePolynomial
+
+import systems.meshcat_page as mp
+from systems.collision import PACKAGE_XML, ROBOT_URL, SCENE_ROOT, SCENE_URL
+from systems.meshcat_page import (
+    BYTES_PER_POSE,
+    colour_fraction,
+    drawn_fraction,
+    ensure_chromium,
+    estimate_page_bytes,
+    external_references,
+    load_rgb,
+    publish_period_for_budget,
+    recorded_frame_count,
+    save_recording_page,
+    screenshot_page,
+)
+from systems.playback import base_path_positions
+
+RED, GREEN, ORANGE = (0.9, 0.1, 0.1), (0.1, 0.8, 0.2), (0.95, 0.55, 0.15)  # ORANGE: the robot's arm links
+CAMERA = (np.array([2.5, -3.0, 2.0]), np.array([0.8, 0.0, 0.3]))
+
+
+def _plant(builder, scene_graph, *, paper_scene=False):
+    plant = MultibodyPlant(time_step=0.0)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    parser.AddModelsFromUrl(ROBOT_URL)
+    if paper_scene:
+        (scene,) = parser.AddModelsFromUrl(SCENE_URL)
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(SCENE_ROOT, scene), RigidTransform())
+    # Two coloured obstacles on the world body (not recorded per frame).
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([1.8, 0.9, 0.4]), Sphere(0.4), "red", [*RED, 1])
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([1.6, -1.0, 0.3]), Box(0.6, 0.6, 0.6), "green",
+                                 [*GREEN, 1])
+    plant.Finalize()
+    return plant
+
+
+def record(duration=2.0, publish_period=1 / 30):
+    """The robot driving 1 m forward and turning, between a red sphere and a green box; returns (meshcat, frames)."""
+    builder = DiagramBuilder()
+    scene_graph = builder.AddSystem(SceneGraph())
+    plant = _plant(builder, scene_graph)
+    q = base_path_positions(plant, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.3]]))
+    source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, duration], q)))
+    to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant, input_multibody_state=False))
+    builder.Connect(source.get_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    meshcat = Meshcat()
+    params = MeshcatVisualizerParams()
+    params.publish_period = publish_period
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    meshcat.SetCameraPose(*CAMERA)
+    simulator = Simulator(builder.Build())
+    visualizer.StartRecording()
+    simulator.AdvanceTo(duration)
+    visualizer.PublishRecording()
+    return meshcat, recorded_frame_count(scene_graph)
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    # Installed by the test set-up when absent (root + apt-get), else the screenshot tests skip.
+    exe = ensure_chromium(install=True)
+    if exe is None:
+        pytest.skip("no chromium on PATH and it could not be installed (needs root and apt-get; see the log)")
+    return exe
+
+
+@pytest.fixture(scope="module")
+def pages(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pages")
+    meshcat, _ = record()
+    empty = Meshcat()
+    empty.SetCameraPose(*CAMERA)
+    (out / "blank.html").write_text("<!DOCTYPE html><html><body></body></html>")
+    sizes = {"scene": save_recording_page(meshcat, out / "scene.html"),
+             "empty": save_recording_page(empty, out / "empty.html")}
+    return out, sizes
+
+
+@pytest.fixture(scope="module")
+def shots(pages, chromium):
+    out, _ = pages
+    return {name: screenshot_page(out / f"{name}.html", out / f"{name}.png", chromium=chromium)
+            for name in ("scene", "empty")}
+
+
+# --------------------------------------------------------------------------- the page file
+
+
+def test_saved_page_is_self_contained_and_within_budget(pages):
+    out, sizes = pages
+    html = (out / "scene.html").read_text(encoding="utf-8")
+    assert sizes["scene"] == (out / "scene.html").stat().st_size < 25_000_000
+    assert sizes["scene"] > sizes["empty"] + 50_000  # the robot, the obstacles and 61 recorded poses
+    assert external_references(html) == []
+    assert "<script src" not in html.lower()
+    assert 'fetch("data:application/octet-binary;base64,' in html  # the scene replayed from inline data
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    assert stat.S_IMODE((out / "scene.html").stat().st_mode) == 0o644
+    # ... and the check does find what a networked page would load.
+    networked = ('<script src="https://cdn.example.org/three.js"></script><link href="//fonts.example.org/a.css">'
+                 '<script>fetch("https://example.org/scene.bin")</script><img src="data:image/png;base64,AAAA">')
+    assert external_references(networked) == [
+        "https://cdn.example.org/three.js", "//fonts.example.org/a.css", "https://example.org/scene.bin"]
+
+
+def test_over_budget_save_raises_and_leaves_no_file(tmp_path):
+    meshcat, _ = record(duration=0.5)
+    target = tmp_path / "sub" / "page.html"
+    with pytest.raises(ValueError, match=r"page\.html.*[0-9,]+ bytes, over max_bytes=1,000,000"):
+        save_recording_page(meshcat, target, max_bytes=1_000_000)
+    assert not target.parent.exists()
+    # An older page at the path is left as it was.
+    old = tmp_path / "old.html"
+    old.write_text("old page")
+    with pytest.raises(ValueError):
+        save_recording_page(meshcat, old, max_bytes=1_000_000)
+    assert old.read_text() == "old page" and [p.name for p in tmp_path.iterdir()] == ["old.html"]
+    # Within budget it replaces the old page in one step.
+    size = save_recording_page(meshcat, old)
+    assert old.stat().st_size == size and old.read_text(encoding="utf-8") == meshcat.StaticHtml()
+    with pytest.raises(ValueError, match="max_bytes"):
+        save_recording_page(meshcat, old, max_bytes=0)
+
+
+# --------------------------------------------------------------------------- sizing
+
+
+def test_recorded_frames_and_bytes_per_pose():
+    builder = DiagramBuilder()
+    sg = builder.AddSystem(SceneGraph())
+    plant = _plant(builder, sg)
+    with_visuals = [b for b in (plant.get_body(BodyIndex(i)) for i in range(1, plant.num_bodies())) if plant.GetVisualGeometriesForBody(b)]
+    # The robot's bodies with visuals (11 links); the obstacles on the world body are free.
+    assert recorded_frame_count(sg) == len(with_visuals) >= 11
+    builder = DiagramBuilder()
+    sg = builder.AddSystem(SceneGraph())
+    _plant(builder, sg, paper_scene=True)
+    assert recorded_frame_count(sg) == len(with_visuals) + 13  # paper-2d's obstacles are welded links: recorded every frame
+
+    short, frames = record(duration=1.0)
+    long, _ = record(duration=3.0)
+    a, b = len(short.StaticHtml().encode()), len(long.StaticHtml().encode())
+    per_pose = (b - a) / (frames * 60)  # 60 more recorded frames at 30 Hz
+    assert per_pose == pytest.approx(BYTES_PER_POSE, rel=0.08)
+    # One shape per robot body + 2 obstacles on the empty viewer.
+    assert estimate_page_bytes(duration=3.0, publish_period=1 / 30, moving_frames=frames, shapes=frames + 2) == \
+        pytest.approx(b, rel=0.03)
+
+
+def test_publish_period_for_budget():
+    # Robot (11) + 20 moving obstacles for 30 s: 64 Hz fits 25 MB (about 10 MB).
+    assert publish_period_for_budget(duration=30.0, moving_frames=31) == pytest.approx(1 / 64)
+    period = publish_period_for_budget(duration=30.0, moving_frames=150, max_bytes=25_000_000)
+    rate = round(1 / period)
+    assert 10 <= rate < 64 and period == pytest.approx(1 / rate)
+    fits = estimate_page_bytes(duration=30.0, publish_period=period, moving_frames=150)
+    over = estimate_page_bytes(duration=30.0, publish_period=1 / (rate + 1), moving_frames=150)
+    assert fits <= 0.8 * 25_000_000 < over
+    with pytest.raises(ValueError, match="shorter run"):
+        publish_period_for_budget(duration=600.0, moving_frames=200)
+    with pytest.raises(ValueError, match="duration"):
+        publish_period_for_budget(duration=0.0, moving_frames=11)
+
+
+# --------------------------------------------------------------------------- images
+
+
+def test_drawn_and_colour_fractions_on_synthetic_images():
+    img = np.zeros((100, 200, 3), np.uint8)
+    img[:] = np.linspace(200, 90, 100).astype(np.uint8)[:, None, None]  # vertical grey gradient
+    assert drawn_fraction(img) == 0.0
+    img[40:60, 50:100] = (200, 20, 20)  # a red patch, lit ...
+    img[60:70, 50:100] = (90, 5, 5)  # ... and shaded
+    assert drawn_fraction(img) == pytest.approx(1500 / 20000)
+    assert colour_fraction(img, RED) == pytest.approx(1500 / 20000)
+    assert colour_fraction(img, GREEN) == 0.0
+    assert drawn_fraction(np.full((10, 10, 3), 255, np.uint8), background=(1.0, 1.0, 1.0)) == 0.0
+    assert drawn_fraction(np.full((10, 10, 3), 255, np.uint8), background=(0, 0, 0)) == 1.0
+    with pytest.raises(ValueError, match="saturation"):
+        colour_fraction(img, (0.5, 0.5, 0.5))
+
+
+# --------------------------------------------------------------------------- chromium
+
+
+def test_scene_page_draws_robot_and_obstacles(shots):
+    # The control: the same viewer and camera with nothing in the scene (grid, axes, gradient, menu bar).
+    scene, empty = drawn_fraction(shots["scene"]), drawn_fraction(shots["empty"])
+    assert load_rgb(shots["scene"]).shape == (600, 800, 3)
+    assert scene > 0.04 and scene > 2.5 * empty
+    for rgb, least in ((RED, 0.005), (GREEN, 0.01), (ORANGE, 0.0005)):
+        assert colour_fraction(shots["scene"], rgb) > least
+        assert colour_fraction(shots["empty"], rgb) < 0.0003
+
+
+def test_recording_plays(pages, shots, chromium):
+    out, _ = pages
+    early = screenshot_page(out / "scene.html", out / "early.png", budget_ms=300, chromium=chromium)
+    assert colour_fraction(early, ORANGE) > 0.0005  # the robot is there from the start ...
+    moved = np.abs(load_rgb(early).astype(int) - load_rgb(shots["scene"]).astype(int)).max(axis=2) > 40
+    assert moved.mean() > 0.002  # ... and has moved by the end of the 2 s recording
+    rows, cols = np.nonzero(moved)
+    assert 200 < rows.mean() < 450 and 250 < cols.mean() < 550  # where the robot drives, mid-picture
+
+
+def test_screenshot_failure_is_reported(pages, tmp_path):
+    out, _ = pages
+    with pytest.raises(RuntimeError, match="chromium failed"):
+        screenshot_page(out / "blank.html", tmp_path / "x.png", chromium="/bin/false")
+    with pytest.raises(ValueError, match="html_path"):
+        screenshot_page(tmp_path / "missing.html", tmp_path / "x.png", chromium="/bin/false")
+
+
+def _fake_apt(tmp_path, *, lists_missing):
+    """An apt-get that logs its calls and 'installs' a chromium script into its own directory."""
+    log = tmp_path / "apt.log"
+    script = tmp_path / "apt-get"
+    script.write_text(f"""#!/bin/sh
+echo "$DEBIAN_FRONTEND $*" >> {log}
+if [ "$1" = update ]; then : > {tmp_path}/lists; exit 0; fi
+if [ {int(lists_missing)} = 1 ] && [ ! -e {tmp_path}/lists ]; then
+  echo "E: Unable to locate package chromium" >&2; exit 100; fi
+printf '#!/bin/sh\\nexit 0\\n' > {tmp_path}/chromium; /bin/chmod +x {tmp_path}/chromium
+""")
+    script.chmod(0o755)
+    return log
+
+
+@pytest.mark.parametrize("lists_missing", [False, True])
+def test_ensure_chromium_installs_with_apt(tmp_path, monkeypatch, lists_missing):
+    log = _fake_apt(tmp_path, lists_missing=lists_missing)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setattr(mp.os, "geteuid", lambda: 0)
+    assert ensure_chromium(install=False) is None and not log.exists()
+    assert ensure_chromium(install=True) == str(tmp_path / "chromium")
+    calls = log.read_text().splitlines()
+    install = "noninteractive install -y -o DPkg::Lock::Timeout=120 chromium"
+    assert calls == ([install, "noninteractive update", install] if lists_missing else [install])
+
+
+def test_ensure_chromium_needs_root(tmp_path, monkeypatch, caplog):
+    log = _fake_apt(tmp_path, lists_missing=False)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setattr(mp.os, "geteuid", lambda: 1000)
+    with caplog.at_level(logging.WARNING, logger=mp.__name__):
+        assert ensure_chromium(install=True) is None
+    assert "not running as root" in caplog.text and not log.exists()
+    assert os.environ["PATH"] == str(tmp_path)
