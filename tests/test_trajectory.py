@@ -1,0 +1,184 @@
+import numpy as np
+import pytest
+
+from ptm_drake.trajectory import BaseTrajectory, DdrLimits
+
+LIMITS = DdrLimits(v_max=0.8, a_max=0.5, a_lat_max=0.4, omega_max=1.2, wheel_speed_max=9.0)
+
+
+def _curves():
+    th = np.linspace(0.0, 1.5 * np.pi, 800)
+    spiral = np.column_stack([(2.0 + 0.3 * th) * np.cos(th), (2.0 + 0.3 * th) * np.sin(th)])
+    x = np.linspace(0.0, 12.0, 1200)
+    wave = np.column_stack([x, 0.8 * np.sin(1.3 * x)])
+    poly = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [1.0, 5.0], [6.0, 5.5]])
+    return {
+        "spiral": (spiral, dict(start_speed=0.3)),
+        "wave": (wave, dict()),
+        "polyline_exact": (poly, dict(max_deviation=0.0)),
+        "polyline_fillets": (poly, dict(max_deviation=0.05, start_heading=2.0)),
+    }
+
+
+@pytest.fixture(params=list(_curves()))
+def case(request):
+    pts, kw = _curves()[request.param]
+    return pts, BaseTrajectory(pts, LIMITS, **kw)
+
+
+def _grid(traj, dt=2e-3):
+    t = np.arange(0.0, traj.duration + dt, dt)
+    return t, traj.at(t)
+
+
+def test_limits_hold_on_a_dense_time_grid(case):
+    _, traj = case
+    dt = 2e-3
+    t, (x, y, th, v, w) = _grid(traj, dt)
+    tol = 1e-6
+    # Finite differences: mean speed, acceleration and yaw rate over each step.
+    speed = np.hypot(np.diff(x), np.diff(y)) / dt
+    assert speed.max() <= LIMITS.v_max * (1 + 1e-3)
+    assert np.abs(np.diff(v) / dt).max() <= LIMITS.a_max * (1 + tol)
+    assert np.abs(np.diff(th) / dt).max() <= LIMITS.omega_max * (1 + tol)
+    # Pointwise: the reported v, omega agree with the motion and obey the limits.
+    assert np.abs(speed - 0.5 * (v[1:] + v[:-1])).max() < 5e-3
+    assert v.max() <= LIMITS.v_max * (1 + tol) and v.min() >= 0.0
+    assert np.abs(w).max() <= LIMITS.omega_max * (1 + tol)
+    assert np.abs(v * w).max() <= LIMITS.a_lat_max * (1 + tol)  # a_lat = v^2 |kappa| = v |omega|
+    left, right = LIMITS.wheel_speeds(v, w)
+    assert max(np.abs(left).max(), np.abs(right).max()) <= LIMITS.wheel_speed_max * (1 + tol)
+    assert traj.within_limits()
+
+
+def test_velocity_is_along_the_heading(case):
+    _, traj = case
+    dt = 1e-3
+    t, (x, y, th, v, w) = _grid(traj, dt)
+    d = np.column_stack([np.diff(x), np.diff(y)])
+    mid = traj.at(t[:-1] + 0.5 * dt)[2]
+    forward = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
+    sideways = -d[:, 0] * np.sin(mid) + d[:, 1] * np.cos(mid)
+    assert np.abs(sideways).max() / dt < 1e-4  # m/s: no sideways motion
+    assert forward.min() > -1e-12  # never backwards
+
+
+def test_ends_at_rest_at_the_goal_and_holds_it(case):
+    pts, traj = case
+    x, y, th, v, w = traj.at(np.array([traj.duration, traj.duration + 1.0, traj.duration + 100.0]))
+    assert np.allclose(x, pts[-1, 0], atol=1e-9) and np.allclose(y, pts[-1, 1], atol=1e-9)
+    assert np.all(v == 0.0) and np.all(w == 0.0)
+    assert np.ptp(th) == 0.0
+    assert traj.at(traj.duration - 1e-3)[3] < 0.01  # it decelerates into the goal
+
+
+def test_progress_along_the_curve_is_monotone(case):
+    pts, traj = case
+    t = np.linspace(-1.0, traj.duration + 1.0, 20001)
+    s = traj.s_at(t)
+    assert np.all(np.diff(s) >= 0.0)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(traj.length)
+    x, y, _, _ = traj.pose_at_s(s)
+    x2, y2, _, _, _ = traj.at(t)
+    assert np.allclose(x, x2) and np.allclose(y, y2)
+
+
+def test_start_state():
+    pts, _ = _curves()["spiral"]
+    traj = BaseTrajectory(pts, LIMITS, start_speed=0.3)
+    x, y, th, v, w = traj.at(0.0)
+    assert (float(x), float(y)) == pytest.approx(tuple(pts[0]))
+    assert float(v) == pytest.approx(0.3) and traj.start_speed == pytest.approx(0.3)
+    tangent = np.arctan2(*(pts[1] - pts[0])[::-1])
+    assert float(th) == pytest.approx(tangent, abs=1e-9)
+    # A start speed above the curve's cap is clipped to it.
+    assert BaseTrajectory(pts, LIMITS, start_speed=5.0).start_speed == pytest.approx(LIMITS.v_max)
+
+
+def test_a_start_heading_off_the_tangent_turns_in_place_first():
+    pts = np.array([[0.0, 0.0], [5.0, 0.0]])
+    traj = BaseTrajectory(pts, LIMITS, start_heading=np.pi / 2, start_speed=0.5)
+    assert traj.spins == 1 and traj.start_speed == 0.0
+    spin_time = (np.pi / 2) / LIMITS.spin_rate
+    t = np.linspace(0.0, spin_time, 50)
+    x, y, th, v, w = traj.at(t)
+    assert np.allclose(x, 0.0) and np.allclose(y, 0.0) and np.all(v == 0.0)
+    assert th[0] == pytest.approx(np.pi / 2) and th[-1] == pytest.approx(0.0, abs=1e-9)
+    assert np.allclose(w[:-1], -LIMITS.spin_rate)
+    # Within the tolerance the curve is simply followed from its tangent.
+    near = BaseTrajectory(pts, LIMITS, start_heading=0.02, start_speed=0.5)
+    assert near.spins == 0 and near.start_speed == pytest.approx(0.5)
+
+
+def test_exact_polyline_following_stops_and_turns_at_corners():
+    pts, kw = _curves()["polyline_exact"]
+    traj = BaseTrajectory(pts, LIMITS, **kw)
+    assert traj.spins == 3
+    assert traj.length == pytest.approx(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    # Every point of the motion lies on the polyline.
+    t, (x, y, *_) = _grid(traj, 5e-3)
+    p = np.column_stack([x, y])
+    a, b = pts[:-1], pts[1:]
+    u = np.clip(np.einsum("nkd,kd->nk", p[:, None] - a[None], b - a) / ((b - a) ** 2).sum(1), 0, 1)
+    dist = np.linalg.norm(p[:, None] - (a[None] + u[..., None] * (b - a)[None]), axis=2).min(axis=1)
+    assert dist.max() < 1e-9
+    # At each corner the base is at rest.
+    for corner in pts[1:-1]:
+        i = np.argmin(np.linalg.norm(p - corner, axis=1))
+        assert traj.at(t[i])[3] < 0.05
+
+
+def test_fillets_stay_within_max_deviation_of_the_polyline():
+    pts, kw = _curves()["polyline_fillets"]
+    traj = BaseTrajectory(pts, LIMITS, **kw)
+    p = traj.points_after(0.0, 0.005)
+    a, b = pts[:-1], pts[1:]
+    u = np.clip(np.einsum("nkd,kd->nk", p[:, None] - a[None], b - a) / ((b - a) ** 2).sum(1), 0, 1)
+    dist = np.linalg.norm(p[:, None] - (a[None] + u[..., None] * (b - a)[None]), axis=2).min(axis=1)
+    assert dist.max() <= 0.05 + 1e-9
+    assert traj.spins == 1  # only the start heading's turn
+
+
+def test_points_after():
+    pts, _ = _curves()["wave"]
+    traj = BaseTrajectory(pts, LIMITS)
+    t = 0.4 * traj.duration
+    rest = traj.points_after(t, 0.1)
+    x, y, *_ = traj.at(t)
+    assert np.allclose(rest[0], [float(x), float(y)]) and np.allclose(rest[-1], pts[-1])
+    assert np.linalg.norm(np.diff(rest, axis=0), axis=1).max() <= 0.1 + 1e-12
+    assert len(traj.points_after(traj.duration + 1, 0.1)) == 1
+
+
+def test_vectorised_shapes_and_degenerate_paths():
+    pts, _ = _curves()["wave"]
+    traj = BaseTrajectory(pts, LIMITS)
+    out = traj.at(np.zeros((3, 4)))
+    assert all(o.shape == (3, 4) for o in out)
+    still = BaseTrajectory(np.array([[1.0, 2.0], [1.0, 2.0]]), LIMITS, start_heading=0.7)
+    assert still.duration == 0.0 and still.length == 0.0
+    assert np.allclose(np.array(still.at(3.0), dtype=float), [1.0, 2.0, 0.7, 0.0, 0.0])
+
+
+def test_speed_caps():
+    k = np.array([0.0, 0.5, 5.0])
+    cap = LIMITS.speed_cap(k)
+    assert cap[0] == LIMITS.v_max
+    assert np.all(cap ** 2 * k <= LIMITS.a_lat_max + 1e-12) and np.all(cap * k <= LIMITS.omega_max + 1e-12)
+    assert np.all(cap * (1 + k * LIMITS.track_width / 2) <= LIMITS.wheel_radius * LIMITS.wheel_speed_max + 1e-12)
+
+
+@pytest.mark.parametrize("kwargs", [dict(v_max=0.0), dict(a_max=-1.0), dict(track_width=float("nan"))])
+def test_bad_limits_are_rejected(kwargs):
+    with pytest.raises(ValueError):
+        DdrLimits(**kwargs)
+
+
+@pytest.mark.parametrize("points,kwargs", [
+    (np.zeros((0, 2)), {}), (np.zeros((3, 3)), {}), (np.array([[0.0, 0.0], [np.nan, 1.0]]), {}),
+    (np.array([[0.0, 0.0], [1.0, 0.0]]), dict(start_speed=-1.0)),
+    (np.array([[0.0, 0.0], [1.0, 0.0]]), dict(max_deviation=-0.1)),
+])
+def test_bad_trajectory_input_is_rejected(points, kwargs):
+    with pytest.raises(ValueError):
+        BaseTrajectory(points, LIMITS, **kwargs)
