@@ -1,0 +1,308 @@
+"""The paper's complex-obstacle penalty as joint torques on the real arm.
+
+:class:`BarrierPenaltyTorque` evaluates the high-dimensional complex obstacle
+function ch_q (``ptm_drake.barrier``; paper, "Complex barrier function") for
+the arm of the ddr_arm robot among workspace obstacles, from Drake
+signed-distance queries, and outputs the penalty as arm torques to be added
+to the arm's actuation. The reading is written out in ``docs/barrier.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from systems.robot import ARM_ACTUATORS, ARM_JOINTS
+
+__all__ = ["BarrierPenaltyTorque"]
+
+
+class BarrierPenaltyTorque(LeafSystem):
+    """Arm torques from the paper's complex obstacle function, pulled back to joint space.
+
+    .. pydrake_system::
+
+        name: BarrierPenaltyTorque
+        input_ports:
+        - plant_state
+        - geometry_query
+        output_ports:
+        - arm_torque
+
+    ``plant_state`` is the plant's full state (``plant.get_state_output_port()``,
+    size nq + nv); ``geometry_query`` is ``scene_graph.get_query_output_port()``;
+    ``arm_torque`` (size 6) is in the order of the arm actuators
+    ``shoulder_pan_motor`` .. ``wrist_3_motor`` and is meant to be *added* to
+    the arm's actuation.
+
+    **Reading.** The paper's ch_q(q) = sum_i (d^2 - |q - q_i|^2) / d^2 (each
+    term clipped at 0) is pulled back into joint space through the forward
+    kinematics. Every pair (counted arm geometry R, obstacle geometry O) with
+    signed distance phi < d_safe is one term: with p_R(q) the witness point
+    on R, n the unit normal out of O towards R, and rho = d - d_safe, a
+    virtual obstacle point q_i = p_R - (rho + phi) n lies rho behind O's
+    witness point, so |p_R - q_i| = rho + phi and the term is
+    c(phi) = (d^2 - (rho + phi)^2) / d^2 (``complex_obstacle_value(p_R, [q_i], d)``,
+    written out here for speed; d is ``influence_distance``): 0 at
+    the edge of the extended area O' (phi = d_safe), growing as the arm gets
+    closer, 1 - rho^2/d^2 at contact and 1 at phi = -rho. Deeper penetration
+    is clamped at phi = -rho, so a term never exceeds 1.
+
+    The penalty of the paper is P = P^k ch I: a magnitude P^k times the
+    function. We give each term that magnitude and the direction of
+    -grad ch (away from q_i, i.e. along n): the workspace force on the arm
+    at p_R is F = P^k c(phi) n, mapped to joint space with the translational
+    Jacobian J of p_R with respect to v restricted to the arm's velocities:
+
+        arm_torque = sum over pairs of J_arm^T F = -dU/dq_arm,
+        U(q) = P^k * sum over pairs of the integral of c(s) ds from phi(q) to d_safe,
+
+    since grad_q phi = J^T n: a conservative (potential) generalised force.
+
+    On the left-hand side of M qdd + C qd + G + h + P = tau it is -arm_torque;
+    added to the actuation it pushes the arm out of the extended area. It is
+    continuous (0 at phi = d_safe), grows monotonically as phi falls and is
+    bounded by P^k per pair (N; the torque by P^k times the lever arm). We do
+    not use P^k grad c itself (as ``ptm_drake.barrier.barrier_penalty`` does
+    in q coordinates): its magnitude 2 P^k (rho + phi) / d^2 jumps to
+    2 P^k / d at the edge of O' and *falls* as the arm gets closer.
+
+    Pairs: the counted bodies (default: every body moved by an arm joint) are
+    the arm; a geometry on any body of ``robot`` is part of the robot, so
+    robot-robot pairs (and pairs of the robot's other bodies, e.g. the base,
+    with obstacles) are ignored; everything else in the scene graph with a
+    proximity role (the world body, other model instances, other geometry
+    sources such as the dynamic obstacles) is an obstacle. Collision filters
+    apply. Drake computes the pairs with
+    ``ComputeSignedDistancePairwiseClosestPoints(max_distance=d_safe)``, so
+    every geometry pair within d_safe anywhere in the scene must be a
+    supported shape pair (a HalfSpace ground against non-spheres is not; use
+    a box floor). A touching pair (phi = 0) whose normal Drake reports as NaN
+    is skipped for that evaluation.
+
+    **Timing.** ``period = 0`` (default): the output is computed from the
+    inputs whenever it is evaluated (direct feedthrough, no state; a discrete
+    plant evaluates it once per step; no algebraic loop, as neither input
+    depends on the actuation). ``period > 0``: the torque is sampled every
+    ``period`` s (and at initialization) into discrete state and held
+    (zero-order hold, no feedthrough); cheaper, but the delay feeds energy
+    into the arm when the penalty is stiff (docs/barrier.md has figures).
+
+    Caches (no state lives in them): one scratch plant context for the
+    Jacobians, whose positions are overwritten from ``plant_state`` on every
+    evaluation, and a memo of each geometry's body and pose in the body frame
+    (fixed once SceneGraph has the geometry). They make an instance unsafe to
+    evaluate from several threads at once.
+
+    Args:
+        plant: the finalized MultibodyPlant, registered with the SceneGraph
+            whose query port feeds ``geometry_query``.
+        robot: the ddr_arm model instance (its arm actuators
+            ``shoulder_pan_motor`` .. ``wrist_3_motor`` give the output order).
+        safe_distance: d_safe (m) > 0; pairs closer than this are penalised.
+        gain: P^k (N) >= 0, the force of one term at value 1.
+        influence_distance: the paper's d (m) > d_safe, the radius of each
+            term's ball about its virtual point; rho = d - d_safe is how far
+            behind the obstacle surface the point lies. Default 2 d_safe.
+        period: 0 for direct feedthrough, else the zero-order-hold period (s).
+        bodies: names of the robot's bodies the penalty acts on; default the
+            bodies moved by the arm joints (not the base, which the planner steers).
+    """
+
+    def __init__(
+        self,
+        *,
+        plant,
+        robot: ModelInstanceIndex,
+        safe_distance: float,
+        gain: float,
+        influence_distance: float | None = None,
+        period: float = 0.0,
+        bodies: Sequence[str] | None = None,
+    ):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("plant must be finalized")
+        if not plant.geometry_source_is_registered():
+            raise ValueError("plant must be registered with a SceneGraph (geometry source)")
+        if not isinstance(robot, ModelInstanceIndex) or not 0 <= int(robot) < plant.num_model_instances():
+            raise ValueError(f"robot must be a model instance of plant, got {robot!r}")
+        if not (math.isfinite(safe_distance) and safe_distance > 0):
+            raise ValueError(f"safe_distance must be finite and > 0, got {safe_distance!r}")
+        if not (math.isfinite(gain) and gain >= 0):
+            raise ValueError(f"gain must be finite and >= 0, got {gain!r}")
+        if influence_distance is None:
+            influence_distance = 2.0 * safe_distance
+        if not (math.isfinite(influence_distance) and influence_distance > safe_distance):
+            raise ValueError(
+                f"influence_distance must be finite and > safe_distance ({safe_distance}), got {influence_distance!r}"
+            )
+        if not (math.isfinite(period) and period >= 0):
+            raise ValueError(f"period must be finite and >= 0 (0: direct feedthrough), got {period!r}")
+
+        self._plant = plant
+        self._d_safe = float(safe_distance)
+        self._gain = float(gain)
+        self._d = float(influence_distance)
+        self._rho = self._d - self._d_safe
+
+        # Output order: the arm actuators; each drives one arm joint's velocity.
+        self._arm_v = []
+        for actuator_name, joint_name in zip(ARM_ACTUATORS, ARM_JOINTS):
+            if not plant.HasJointActuatorNamed(actuator_name, robot):
+                raise ValueError(f"robot has no actuator {actuator_name!r}")
+            joint = plant.GetJointActuatorByName(actuator_name, robot).joint()
+            if joint.name() != joint_name or joint.num_velocities() != 1:
+                raise ValueError(f"actuator {actuator_name!r} must drive the 1-dof joint {joint_name!r}")
+            self._arm_v.append(joint.velocity_start())
+        self._arm_v = np.asarray(self._arm_v, dtype=np.int64)
+
+        robot_bodies = [plant.get_body(b) for b in plant.GetBodyIndices(robot)]
+        if bodies is None:
+            joints = [plant.GetJointByName(name, robot).index() for name in ARM_JOINTS]
+            counted = {int(b) for b in plant.GetBodiesKinematicallyAffectedBy(joints)}
+        elif isinstance(bodies, str):
+            raise ValueError(f"bodies must be a sequence of body names, not the string {bodies!r}")
+        else:
+            counted = set()
+            for name in bodies:
+                if not plant.HasBodyNamed(name, robot):
+                    raise ValueError(f"bodies: robot has no body {name!r}")
+                counted.add(int(plant.GetBodyByName(name, robot).index()))
+            if not counted:
+                raise ValueError("bodies must name at least one body of robot, got none")
+        # Frame id of every robot body -> the body if it is counted, else None.
+        self._robot_frames = {}
+        for body in robot_bodies:
+            frame_id = plant.GetBodyFrameIdIfExists(body.index())
+            if frame_id is not None:
+                self._robot_frames[frame_id] = body if int(body.index()) in counted else None
+        self._counted_names = tuple(plant.get_body(BodyIndex(b)).name() for b in sorted(counted))
+
+        self._scratch = plant.CreateDefaultContext()  # cache only, see the class docstring
+        # Memo (see _geometry): GeometryId -> row; per counted arm geometry its body and X_BG.
+        self._geometries = {}
+        self._geometry_bodies = []
+        self._R_BG = np.zeros((0, 3, 3))
+        self._p_BG = np.zeros((0, 3))
+        self._nq = plant.num_positions()
+        self._world = plant.world_frame()
+
+        nx = plant.num_positions() + plant.num_velocities()
+        self._state = self.DeclareVectorInputPort("plant_state", nx)
+        self._query = self.DeclareAbstractInputPort("geometry_query", plant.get_geometry_query_input_port().Allocate())
+        self._period = float(period)
+        if self._period > 0:
+            self._held = self.DeclareDiscreteState(len(self._arm_v))
+            self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0, update=self._sample)
+            self.DeclareInitializationDiscreteUpdateEvent(update=self._sample)
+            self.DeclareVectorOutputPort(
+                "arm_torque", len(self._arm_v), self._calc_held, prerequisites_of_calc={self.xd_ticket()}
+            )
+        else:
+            self._held = None
+            self.DeclareVectorOutputPort("arm_torque", len(self._arm_v), self._calc_direct)
+
+    @property
+    def counted_bodies(self) -> tuple[str, ...]:
+        """Names of the robot bodies whose geometries the penalty acts on."""
+        return self._counted_names
+
+    def ArmTorque(self, context) -> np.ndarray:
+        """The penalty torque (6,) for the current inputs (not the held value)."""
+        x = np.asarray(self._state.Eval(context))
+        query = self._query.Eval(context)
+        return self._arm_torque(x, query)
+
+    def _geometry(self, inspector, geometry_id):
+        """-1 for an obstacle, -2 for a robot geometry the penalty ignores, else the row of a
+        counted arm geometry in the memo arrays; memoized per id."""
+        row = self._geometries.get(geometry_id)
+        if row is None:
+            frame_id = inspector.GetFrameId(geometry_id)
+            if frame_id not in self._robot_frames:
+                row = -1
+            elif self._robot_frames[frame_id] is None:
+                row = -2
+            else:
+                X_BG = inspector.GetPoseInFrame(geometry_id)
+                row = len(self._geometry_bodies)
+                self._geometry_bodies.append(self._robot_frames[frame_id])
+                self._R_BG = np.concatenate([self._R_BG, X_BG.rotation().matrix()[None]])
+                self._p_BG = np.concatenate([self._p_BG, X_BG.translation()[None]])
+            self._geometries[geometry_id] = row
+        return row
+
+    def _arm_torque(self, x: np.ndarray, query) -> np.ndarray:
+        out = np.zeros(len(self._arm_v))
+        if self._gain == 0.0:
+            return out
+        inspector = query.inspector()
+        geometry = self._geometry
+        # Active (arm geometry, obstacle) pairs: the arm geometry's row, the witness point on it
+        # (geometry frame), the normal out of the obstacle (world frame) and the signed distance.
+        rows, points, normals, phis = [], [], [], []
+        try:
+            pairs = query.ComputeSignedDistancePairwiseClosestPoints(max_distance=self._d_safe)
+        except RuntimeError as error:
+            raise RuntimeError(
+                f"BarrierPenaltyTorque: the signed-distance query over the scene failed ({error}); every geometry "
+                f"pair within safe_distance must be a supported shape pair (e.g. a Box floor, not a HalfSpace)"
+            ) from error
+        for pair in pairs:
+            phi = pair.distance
+            if not phi < self._d_safe:
+                continue
+            row_a, row_b = geometry(inspector, pair.id_A), geometry(inspector, pair.id_B)
+            if row_a >= 0 and row_b == -1:
+                rows.append(row_a)
+                points.append(pair.p_ACa)
+                normals.append(pair.nhat_BA_W)
+            elif row_b >= 0 and row_a == -1:
+                rows.append(row_b)
+                points.append(pair.p_BCb)
+                normals.append(-pair.nhat_BA_W)
+            else:
+                continue  # self pair, obstacle-obstacle, or a robot body the penalty ignores (the base)
+            phis.append(phi)
+        if not rows:
+            return out
+        rows, normals, phis = np.asarray(rows), np.asarray(normals), np.asarray(phis)
+        ok = np.isfinite(normals).all(axis=1)  # Drake gives NaN normals for some touching pairs
+        # The paper's term for each pair: c = (d^2 - |p_R - q_i|^2) / d^2 with the virtual
+        # obstacle point q_i = p_R - (rho + phi) n, phi clamped at -rho (docs/barrier.md).
+        distance = self._rho + np.maximum(phis, -self._rho)
+        value = np.clip((self._d**2 - distance**2) / self._d**2, 0.0, None)
+        ok &= value > 0.0
+        if not ok.any():
+            return out
+        rows, normals, value = rows[ok], normals[ok], value[ok]
+        points = np.asarray(points)[ok]
+        p_BC = np.einsum("kij,kj->ki", self._R_BG[rows], points) + self._p_BG[rows]
+        forces = (self._gain * value)[:, None] * normals  # (k, 3), world frame
+        self._plant.SetPositions(self._scratch, x[: self._nq])
+        tau = np.zeros(self._plant.num_velocities())
+        bodies = np.array([int(self._geometry_bodies[r].index()) for r in rows])
+        for body_index in np.unique(bodies):
+            mine = bodies == body_index
+            body = self._plant.get_body(BodyIndex(int(body_index)))
+            J = self._plant.CalcJacobianTranslationalVelocity(
+                self._scratch, JacobianWrtVariable.kV, body.body_frame(), p_BC[mine].T, self._world, self._world
+            )  # (3k, nv), point-major rows
+            tau += J.T @ forces[mine].ravel()
+        out[:] = tau[self._arm_v]
+        return out
+
+    def _sample(self, context, discrete_state):
+        discrete_state.get_mutable_vector(self._held).SetFromVector(self.ArmTorque(context))
+        return EventStatus.Succeeded()
+
+    def _calc_held(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._held).get_value())
+
+    def _calc_direct(self, context, output: BasicVector):
+        output.SetFromVector(self.ArmTorque(context))
