@@ -97,6 +97,50 @@ class Scenario:
         static = ObstacleSet(self.dim, spheres, boxes, self.safe_distance)
         return Environment(self.lower.copy(), self.upper.copy(), static, list(self.dynamic_obstacles))
 
+    def scaled(self, metres_per_unit: float) -> "Scenario":
+        """A copy with every length multiplied by ``metres_per_unit`` (e.g. units to metres).
+
+        Scaled: bounds, start, goal, goal tolerance, safe distance, obstacle
+        centres, radii and corners, dynamic obstacles' velocities, waypoints
+        and speeds, sensor positions and radii (and an automatic deployment's
+        radius and grid resolution). Unchanged: name, description, source,
+        sensor count and time. A point p is valid at time t in this scenario
+        exactly when ``metres_per_unit * p`` is valid at t in the copy (up to
+        rounding).
+        """
+        k = metres_per_unit
+        if isinstance(k, bool) or not isinstance(k, (int, float, np.floating, np.integer)):
+            raise ValueError(f"metres_per_unit must be a number, got {type(k).__name__} {k!r}")
+        k = float(k)
+        if not (math.isfinite(k) and k > 0.0):
+            raise ValueError(f"metres_per_unit must be a positive finite number, got {metres_per_unit!r}")
+
+        def vec(v) -> tuple[float, ...]:
+            return tuple(float(k * x) for x in v)
+
+        def shape(o: Sphere | Box) -> Sphere | Box:
+            if isinstance(o, Sphere):
+                return Sphere(vec(o.center), k * float(o.radius))
+            return Box(vec(o.lower), vec(o.upper))
+
+        def motion(m: LinearMotion | WaypointMotion) -> LinearMotion | WaypointMotion:
+            if isinstance(m, LinearMotion):
+                return LinearMotion(vec(m.velocity))
+            return WaypointMotion(tuple(vec(w) for w in m.waypoints), k * float(m.speed))
+
+        sensors = self.sensors
+        if isinstance(sensors, AutoSensorSpec):
+            sensors = AutoSensorSpec(sensors.count, k * sensors.radius, k * sensors.resolution)
+        elif sensors is not None:
+            sensors = [SensorSpec(vec(s.position), k * s.radius) for s in sensors]
+        return Scenario(
+            name=self.name, dim=self.dim, lower=k * self.lower, upper=k * self.upper,
+            start=k * self.start, goal=k * self.goal, goal_tolerance=k * self.goal_tolerance,
+            safe_distance=k * self.safe_distance, obstacles=[shape(o) for o in self.obstacles],
+            dynamic_obstacles=[DynamicObstacle(shape(d.shape), motion(d.motion)) for d in self.dynamic_obstacles],
+            sensors=sensors, description=self.description, source=self.source,
+        )
+
 
 class _Reader:
     """Typed access to the YAML tree that reports errors with their key path."""

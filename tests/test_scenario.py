@@ -748,3 +748,92 @@ def test_corrupted_yaml_text_raises_only_scenario_error(data, pick, tmp_path_fac
         assert str(path) in str(err)
     else:
         assert isinstance(dut, Scenario)
+
+
+# --------------------------------------------------------------------------
+# Scenario.scaled: every length times the factor; validity is preserved.
+
+
+def _valid_at(scenario: Scenario, points, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(valid, margin): the contract's validity at time t and how far from deciding otherwise."""
+    env = scenario.environment()
+    obstacles = env.obstacles_at(t)
+    p = np.atleast_2d(points)
+    clearance = obstacles.clearance(p)
+    to_bounds = np.minimum(p - env.lower, env.upper - p).min(axis=1)
+    valid = env.in_bounds(p) & (clearance > 0.0)
+    return valid, np.minimum(np.abs(clearance), np.abs(to_bounds))
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=scenario_dicts(), factor=st.floats(1e-3, 1e3), t=st.floats(0.0, 50.0),
+       fractions=st.lists(st.lists(st.floats(-0.1, 1.1), min_size=3, max_size=3), min_size=1, max_size=8))
+def test_scaling_preserves_the_validity_of_scaled_points(data, factor, t, fractions):
+    original = parse_scenario(copy.deepcopy(data), "mem.yaml")
+    dut = original.scaled(factor)
+    f = np.asarray(fractions)[:, : original.dim]
+    points = original.lower + f * (original.upper - original.lower)
+    # Also points near every obstacle's inflated surface at time t, inside and outside it.
+    snap = original.environment().obstacles_at(t)
+    d = original.safe_distance
+    direction = f[0] - 0.5 + 1e-3
+    direction /= np.linalg.norm(direction)
+    near = [c + (r + s * max(d, 0.1)) * direction for c, r in zip(snap.centers, snap.radii) for s in f[:, 0] * 2]
+    near += [hi + s * max(d, 0.1) * direction for hi in snap.uppers for s in f[:, 0] * 2]
+    if near:
+        points = np.vstack([points, near])
+
+    valid, margin = _valid_at(original, points, t)
+    valid_scaled, _ = _valid_at(dut, factor * points, t)
+
+    scale = 1.0 + float(np.abs(original.bounds).max()) + 3.0 * t  # velocities are at most 3
+    decided = margin > 1e-9 * scale  # leave out points on a boundary, where rounding decides
+    np.testing.assert_array_equal(valid_scaled[decided], valid[decided])
+
+
+def test_scaled_scales_every_length_and_keeps_the_rest():
+    original = load_scenario("paper-3d")
+    dut = original.scaled(0.5)
+
+    assert dut.name == original.name and dut.dim == 3 and dut.description == original.description
+    np.testing.assert_allclose(dut.bounds, 0.5 * original.bounds)
+    np.testing.assert_allclose(dut.start, 0.5 * original.start)
+    np.testing.assert_allclose(dut.goal, 0.5 * original.goal)
+    assert dut.goal_tolerance == pytest.approx(0.5 * original.goal_tolerance)
+    assert dut.safe_distance == pytest.approx(0.5 * original.safe_distance)
+    assert dut.sensors == AutoSensorSpec(original.sensors.count, 0.5 * original.sensors.radius,
+                                         0.5 * original.sensors.resolution)
+    for got, want in zip(dut.obstacles, original.obstacles, strict=True):
+        if isinstance(want, Sphere):
+            assert got == Sphere(tuple(0.5 * np.array(want.center)), 0.5 * want.radius)
+        else:
+            assert got == Box(tuple(0.5 * np.array(want.lower)), tuple(0.5 * np.array(want.upper)))
+    for got, want in zip(dut.dynamic_obstacles, original.dynamic_obstacles, strict=True):
+        if isinstance(want.motion, LinearMotion):
+            np.testing.assert_allclose(got.motion.velocity, 0.5 * np.array(want.motion.velocity))
+        else:
+            np.testing.assert_allclose(got.motion.waypoints, 0.5 * np.array(want.motion.waypoints))
+            assert got.motion.speed == pytest.approx(0.5 * want.motion.speed)
+    # Moving obstacles move the same way, scaled: positions at t scale too.
+    for t in (0.0, 3.7, 41.0):
+        a = original.environment().obstacles_at(t)
+        b = dut.environment().obstacles_at(t)
+        np.testing.assert_allclose(b.centers, 0.5 * a.centers, atol=1e-12)
+        np.testing.assert_allclose(b.radii, 0.5 * a.radii)
+        np.testing.assert_allclose(b.lowers, 0.5 * a.lowers, atol=1e-12)
+        np.testing.assert_allclose(b.uppers, 0.5 * a.uppers, atol=1e-12)
+    # The original is untouched.
+    np.testing.assert_array_equal(original.bounds, load_scenario("paper-3d").bounds)
+
+
+def test_scaled_scales_an_explicit_sensor_list():
+    data = {"dim": 2, "bounds": [[0, 10], [0, 10]], "start": [1, 1], "goal": [9, 9],
+            "sensors": [{"position": [2, 3], "radius": 4}]}
+    dut = parse_scenario(data, "mem.yaml").scaled(2.0)
+    assert dut.sensors == [SensorSpec((4.0, 6.0), 8.0)]
+
+
+@pytest.mark.parametrize("factor", [0.0, -1.0, math.inf, math.nan, True, "2"])
+def test_scaled_rejects_a_factor_that_is_not_positive_and_finite(factor):
+    with pytest.raises(ValueError, match="metres_per_unit"):
+        load_scenario("paper-2d").scaled(factor)
