@@ -204,7 +204,19 @@ class ClassificationLstmPredictor(LeafSystem):
             value.set_value(np.full(N_CLASSES, 1.0 / N_CLASSES))
             return
         seq = self.buffer(context).astype(np.float32)[None]
-        value.set_value(np.asarray(self._model.predict_proba(seq)[0], dtype=float))
+        # One sequence of 8 x 10 gains nothing from intra-op threads, and on a
+        # loaded machine torch's thread pool made each call ~100x slower
+        # (345 ms instead of ~2 ms measured in the closed loop); the caller's
+        # setting is restored afterwards.
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            proba = self._model.predict_proba(seq)[0]
+        finally:
+            torch.set_num_threads(threads)
+        value.set_value(np.asarray(proba, dtype=float))
 
     def _calc_probabilities(self, context, output: BasicVector):
         output.SetFromVector(self._proba.Eval(context))

@@ -205,10 +205,16 @@ class DynamicObstacleGeometry(LeafSystem):
     with geometry it does not own; see the module docstring). So construct
     it after the plant's geometry is registered (after ``Finalize``).
     Signed-distance queries per pair (:class:`RobotObstacleDistance`) still see them.
+
+    ``pose_period``: None computes the poses at every evaluation (SceneGraph
+    asks at every plant step); a period samples them into abstract state by a
+    periodic event (a zero-order hold: an obstacle moving at speed u is at
+    most u * pose_period from its drawn pose), which takes the Python
+    callback out of the plant's step.
     """
 
     def __init__(self, *, scene_graph, scenario: Scenario, extrude_height: float = 1.5,
-                 source_name: str = "scenario_dynamic_obstacles"):
+                 source_name: str = "scenario_dynamic_obstacles", pose_period: float | None = None):
         super().__init__()
         h = _check_height(extrude_height)
         self._scenario = scenario
@@ -234,8 +240,20 @@ class DynamicObstacleGeometry(LeafSystem):
             if others:
                 declaration = declaration.ExcludeBetween(mine, GeometrySet(list(others)))
             scene_graph.collision_filter_manager().Apply(declaration)
-        self.DeclareAbstractOutputPort("geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
-                                       self._calc_poses)
+        if pose_period is None:
+            self.DeclareAbstractOutputPort("geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
+                                           self._calc_poses)
+        else:
+            if not (math.isfinite(pose_period) and pose_period > 0):
+                raise ValueError(f"pose_period must be None or a positive finite number, got {pose_period!r}")
+            # Sampled poses in abstract state, output by Drake without a Python callback.
+            initial = FramePoseVector()
+            for frame, p in zip(self._frames, self._fast_centres(0.0)):
+                initial.set_value(frame, RigidTransform(p))
+            self._pose_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=float(pose_period), offset_sec=0.0,
+                                                        update=self._sample_poses)
+            self.DeclareStateOutputPort("geometry_pose", self._pose_index)
         self.DeclareAbstractOutputPort("obstacles", lambda: AbstractValue.Make(self._environment.obstacles_at(0.0)),
                                        self._calc_obstacles)
 
@@ -255,21 +273,85 @@ class DynamicObstacleGeometry(LeafSystem):
         return np.array([_snapshot_centre(d, t, self._scenario, self._height)
                          for d in self._scenario.dynamic_obstacles]).reshape(-1, 3)
 
-    def _calc_poses(self, context, output):
-        poses = FramePoseVector()
-        for frame, p in zip(self._frames, self.centre_at(context.get_time())):
+    def _fast_centres(self, t: float) -> np.ndarray:
+        """:meth:`centre_at`, vectorised over the linearly moving obstacles.
+
+        SceneGraph asks for the poses at every plant step (the plant's contact
+        query updates every source), so this runs ~1000 times per simulated
+        second; the reflection is the same fold as ptm_drake.environment's.
+        """
+        if not hasattr(self, "_linear"):
+            lower, upper = np.asarray(self._scenario.lower, float), np.asarray(self._scenario.upper, float)
+            rows, c0s, vels, los, his = [], [], [], [], []
+            for k, d in enumerate(self._scenario.dynamic_obstacles):
+                if hasattr(d.motion, "velocity"):
+                    c0, half = d._reference()
+                    rows.append(k)
+                    c0s.append(c0)
+                    vels.append(np.asarray(d.motion.velocity, float))
+                    los.append(np.minimum(lower + half, c0))
+                    his.append(np.maximum(upper - half, c0))
+            self._linear = (np.array(rows, dtype=np.int64), np.array(c0s).reshape(len(rows), -1),
+                            np.array(vels).reshape(len(rows), -1), np.array(los).reshape(len(rows), -1),
+                            np.array(his).reshape(len(rows), -1))
+            self._others = [k for k, d in enumerate(self._scenario.dynamic_obstacles) if k not in set(rows)]
+        rows, c0, vel, lo, hi = self._linear
+        n = len(self._scenario.dynamic_obstacles)
+        out = np.empty((n, 3))
+        if len(rows):
+            x = c0 + vel * t
+            span = hi - lo
+            period = np.where(span > 0, 2.0 * span, 1.0)
+            r = np.mod(x - lo, period)
+            c = np.where(span > 0, lo + np.where(r <= span, r, period - r), lo)
+            if self._scenario.dim == 2:
+                c = np.column_stack([c, np.full(len(rows), 0.5 * self._height)])
+            out[rows] = c
+        for k, (loop, cum, speed) in self._waypoint_tables().items():
+            total = cum[-1]
+            if total == 0.0 or speed == 0.0:
+                c = loop[0]
+            else:
+                arc = (speed * t) % total
+                i = min(int(np.searchsorted(cum, arc, side="right")) - 1, len(cum) - 2)
+                seg = cum[i + 1] - cum[i]
+                c = loop[i] + (0.0 if seg == 0.0 else (arc - cum[i]) / seg) * (loop[i + 1] - loop[i])
+            out[k] = c if self._scenario.dim == 3 else (c[0], c[1], 0.5 * self._height)
+        return out
+
+    def _waypoint_tables(self) -> dict:
+        """Per waypoint-moving obstacle: the closed polyline, its cumulative lengths and the speed."""
+        if not hasattr(self, "_waypoints"):
+            self._waypoints = {}
+            for k in self._others:
+                motion = self._scenario.dynamic_obstacles[k].motion
+                pts = np.asarray(motion.waypoints, dtype=float)
+                loop = np.vstack([pts, pts[:1]])
+                cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))])
+                self._waypoints[k] = (loop, cum, float(motion.speed))
+        return self._waypoints
+
+    def _sample_poses(self, context, state):
+        poses = state.get_mutable_abstract_state(self._pose_index).get_mutable_value()
+        for frame, p in zip(self._frames, self._fast_centres(context.get_time())):
             poses.set_value(frame, RigidTransform(p))
-        output.set_value(poses)
+
+    def _calc_poses(self, context, output):
+        poses = output.get_mutable_value()
+        for frame, p in zip(self._frames, self._fast_centres(context.get_time())):
+            poses.set_value(frame, RigidTransform(p))
 
     def _calc_obstacles(self, context, output):
         output.set_value(self._environment.obstacles_at(context.get_time()))
 
 
 def add_dynamic_obstacles(builder, *, scene_graph, scenario: Scenario, extrude_height: float = 1.5,
-                          source_name: str = "scenario_dynamic_obstacles") -> DynamicObstacleGeometry:
+                          source_name: str = "scenario_dynamic_obstacles",
+                          pose_period: float | None = None) -> DynamicObstacleGeometry:
     """Add a :class:`DynamicObstacleGeometry` to ``builder`` and connect its poses to ``scene_graph``."""
     system = builder.AddSystem(DynamicObstacleGeometry(scene_graph=scene_graph, scenario=scenario,
-                                                       extrude_height=extrude_height, source_name=source_name))
+                                                       extrude_height=extrude_height, source_name=source_name,
+                                                       pose_period=pose_period))
     system.set_name(source_name)
     builder.Connect(system.GetOutputPort("geometry_pose"), scene_graph.get_source_pose_port(system.source_id()))
     return system

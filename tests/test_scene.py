@@ -523,3 +523,21 @@ def test_arm_and_all_problems_have_the_right_spaces():
     np.testing.assert_allclose(both.start, [1.0, 1.0, 0.0, *FOLDED_ARM])
     np.testing.assert_allclose(both.space.lower[:2], [0.0, 0.0])
     np.testing.assert_allclose(both.space.upper[:2], [20.0, 20.0])
+
+
+def test_sampled_poses_hold_the_last_sample():
+    from pydrake.geometry import SceneGraph
+    from pydrake.systems.analysis import Simulator
+
+    from ptm_drake.scenario import load_scenario
+    from systems.scene import DynamicObstacleGeometry
+
+    scenario = load_scenario("paper-3d")
+    dut = DynamicObstacleGeometry(scene_graph=SceneGraph(), scenario=scenario, pose_period=0.1)
+    simulator = Simulator(dut)
+    simulator.AdvanceTo(0.25)  # samples at 0, 0.1, 0.2
+    context = simulator.get_context()
+    poses = dut.GetOutputPort("geometry_pose").Eval(context)
+    held = np.array([poses.value(f).translation() for f in dut.frame_ids()])
+    assert np.allclose(held, dut.centre_at(0.2)) and not np.allclose(held, dut.centre_at(0.25))
+    assert np.allclose(dut._fast_centres(0.25), dut.centre_at(0.25))
