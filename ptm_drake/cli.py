@@ -217,9 +217,13 @@ def cmd_dataset(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extensions=()) -> argparse.ArgumentParser:
+    """The parser; each of ``extensions`` is called with the subparsers to add commands
+    (``systems.cli`` adds ``simulate``, so this package never imports ``systems``)."""
     p = argparse.ArgumentParser(prog="ptm-drake", description="IRPA and RRT-family motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
+    for extend in extensions:
+        extend(sub)
     plan = sub.add_parser("plan", help="plan on a scenario and write the result JSON")
     plan.add_argument("scenario", help="a scenario YAML file or a bundled name "
                                        f"({', '.join(bundled_scenarios())})")
@@ -258,12 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None, *, extensions=(), errors=()) -> int:
+    """Run the command line; ``errors`` are more exception types reported in one line (exit 2)."""
+    parser = build_parser(extensions)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (CliError, ScenarioError) as exc:
+    except (CliError, ScenarioError, *errors) as exc:
         print(f"ptm-drake: error: {exc}", file=sys.stderr)
         return 2
 

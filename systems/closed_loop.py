@@ -1,0 +1,373 @@
+"""The closed loop: ddr_arm, the scenario's obstacles, sensors, IRPA and the trackers in one Diagram.
+
+:func:`build_closed_loop` wires, for a scenario (in metres, or scaled to
+metres by ``SimulationConfig.metres_per_unit``):
+
+* a discrete (SAP) :class:`MultibodyPlant` with the robot
+  (``urdf/ddr_arm.urdf``) and the scenario's static obstacles on the world
+  body, and a :class:`SceneGraph`;
+* :class:`~systems.scene.DynamicObstacleGeometry`: the moving obstacles as a
+  geometry source, and the true obstacle set at time t;
+* :class:`~systems.sensor_map.SensorMapSystem`: what the deployed sensors
+  (and the robot's onboard sensor) see;
+* :class:`~systems.irpa_planner.IrpaPlannerSystem`: replans on that map and
+  outputs the base and arm references;
+* the trackers of :mod:`systems.ddr_drive` (DDR base controller to wheel
+  speeds, wheel-ground traction, arm PD with gravity compensation), with
+  :class:`~systems.barrier_torque.BarrierPenaltyTorque` added to the arm's
+  actuation;
+* :class:`~systems.scene.RobotObstacleDistance` (Drake signed distances,
+  robot vs every obstacle) feeding the
+  :class:`~systems.safety.MarkovSafetyMonitorSystem`, and the
+  :class:`~systems.lstm_predictor.ClassificationLstmPredictor` on the robot's
+  recent positions;
+* loggers of the base state and the monitors, and optionally a
+  :class:`MeshcatVisualizer` (with a recording for a static HTML page).
+
+:func:`simulate` runs it to the goal (or the time limit) with a progress bar
+and returns a :class:`SimulationResult` (time to goal, replans, minimum
+signed distance over the run, real-time factor, logs).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
+
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput, MatrixGain
+
+from ptm_drake.config import load_config
+from ptm_drake.markov import MarkovSafetyParams
+from ptm_drake.scenario import Scenario, build_problem
+from ptm_drake.sensors import OccupancyGrid, SensorField
+from systems.barrier_torque import BarrierPenaltyTorque
+from systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
+from systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
+from systems.lstm_predictor import ClassificationLstmPredictor
+from systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
+from systems.safety import MarkovSafetyMonitorSystem
+from systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
+from systems.sensor_map import SensorMapSystem
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything a closed-loop run needs besides the scenario (YAML-loadable, :func:`load`)."""
+
+    metres_per_unit: float = 1.0
+    """Scale of the scenario's coordinates (a scenario in map units becomes metres)."""
+    duration: float = 60.0
+    """Simulated-time limit (s): the run stops there if the goal was not reached."""
+    extrude_height: float = 1.5
+    """Height (m) of a 2D scenario's obstacles."""
+    map_resolution: float = 0.25
+    """Cell size (m) of the sensor map."""
+    sensor_period: float = 0.2
+    onboard_sensor_radius: float = 3.0
+    """The robot's own sensor (m); 0 for the paper's fixed sensors only."""
+    onboard_sensor_height: float = 0.5
+    obstacle_pose_period: float = 0.01
+    """Moving obstacles' poses are sampled this often (s; zero-order hold, systems.scene)."""
+    planner: IrpaPlannerConfig = field(default_factory=IrpaPlannerConfig)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    barrier_gain: float = 20.0
+    """P^k (N) of the arm's barrier penalty torque; 0 switches it off."""
+    barrier_safe_distance: float = 0.3
+    """d_safe (m) of the arm's barrier: its extended areas around obstacles."""
+    monitor_period: float = 0.05
+    """Markov monitor and distance logging period (s)."""
+    markov_margin: float = 0.5
+    predictor_period: float = 0.2
+    predictor: bool = True
+    """Run the Classification LSTM on the robot's recent positions."""
+    publish_period: float = 1.0 / 30.0
+    """Meshcat publishing (and recording) period (s)."""
+    log_period: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("metres_per_unit", "duration", "extrude_height", "map_resolution", "sensor_period",
+                     "monitor_period", "predictor_period", "publish_period", "log_period", "obstacle_pose_period"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        for name in ("onboard_sensor_radius", "barrier_gain", "barrier_safe_distance", "markov_margin"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0")
+
+    @classmethod
+    def load(cls, path) -> "SimulationConfig":
+        return load_config(cls, path)
+
+
+@dataclass
+class ClosedLoop:
+    """A built closed loop: the diagram, its parts, and the scenario (in metres) it runs."""
+
+    diagram: Diagram
+    plant: object
+    scene_graph: object
+    robot: object
+    scenario: Scenario
+    config: SimulationConfig
+    planner: IrpaPlannerSystem
+    sensor_map: SensorMapSystem
+    distance: RobotObstacleDistance
+    monitor: MarkovSafetyMonitorSystem
+    predictor: ClassificationLstmPredictor | None
+    sensors: SensorField | None
+    loggers: dict
+    visualizer: MeshcatVisualizer | None = None
+    meshcat: Meshcat | None = None
+    start_pose: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class SimulationResult:
+    """What one closed-loop run measured (see docs/simulation.md)."""
+
+    scenario: str
+    seed: int
+    reached: bool
+    time_to_goal: float
+    sim_time: float
+    wall_time: float
+    real_time_factor: float
+    replans: int
+    plan_failures: int
+    min_signed_distance: float
+    driven_length: float
+    planned_length: float
+    refined_length: float
+    planning_wall_time: float
+    final_distance_to_goal: float
+    base_log: np.ndarray
+    """(T, 7): t, x, y, theta, xdot, ydot, thetadot."""
+    distance_log: np.ndarray
+    """(T, 2): t, least signed distance robot-obstacles (m)."""
+    safety_class_share: tuple
+    """Share of monitor samples in Remark 1's classes (absolutely stable, relatively stable, unstable)."""
+    predictor_class_share: tuple
+    """Share of predictor samples per LSTM class (toward_goal, dead_end, collision, below theta)."""
+    events: list
+    recording: str | None = None
+
+    def summary(self) -> dict:
+        keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
+                "replans", "plan_failures", "min_signed_distance", "driven_length", "planned_length",
+                "refined_length", "planning_wall_time", "final_distance_to_goal")
+        out = {k: getattr(self, k) for k in keys}
+        out["safety_class_share"] = list(self.safety_class_share)
+        out["predictor_class_share"] = list(self.predictor_class_share)
+        out["recording"] = self.recording
+        return out
+
+
+def _grid(scenario: Scenario, resolution: float) -> OccupancyGrid:
+    shape = tuple(int(max(1, math.ceil((u - lo) / resolution - 1e-9)))
+                  for lo, u in zip(scenario.lower, scenario.upper))
+    return OccupancyGrid(np.asarray(scenario.lower, float), float(resolution), shape, np.ones(shape, dtype=bool))
+
+
+def _selector(rows: int, cols: int, pairs, offset=None) -> AffineSystem:
+    """y = D u + y0 with D[i, j] = w for (i, j, w) in pairs (a C++ system: no Python per step)."""
+    d = np.zeros((rows, cols))
+    for i, j, w in pairs:
+        d[i, j] = w
+    return AffineSystem(A=np.zeros((0, 0)), B=np.zeros((0, cols)), f0=np.zeros(0), C=np.zeros((rows, 0)),
+                        D=d, y0=np.zeros(rows) if offset is None else np.asarray(offset, float))
+
+
+def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = SimulationConfig(),
+                      meshcat: Meshcat | None = None, record: bool = False) -> ClosedLoop:
+    """The closed-loop Diagram for ``scenario`` (see the module docstring)."""
+    if scenario.dim not in (2, 3):
+        raise ValueError(f"scenario {scenario.name}: dim must be 2 or 3")
+    if config.metres_per_unit != 1.0:
+        scenario = scenario.scaled(config.metres_per_unit)
+    dim = scenario.dim
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(config.drive.plant_config(), builder)
+    robot = add_ddr_arm(plant)
+    add_scenario_geometry(plant, scenario=scenario, extrude_height=config.extrude_height)
+    configure_robot_plant(plant, robot, config.drive)
+    plant.Finalize()
+    control = add_robot_control(builder, plant=plant, robot=robot, config=config.drive)
+    obstacles = add_dynamic_obstacles(builder, scene_graph=scene_graph, scenario=scenario,
+                                      extrude_height=config.extrude_height,
+                                      pose_period=config.obstacle_pose_period)
+
+    # Sensors: the scenario's (an automatic deployment is computed on the map at t = 0).
+    sensors = build_problem(scenario).sensors
+    grid = _grid(scenario, config.map_resolution)
+    half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
+    sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(
+        sensors=sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0)),
+        grid=grid, period=config.sensor_period, cell_margin=half_diagonal,
+        onboard_radius=config.onboard_sensor_radius))
+    builder.Connect(obstacles.GetOutputPort("obstacles"), sensor_map.GetInputPort("obstacles"))
+    if config.onboard_sensor_radius > 0:
+        pairs = [(0, 0, 1.0), (1, 1, 1.0)]
+        offset = [0.0, 0.0] + ([config.onboard_sensor_height] if dim == 3 else [])
+        sensor_pose = builder.AddNamedSystem("onboard_sensor_position", _selector(dim, 6, pairs, offset))
+        builder.Connect(control.base_state, sensor_pose.get_input_port())
+        builder.Connect(sensor_pose.get_output_port(), sensor_map.GetInputPort("sensor_position"))
+
+    goal = np.asarray(scenario.goal, float)[:2]
+    start = np.asarray(scenario.start, float)[:2]
+    heading = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
+    planner_cfg = config.planner
+    if planner_cfg.seed != config.seed or planner_cfg.safe_distance != scenario.safe_distance:
+        import dataclasses
+
+        planner_cfg = dataclasses.replace(planner_cfg, seed=config.seed, safe_distance=scenario.safe_distance,
+                                          robot_radius=max(planner_cfg.robot_radius, FOOTPRINT_RADIUS),
+                                          z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
+    planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
+        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
+        start_pose=(start[0], start[1], heading)))
+    builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
+    builder.Connect(control.base_state, planner.GetInputPort("base_state"))
+    builder.Connect(planner.GetOutputPort("base_reference"), control.base_reference)
+    builder.Connect(planner.GetOutputPort("arm_reference"), control.arm_reference)
+
+    barrier = builder.AddNamedSystem("barrier_penalty_torque", BarrierPenaltyTorque(
+        plant=plant, robot=robot, safe_distance=max(config.barrier_safe_distance, 1e-3),
+        gain=config.barrier_gain, period=0.01))
+    builder.Connect(plant.get_state_output_port(), barrier.GetInputPort("plant_state"))
+    builder.Connect(scene_graph.get_query_output_port(), barrier.GetInputPort("geometry_query"))
+    builder.Connect(barrier.GetOutputPort("arm_torque"), control.arm_torque_offset)
+
+    distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
+        plant=plant, scene_graph=scene_graph, robot=robot, max_distance=5.0, period=config.monitor_period))
+    builder.Connect(scene_graph.get_query_output_port(), distance.GetInputPort("geometry_query"))
+
+    # The Markov monitor: clearance, position, and a constant-velocity prediction one period ahead.
+    monitor = builder.AddNamedSystem("markov_safety_monitor", MarkovSafetyMonitorSystem(
+        params=MarkovSafetyParams(safe_distance=scenario.safe_distance, margin=max(config.markov_margin, 1e-3)),
+        period=config.monitor_period, goal=goal))
+    position = builder.AddNamedSystem("base_position", _selector(2, 6, [(0, 0, 1.0), (1, 1, 1.0)]))
+    dt = config.monitor_period
+    predicted = builder.AddNamedSystem("predicted_position", _selector(
+        2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
+    builder.Connect(control.base_state, position.get_input_port())
+    builder.Connect(control.base_state, predicted.get_input_port())
+    builder.Connect(distance.GetOutputPort("min_signed_distance"), monitor.GetInputPort("clearance"))
+    builder.Connect(position.get_output_port(), monitor.GetInputPort("position"))
+    builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
+
+    predictor = None
+    if config.predictor:
+        planar_sensors = None if sensors is None else SensorField(sensors.positions[:, :2], sensors.radii)
+        predictor = builder.AddNamedSystem("classification_lstm", ClassificationLstmPredictor(
+            goal=goal, lower=np.asarray(scenario.lower)[:2], upper=np.asarray(scenario.upper)[:2],
+            step_max=planner_cfg.limits.v_max * config.predictor_period, period=config.predictor_period,
+            sensors=planar_sensors, safe_distance=scenario.safe_distance))
+        builder.Connect(position.get_output_port(), predictor.GetInputPort("position"))
+        builder.Connect(distance.GetOutputPort("min_signed_distance"), predictor.GetInputPort("clearance"))
+
+    loggers = {
+        "base": LogVectorOutput(control.base_state, builder, config.log_period),
+        "distance": LogVectorOutput(distance.GetOutputPort("min_signed_distance"), builder, config.monitor_period),
+        "safety_class": LogVectorOutput(monitor.GetOutputPort("safety_class"), builder, config.monitor_period),
+    }
+    if predictor is not None:
+        loggers["predicted_class"] = LogVectorOutput(predictor.GetOutputPort("predicted_class"), builder,
+                                                     config.predictor_period)
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
+    diagram = builder.Build()
+    diagram.set_name(f"closed_loop[{scenario.name}]")
+    loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
+                      config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
+                      predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
+                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading))
+    loop.record = bool(record and visualizer is not None)
+    return loop
+
+
+def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", record_path=None,
+             chunk: float = 0.2) -> SimulationResult:
+    """Run ``loop`` until the base reaches the goal or ``config.duration``; measures the run."""
+    from tqdm import tqdm
+
+    cfg = loop.config
+    simulator = Simulator(loop.diagram)
+    context = simulator.get_mutable_context()
+    plant_context = loop.plant.GetMyMutableContextFromRoot(context)
+    q0 = default_configuration(loop.plant, loop.robot, base_pose=loop.start_pose, arm=FOLDED_ARM)
+    loop.plant.SetPositions(plant_context, q0)
+    if loop.record:
+        loop.visualizer.StartRecording(False)
+    simulator.Initialize()
+    planner_port = loop.planner.GetOutputPort("planner_state")
+    planner_context = loop.planner.GetMyContextFromRoot(context)
+    reached_port = loop.planner.GetOutputPort("goal_reached")
+    bar = tqdm(total=round(cfg.duration, 3), desc=description or loop.scenario.name, unit="sim s",
+               disable=not progress, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+    tic = time.perf_counter()
+    t = 0.0
+    try:
+        while t < cfg.duration - 1e-9:
+            t = min(cfg.duration, t + chunk)
+            simulator.AdvanceTo(t)
+            bar.update(t - bar.n)
+            if reached_port.Eval(planner_context)[0] > 0.5:
+                break
+    finally:
+        bar.close()
+    wall = time.perf_counter() - tic
+    recording = None
+    if loop.record:
+        loop.visualizer.StopRecording()
+        loop.visualizer.PublishRecording()
+        if record_path is not None:
+            from systems.meshcat_page import save_recording_page
+
+            save_recording_page(loop.meshcat, record_path)
+            recording = str(record_path)
+    state: PlannerState = planner_port.Eval(planner_context)
+    base = loop.loggers["base"].FindLog(context)
+    base_log = np.column_stack([base.sample_times(), base.data().T])
+    dist = loop.loggers["distance"].FindLog(context)
+    distance_log = np.column_stack([dist.sample_times(), dist.data().T])
+    classes = loop.loggers["safety_class"].FindLog(context).data().ravel()
+    classes = classes[classes >= 0]
+    safety_share = tuple(float(np.mean(classes == k)) if classes.size else math.nan for k in range(3))
+    if "predicted_class" in loop.loggers:
+        pc = loop.loggers["predicted_class"].FindLog(context).data().ravel()
+        predictor_share = tuple(float(np.mean(pc == k)) if pc.size else math.nan for k in (0, 1, 2, -1))
+    else:
+        predictor_share = ()
+    so_far = float(loop.distance.GetOutputPort("min_signed_distance_so_far").Eval(
+        loop.distance.GetMyContextFromRoot(context))[0])
+    min_sd = min(so_far, float(distance_log[:, 1].min()) if len(distance_log) else FAR_DISTANCE)
+    xy = base_log[:, 1:3]
+    driven = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+    pose = loop.plant.GetPositions(loop.plant.GetMyContextFromRoot(context))[:2]
+    first = next((e for e in state.events if e.status == "exact_solution"), None)
+    sim_time = context.get_time()
+    return SimulationResult(
+        scenario=loop.scenario.name, seed=cfg.seed, reached=bool(np.isfinite(state.reached_time)),
+        time_to_goal=float(state.reached_time), sim_time=sim_time, wall_time=wall,
+        real_time_factor=sim_time / wall if wall > 0 else math.inf, replans=state.replans,
+        plan_failures=state.failures, min_signed_distance=min_sd, driven_length=driven,
+        planned_length=first.path_length if first else math.nan,
+        refined_length=first.refined_length if first else math.nan,
+        planning_wall_time=float(sum(e.planning_time_s for e in state.events)),
+        final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
+        base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
+        predictor_class_share=predictor_share, events=list(state.events), recording=recording)

@@ -1,0 +1,329 @@
+"""LeafSystem: IRPA in the loop - replans the base path on the sensor map.
+
+Every ``period`` seconds :class:`IrpaPlannerSystem` reads the occupancy map
+(:class:`systems.sensor_map.SensorMapSystem`) and the base's state. It plans
+when it has no trajectory yet, when the map now blocks the rest of the
+current trajectory, or when the base has strayed from its reference; the
+plan is IRPA (or any planner of :mod:`ptm_drake.planners`) on the map's
+footprint (:mod:`ptm_drake.occupancy`), refined into a timed B-spline by
+:func:`systems.spline_refinement.refine_base_trajectory` under the safety
+curve constraint and the DDR limits. The trajectory lives in abstract state;
+the outputs are the base reference at the current time and the arm's
+reference (the carry pose).
+
+Our readings (docs/simulation.md):
+
+* The planner treats the map as static between replans: a moving obstacle
+  is seen where the sensors saw it last, and the check every period catches
+  it when it moves onto the path.
+* Planning takes no simulated time (the update event runs to completion at
+  one instant); its wall-clock cost counts in the real-time factor.
+* The robot is a disc of radius ``robot_radius`` (the footprint's
+  circumscribed disc, arm folded) for planning, inflated by ``safe_distance``:
+  a base position is valid when its map distance exceeds
+  ``robot_radius + safe_distance``. When an obstacle has come closer than
+  that to the robot, the replan starts with the inflation shrunk to the
+  current distance (never below ``min_inflation``), so the robot can still
+  leave; the check of an existing trajectory allows ``check_slack`` less
+  than the planning inflation, so a fresh plan is not rejected by rounding.
+* Cells no sensor has seen yet are free (``unknown_is_occupied=False``):
+  the robot's onboard sensor sees them before it gets there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from ptm_drake.occupancy import OccupancyDistanceField, footprint_map, first_blocked_index, make_grid_problem
+from ptm_drake.planners import make_planner, parse_options
+from ptm_drake.problem import TimeLimit
+from ptm_drake.sensors import OccupancyGrid, SensorField
+from ptm_drake.trajectory import BaseTrajectory, DdrLimits
+
+__all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem"]
+
+
+@dataclass(frozen=True)
+class IrpaPlannerConfig:
+    period: float = 0.2
+    """Seconds between checks of the map (and replans when needed)."""
+    offset: float = 0.002
+    """First check time: just after the sensor map's first update at t = 0."""
+    planner: str = "irpa"
+    planner_options: tuple[tuple[str, object], ...] = ()
+    """Options of the planner as (name, value) pairs (see ``ptm-drake plan --option``)."""
+    time_limit: float = 2.0
+    """Wall-clock limit of one planning call (s)."""
+    robot_radius: float = 0.45
+    safe_distance: float = 0.2
+    min_inflation: float = 0.25
+    plan_margin: float = 0.15
+    """Plans keep this much (m) more than the inflation, so that cells the sensors reveal
+    later must come that much closer before they block the trajectory (fewer replans)."""
+    check_slack: float = 0.03
+    deviation_limit: float = 0.6
+    """Replan when the base is farther than this (m) from its reference."""
+    goal_tolerance: float = 0.3
+    unknown_is_occupied: bool = False
+    z_band: tuple[float, float] = (0.0, 1.0)
+    """Height band of a 3D map that the ground robot occupies (m)."""
+    refine: bool = True
+    """Refine the planner's polyline into a B-spline (else track the polyline)."""
+    limits: DdrLimits = field(default_factory=DdrLimits)
+    seed: int = 0
+    """Replan k draws its random numbers from ``numpy.random.default_rng([seed, k])``."""
+
+    def __post_init__(self):
+        for name in ("period", "time_limit", "robot_radius", "min_inflation"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"IrpaPlannerConfig.{name} must be > 0")
+        if self.safe_distance < 0 or self.check_slack < 0 or self.plan_margin < 0 or self.deviation_limit <= 0:
+            raise ValueError("IrpaPlannerConfig: safe_distance, check_slack must be >= 0, deviation_limit > 0")
+        parse_options(self.planner, dict(self.planner_options))  # fails early on a bad name or option
+
+    @property
+    def inflation(self) -> float:
+        return self.robot_radius + self.safe_distance
+
+
+@dataclass(frozen=True)
+class PlanEvent:
+    time: float
+    reason: str
+    status: str
+    planning_time_s: float
+    refinement: str
+    path_length: float
+    refined_length: float
+
+
+@dataclass(frozen=True)
+class PlannerState:
+    """What the planner keeps in the Context (abstract state)."""
+
+    trajectory: BaseTrajectory | None = None
+    t0: float = 0.0
+    hold: tuple[float, float, float] | None = None
+    """Pose to hold (v = 0) when there is no trajectory to follow."""
+    replans: int = 0
+    failures: int = 0
+    reached_time: float = math.nan
+    events: tuple[PlanEvent, ...] = ()
+
+
+class IrpaPlannerSystem(LeafSystem):
+    """Replans the base's path on the sensor map and outputs the reference.
+
+    .. pydrake_system::
+
+        name: IrpaPlannerSystem
+        input_ports:
+        - occupancy_map
+        - base_state
+        output_ports:
+        - base_reference
+        - arm_reference
+        - replan_count
+        - goal_reached
+        - planner_state
+
+    ``occupancy_map`` is the int8 map of :class:`SensorMapSystem` on ``grid``
+    (2D, or 3D: then its ``z_band`` is projected to the base's footprint map);
+    ``base_state`` (6) is x, y, theta, xdot, ydot, thetadot. ``base_reference``
+    (5) is x, y, theta, v, omega of the trajectory at the current time (the
+    held pose with v = omega = 0 when there is none); ``arm_reference`` (6)
+    is ``arm_configuration``; ``replan_count`` (1) counts the plans made;
+    ``goal_reached`` (1) is 1 once the base was within ``goal_tolerance`` of
+    the goal; ``planner_state`` is the abstract :class:`PlannerState`.
+    """
+
+    def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
+                 sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
+                 start_pose=None):
+        super().__init__()
+        self._grid = grid
+        self._config = config
+        self._goal = np.asarray(goal, dtype=float).reshape(-1)[:2].copy()
+        if self._goal.shape != (2,):
+            raise ValueError("goal must have at least x and y")
+        self._arm = np.asarray(arm_configuration, dtype=float).reshape(6)
+        self._sensors = sensors
+        self._options = parse_options(config.planner, dict(config.planner_options))
+        dim = len(grid.shape)
+        if dim not in (2, 3):
+            raise ValueError(f"the map must be 2D or 3D, got {dim}D")
+        if sensors is not None and sensors.positions.shape[1] != dim:
+            raise ValueError("sensors must have the map's dimension")
+        self._map = self.DeclareAbstractInputPort(
+            "occupancy_map", AbstractValue.Make(np.zeros(grid.shape, dtype=np.int8)))
+        self._base = self.DeclareVectorInputPort("base_state", 6)
+        hold = None if start_pose is None else tuple(float(v) for v in np.asarray(start_pose, float)[:3])
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlannerState(hold=hold)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=config.period, offset_sec=config.offset,
+                                                    update=self._update)
+        self.DeclareVectorOutputPort("base_reference", 5, self._calc_reference)
+        self.DeclareVectorOutputPort("arm_reference", 6, self._calc_arm)
+        self.DeclareVectorOutputPort("replan_count", 1, self._calc_replans)
+        self.DeclareVectorOutputPort("goal_reached", 1, self._calc_reached)
+        self.DeclareAbstractOutputPort("planner_state", lambda: AbstractValue.Make(PlannerState()),
+                                       self._calc_state)
+        self._footprint_grid = self._footprint(np.zeros(grid.shape, dtype=np.int8))[1]
+        # The planner's sensors live in the footprint plane.
+        self._planar_sensors = None
+        if sensors is not None:
+            self._planar_sensors = SensorField(sensors.positions[:, :2], sensors.radii)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _footprint(self, occupancy: np.ndarray):
+        if len(self._grid.shape) == 2:
+            return occupancy, self._grid
+        z0, z1 = self._config.z_band
+        return footprint_map(occupancy, self._grid, z_min=z0, z_max=z1)
+
+    def _planner_state(self, context) -> PlannerState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal.copy()
+
+    # ------------------------------------------------------------------ update
+
+    def _update(self, context, state):
+        cfg = self._config
+        now = context.get_time()
+        s = self._planner_state(context)
+        base = np.asarray(self._base.Eval(context))
+        pose = base[:3]
+        if np.isfinite(s.reached_time):
+            return EventStatus.Succeeded()
+        if np.linalg.norm(pose[:2] - self._goal) <= cfg.goal_tolerance:
+            s = dataclasses.replace(s, reached_time=now)
+            state.get_mutable_abstract_state(self._state_index).set_value(s)
+            return EventStatus.Succeeded()
+        occupancy, grid2 = self._footprint(self._map.Eval(context))
+        field_ = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=cfg.unknown_is_occupied)
+        reason = self._replan_reason(s, now, pose, field_)
+        if reason is None:
+            return EventStatus.Succeeded()
+        speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
+        s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason)
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+        return EventStatus.Succeeded()
+
+    def _replan_reason(self, s: PlannerState, now: float, pose, field_) -> str | None:
+        cfg = self._config
+        if s.trajectory is None:
+            return "no_trajectory"
+        t = now - s.t0
+        ref = np.asarray(s.trajectory.at(t))[:2].reshape(-1)
+        if np.linalg.norm(ref - pose[:2]) > cfg.deviation_limit:
+            return "deviation"
+        rest = np.vstack([pose[None, :2], s.trajectory.points_after(t, 0.1)])
+        # Allowed: what the robot has now, if an obstacle came nearer than the inflation.
+        here = float(field_.distance(pose[None, :2])[0])
+        inflation = min(cfg.inflation, here) - cfg.check_slack
+        if first_blocked_index(rest, field_, max(inflation, 1e-3)) is not None:
+            return "blocked"
+        return None
+
+    def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str) -> PlannerState:
+        cfg = self._config
+        here = float(field_.distance(pose[None, :2])[0])
+        inflation = cfg.inflation + cfg.plan_margin
+        if here <= inflation + 1e-3:
+            inflation = max(cfg.min_inflation, here - 0.02)
+        hold = (float(pose[0]), float(pose[1]), float(pose[2]))
+        # The whole footprint stays inside the map: its centre keeps the robot's radius from the edges.
+        lower = grid2.lower + cfg.robot_radius
+        upper = grid2.lower + np.asarray(grid2.shape) * grid2.resolution - cfg.robot_radius
+        start = np.clip(pose[:2], lower, upper)
+        tic = time.perf_counter()
+        status, path_length, refined_length, refinement = "invalid_start", math.nan, math.nan, "none"
+        trajectory = None
+        if here > inflation:
+            problem = make_grid_problem(
+                occupancy, grid2, start=start, goal=np.clip(self._goal, lower, upper), inflation=inflation,
+                bounds=np.column_stack([lower, upper]),
+                goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
+                sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
+            rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
+            result = make_planner(cfg.planner, rng=rng, options=self._options).solve(
+                problem, TimeLimit(cfg.time_limit))
+            status = result.status.value
+            if result.success:
+                path = np.asarray(result.path, dtype=float)
+                path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+                trajectory, refinement, refined_length = self._trajectory(path, pose, speed, field_, problem,
+                                                                          inflation, lower, upper)
+        elapsed = time.perf_counter() - tic
+        event = PlanEvent(now, reason, status, elapsed, refinement, path_length, refined_length)
+        if trajectory is None:
+            return dataclasses.replace(s, trajectory=None, hold=hold, failures=s.failures + 1,
+                                       events=s.events + (event,))
+        return dataclasses.replace(s, trajectory=trajectory, t0=now, hold=None, replans=s.replans + 1,
+                                   events=s.events + (event,))
+
+    def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper):
+        """The timed trajectory along ``path`` (planned with ``inflation``).
+
+        The spline may use half the plan margin (it must keep
+        ``inflation - plan_margin / 2``, checked densely by an exact motion
+        validator at that inflation); without refinement, or when it fails,
+        the polyline's corners are rounded by fillets at most a quarter of the
+        margin from it, inside what the plan kept free.
+        """
+        cfg = self._config
+        fillet = max(0.01, 0.25 * cfg.plan_margin)
+        if cfg.refine:
+            from ptm_drake.occupancy import GridMotionValidator
+            from ptm_drake.space import RealVectorSpace
+            from systems.spline_refinement import refine_base_trajectory
+
+            keep = max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin)
+            motion = GridMotionValidator(field_, RealVectorSpace(lower, upper), inflation=keep)
+            out = refine_base_trajectory(
+                path, surface_query=field_.surface_query, motion_validator=motion, lower=lower, upper=upper,
+                safe_distance=keep, limits=cfg.limits, start_heading=float(pose[2]), start_speed=speed)
+            if out.status == "refined":
+                return out.trajectory, out.status, float(out.length)
+            status = out.status
+        else:
+            status = "off"
+        traj = BaseTrajectory(path, cfg.limits, start_speed=speed, start_heading=float(pose[2]),
+                              max_deviation=fillet)
+        return traj, status, traj.length
+
+    # ------------------------------------------------------------------ outputs
+
+    def _calc_reference(self, context, output: BasicVector):
+        s = self._planner_state(context)
+        if s.trajectory is not None:
+            x, y, th, v, w = (float(np.asarray(a).reshape(-1)[0]) for a in s.trajectory.at(context.get_time() - s.t0))
+            output.SetFromVector([x, y, th, v, w])
+            return
+        if s.hold is not None:
+            output.SetFromVector([s.hold[0], s.hold[1], s.hold[2], 0.0, 0.0])
+            return
+        base = np.asarray(self._base.Eval(context))
+        output.SetFromVector([base[0], base[1], base[2], 0.0, 0.0])
+
+    def _calc_arm(self, context, output: BasicVector):
+        output.SetFromVector(self._arm)
+
+    def _calc_replans(self, context, output: BasicVector):
+        output.SetAtIndex(0, float(self._planner_state(context).replans))
+
+    def _calc_reached(self, context, output: BasicVector):
+        output.SetAtIndex(0, 1.0 if np.isfinite(self._planner_state(context).reached_time) else 0.0)
+
+    def _calc_state(self, context, output):
+        output.set_value(self._planner_state(context))

@@ -1,0 +1,114 @@
+"""The closed loop (systems/closed_loop.py) and the IRPA planner system, on small scenarios."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from ptm_drake.scenario import parse_scenario
+from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
+from systems.closed_loop import SimulationConfig, build_closed_loop, simulate
+from systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
+
+ROOM = {
+    "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
+    "goal_tolerance": 0.3, "safe_distance": 0.1,
+    "obstacles": [{"type": "circle", "center": [4, 3], "radius": 0.8},
+                  {"type": "box", "min": [6.5, 0], "max": [7, 3]}],
+    "dynamic_obstacles": [{"type": "circle", "center": [2, 5], "radius": 0.3, "velocity": [0.0, -0.25]}],
+    "sensors": [{"position": [2, 2], "radius": 2.5}, {"position": [7, 4], "radius": 2.5}],
+}
+
+
+def _config(**kw):
+    return dataclasses.replace(SimulationConfig(), **{"duration": 30.0, "map_resolution": 0.1, **kw})
+
+
+def test_closed_loop_reaches_the_goal_without_touching_anything():
+    scenario = parse_scenario(ROOM, "room")
+    dut = build_closed_loop(scenario, config=_config())
+    result = simulate(dut, progress=False)
+    assert result.reached and result.final_distance_to_goal <= 0.3 + 0.05
+    assert result.min_signed_distance > 0.0
+    assert result.replans >= 1 and result.sim_time < 30.0
+    # The base moved along its heading (the DDR constraint, through the traction model).
+    log = result.base_log
+    moving = np.hypot(log[:, 4], log[:, 5]) > 0.2
+    lateral = -np.sin(log[moving, 3]) * log[moving, 4] + np.cos(log[moving, 3]) * log[moving, 5]
+    assert np.abs(lateral).max() < 0.02
+    # The measured clearance log and the running minimum agree.
+    assert result.distance_log[:, 1].min() >= result.min_signed_distance - 1e-9
+    assert abs(sum(result.safety_class_share) - 1.0) < 1e-9
+
+
+def test_same_seed_same_run():
+    scenario = parse_scenario(ROOM, "room")
+    runs = [simulate(build_closed_loop(scenario, config=_config(duration=4.0, seed=3)), progress=False)
+            for _ in range(2)]
+    assert np.array_equal(runs[0].base_log, runs[1].base_log)
+    assert [e.path_length for e in runs[0].events] == [e.path_length for e in runs[1].events]
+
+
+def _planner(**kw):
+    grid = OccupancyGrid(np.zeros(2), 0.1, (80, 60), np.ones((80, 60), dtype=bool))
+    cfg = IrpaPlannerConfig(**kw)
+    dut = IrpaPlannerSystem(grid=grid, goal=[7.0, 4.5], config=cfg,
+                            sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=(1.0, 1.0, 0.0))
+    return dut, grid
+
+
+def test_planner_system_plans_then_replans_when_the_map_blocks_its_path():
+    dut, grid = _planner()
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    free = np.full(grid.shape, FREE, dtype=np.int8)
+    dut.GetInputPort("occupancy_map").FixValue(context, free)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    ref0 = dut.GetOutputPort("base_reference").Eval(context)
+    assert np.allclose(ref0, [1, 1, 0, 0, 0])  # the held start pose before the first plan
+    simulator.AdvanceTo(0.1)
+    assert dut.GetOutputPort("replan_count").Eval(context)[0] == 1
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    first = state.trajectory
+    mid = np.array([a for a in first.at(0.5 * first.duration)][:2]).ravel()
+    # A wall appears across the middle of the current trajectory: the next check replans around it.
+    blocked = free.copy()
+    i, j = (mid / 0.1).astype(int)
+    blocked[max(0, i - 3):i + 4, max(0, j - 12):j + 13] = OCCUPIED
+    dut.GetInputPort("occupancy_map").FixValue(context, blocked)
+    simulator.AdvanceTo(0.3)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert dut.GetOutputPort("replan_count").Eval(context)[0] == 2
+    assert state.events[-1].reason == "blocked"
+    from ptm_drake.occupancy import OccupancyDistanceField
+
+    field = OccupancyDistanceField(blocked, grid)
+    pts = state.trajectory.points_after(0.0, 0.05)
+    assert field.distance(pts).min() > 0.45 + 0.2  # robot radius + d_safe of the default config
+    assert np.allclose(dut.GetOutputPort("arm_reference").Eval(context), [0.0, -1.0, 2.6, 0.0, 0.0, 0.0])
+
+
+def test_planner_system_holds_when_the_goal_is_walled_off():
+    dut, grid = _planner(time_limit=0.3)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    walled = np.full(grid.shape, FREE, dtype=np.int8)
+    walled[55:, 35:] = OCCUPIED
+    walled[65:75, 45:55] = FREE
+    walled[70, 50] = FREE
+    dut.GetInputPort("occupancy_map").FixValue(context, walled)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    simulator.AdvanceTo(0.1)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.trajectory is None and state.failures == 1 and state.replans == 0
+    assert np.allclose(dut.GetOutputPort("base_reference").Eval(context), [1, 1, 0, 0, 0])
+
+
+def test_bad_config_is_rejected_with_the_field_named():
+    with pytest.raises(ValueError, match="period"):
+        IrpaPlannerConfig(period=0.0)
+    with pytest.raises(ValueError, match="no option"):
+        IrpaPlannerConfig(planner_options=(("stepp", 0.2),))
+    with pytest.raises(ValueError, match="map_resolution"):
+        SimulationConfig(map_resolution=-1.0)
