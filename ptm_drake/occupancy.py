@@ -27,15 +27,18 @@ exact:
    offsets with |max(|k| - 1, 0)| <= R; the minimum of the exact point-box
    distances over the occupied cells among them is f(p) when f(p) <= cap and
    exceeds cap otherwise. Points with L0 >= cap get cap directly, points with
-   U - L0 <= 1e-12 get U.
+   U - L0 <= 1e-12 max(1, h) get U (the bounds meet).
 
 A map with no occupied cell has ``distance = +inf`` everywhere (no cap) and
 :meth:`OccupancyDistanceField.surface_query` returns M = 0 columns.
 
 :class:`GridValidityChecker` / :class:`GridMotionValidator` plan on the field
 with an inflation (robot radius + d_safe): a state is valid iff it is in the
-bounds and distance > inflation; a segment is checked by sphere tracing
-(exact-conservative, no sampling resolution).
+bounds and distance > inflation; a segment is checked by sphere tracing, and
+where the clearance gets small (grazing contacts, where sphere tracing would
+crawl) by an exact segment-box test of the next piece against the nearby
+occupied cells. There is no sampling resolution: the answer is exact up to
+rounding and never accepts a segment that touches the inflated region.
 """
 
 from __future__ import annotations
@@ -92,7 +95,8 @@ class OccupancyDistanceField:
             (cell i spans ``lower + i * resolution`` to ``lower + (i + 1) * resolution``).
         unknown_is_occupied: count UNKNOWN cells as occupied (default: free).
         max_distance: the cap (see the module docstring); default
-            ``10 * resolution``. Larger caps cost larger search windows.
+            ``32 * resolution`` in 2D, ``10 * resolution`` in 3D. Larger caps
+            cost larger search windows (at most 2**21 cells, else ValueError).
 
     Attributes: ``occupied`` (bool map), ``lower``, ``upper``, ``resolution``,
     ``dim``, ``max_distance``, ``empty`` (no occupied cell).
@@ -107,7 +111,7 @@ class OccupancyDistanceField:
         self.resolution = h = float(grid.resolution)
         self.lower = np.asarray(grid.lower, dtype=float).copy()
         self.upper = self.lower + h * np.asarray(self.shape, dtype=float)
-        cap = 10.0 * h if max_distance is None else float(max_distance)
+        cap = (32.0 if occ.ndim == 2 else 10.0) * h if max_distance is None else float(max_distance)
         if not (cap > 0 and np.isfinite(cap)):
             raise ValueError(f"max_distance must be a positive finite number, got {max_distance}")
         self.max_distance = cap
