@@ -286,6 +286,12 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                                      config.predictor_period)
     visualizer = None
     if meshcat is not None:
+        # Look at the whole map from above one corner.
+        lo, hi = np.asarray(scenario.lower, float), np.asarray(scenario.upper, float)
+        centre = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.0])
+        span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
+        meshcat.SetCameraPose(camera_in_world=centre + np.array([-0.1 * span, -0.75 * span, 0.6 * span]),
+                              target_in_world=centre)
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
