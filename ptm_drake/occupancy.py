@@ -243,10 +243,11 @@ class OccupancyDistanceField:
                 best_cell[r] = cell[r] + np.rint(self._offs_lo[arg] / h).astype(np.int64)
         return best, best_cell
 
-    def _exact(self, p: np.ndarray, edt, nearest, mask_pad):
-        """(distance capped at max_distance, a target cell per row, whether that cell was found,
-        the target point from the lattice)."""
-        cap, h = self.max_distance, self.resolution
+    def _exact(self, p: np.ndarray, edt, nearest, mask_pad, cap: float | None = None):
+        """(distance capped at max_distance (or the smaller ``cap``), a target cell per row,
+        whether that cell was found, the target point from the lattice)."""
+        h = self.resolution
+        cap = self.max_distance if cap is None else min(float(cap), self.max_distance)
         lo, up, o = self._lattice_bounds(p, edt, nearest)
         dist = np.minimum(up, cap)
         far = lo >= cap
@@ -263,14 +264,20 @@ class OccupancyDistanceField:
             found[rows[hit]] = True
         return dist, cell, found, o
 
-    def distance(self, points) -> np.ndarray:
+    def distance(self, points, *, cap: float | None = None) -> np.ndarray:
         """min(distance to the occupied region, max_distance) for points (N, d), (N,); 0 inside.
 
-        +inf everywhere for a map with no occupied cell."""
+        ``cap`` lowers the cap for this call: a caller that only asks "farther
+        than r?" passes a cap a little above r, and the exact search around
+        each point then covers r / resolution cells instead of max_distance's
+        (the cost of a far point falls with the square (2D) or cube (3D) of
+        that ratio). +inf everywhere for a map with no occupied cell."""
         p = self._points(points)
         if self.empty:
             return np.full(p.shape[0], np.inf)
-        return self._exact(p, self._edt, self._nearest, self._occ_pad)[0]
+        if cap is not None and not cap > 0:
+            raise ValueError(f"cap must be > 0, got {cap}")
+        return self._exact(p, self._edt, self._nearest, self._occ_pad, cap)[0]
 
     def segments_clear(self, a, b, inflation: float) -> np.ndarray:
         """Exact: True where the whole segment a -> b (N, d) is farther than ``inflation`` from
@@ -336,7 +343,7 @@ class OccupancyDistanceField:
         leaves = self.distance(p + 1e-6 * h * mean) > 0.0
         return np.where(leaves[:, None], mean, first)
 
-    def surface_query(self, points):
+    def surface_query(self, points, *, cap: float | None = None):
         """Nearest surface point of the occupied region and the outward normal there.
 
         Returns ``(distances (N, 1), surface_points (N, 1, d), outward_normals (N, 1, d))``:
@@ -347,12 +354,16 @@ class OccupancyDistanceField:
         boundary (below the cap) and the unit vector from the point towards it
         (out of the region); on the boundary itself, the point and a unit
         vector into the free cells that hold it. M = 0 columns for an empty map.
+        ``cap`` lowers the cap for this call, as in :meth:`distance` (points
+        farther than it get the cap as distance and some occupied point).
         """
         p = self._points(points)
         n, d = p.shape
         if self.empty:
             return np.zeros((n, 0)), np.zeros((n, 0, d)), np.zeros((n, 0, d))
-        dist, cell, found, o = self._exact(p, self._edt, self._nearest, self._occ_pad)
+        if cap is not None and not cap > 0:
+            raise ValueError(f"cap must be > 0, got {cap}")
+        dist, cell, found, o = self._exact(p, self._edt, self._nearest, self._occ_pad, cap)
         surf = self._closest_on_cells(p, cell, found, o)
         diff = p - surf
         norm = np.linalg.norm(diff, axis=1, keepdims=True)
@@ -437,7 +448,7 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
     def _is_valid(self, states):
         out = self.space.contains(states)
         if out.any():
-            out[out] = self.field.distance(states[out]) > self.inflation
+            out[out] = self.field.distance(states[out], cap=self.inflation + self.field.resolution) > self.inflation
         return out
 
     def clearance(self, states):
@@ -469,7 +480,7 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     if field.empty or n == 0:
         return ok
     h = field.resolution
-    ok &= field.distance(b) > inflation
+    ok &= field.distance(b, cap=inflation + h) > inflation
     length = np.sqrt(np.einsum("nd,nd->n", b - a, b - a))
     u = np.where(length[:, None] > 0, (b - a) / np.maximum(length, 1e-300)[:, None], 0.0)
     t = np.zeros(n)
@@ -484,7 +495,7 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
         c = field.fast_lower_bound(x) - inflation
         near = c < cheap_ok
         if near.any():
-            c[near] = field.distance(x[near]) - inflation
+            c[near] = field.distance(x[near], cap=inflation + cheap_ok + h) - inflation
         blocked = c <= 0.0
         ok[active[blocked]] = False
         local = (c < exact_below) & ~blocked
@@ -582,7 +593,7 @@ def first_blocked_index(points, field: OccupancyDistanceField, inflation: float,
     if p.shape[0] == 0:
         return None
     step = 0.5 * field.resolution if exact_below is None else float(exact_below)
-    blocked = field.distance(p) <= inflation
+    blocked = field.distance(p, cap=inflation + field.resolution) <= inflation
     if p.shape[0] > 1:
         seg_ok = _march(field, p[:-1], p[1:], inflation, step, 100_000)
         blocked[1:] |= ~seg_ok

@@ -2,8 +2,10 @@
 
 The bundled ``paper-200`` map (200 x 200 units, 40 obstacles of which 11
 move, start (20, 20), goal (180, 180), 30 sensors of radius 20) is scaled
-to a 20 x 20 m floor (0.1 m per unit: the map's resolution 1 becomes the
-sensor map's 0.1 m cells) for the ddr_arm robot. The moving obstacles move
+to a 40 x 40 m floor (0.2 m per unit: the map's resolution 1 becomes the
+sensor map's 0.2 m cells; at 0.1 m per unit the gaps between obstacles are
+about the robot's 0.9 m width and most replans time out) for the ddr_arm
+robot. The moving obstacles move
 continuously; the paper's "6 changes" are the 6 snapshots of the map the
 figure shows (docs/simulation.md).
 
@@ -24,12 +26,12 @@ from studies.closed_loop_common import run_study
 from systems.closed_loop import SimulationConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "sensor_deployment_200"
-METRES_PER_UNIT = 0.1
+METRES_PER_UNIT = 0.2
 
 
 def study_config() -> SimulationConfig:
     base = SimulationConfig()
-    return dataclasses.replace(base, metres_per_unit=METRES_PER_UNIT, map_resolution=0.1, duration=90.0)
+    return dataclasses.replace(base, metres_per_unit=METRES_PER_UNIT, map_resolution=0.2, duration=120.0)
 
 
 def main(argv=None) -> int:
@@ -42,9 +44,9 @@ def main(argv=None) -> int:
     scenario = load_scenario("paper-200").scaled(METRES_PER_UNIT)
     results = run_study(
         scenario=scenario, config=study_config(), seeds=args.seeds, out=args.out,
-        title="Sensor-deployment map (paper-200 at 0.1 m per unit: 20 x 20 m), closed loop",
+        title="Sensor-deployment map (paper-200 at 0.2 m per unit: 40 x 40 m), closed loop",
         notes=["command: `python -m studies.sensor_deployment_200" + (" --record" if args.record else "") + "`",
-               "30 sensors of radius 2 m (20 units), greedy max-coverage deployment, + onboard sensor",
+               "30 sensors of radius 4 m (20 units), greedy max-coverage deployment, + onboard sensor",
                "real-time factor = simulated time / wall-clock time of the whole run (planning included)"],
         meshcat_live=args.meshcat, record=args.record, snapshot_times=())
     horizon = max(r.sim_time for r in results)

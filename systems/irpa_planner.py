@@ -68,14 +68,22 @@ class IrpaPlannerConfig:
     """Plans keep this much (m) more than the inflation, so that cells the sensors reveal
     later must come that much closer before they block the trajectory (fewer replans)."""
     check_slack: float = 0.03
+    retry_delay: float = 1.0
+    """After a failed plan the robot holds its pose this long (s) before it tries again."""
     deviation_limit: float = 0.6
     """Replan when the base is farther than this (m) from its reference."""
     goal_tolerance: float = 0.3
+    field_cap: float = 3.0
+    """Distances on the map are exact up to this (m), beyond it reported as this: the
+    planner's clearances (IRPA's safety radius) saturate there. The exact search costs
+    grow with its square."""
     unknown_is_occupied: bool = False
     z_band: tuple[float, float] = (0.0, 1.0)
     """Height band of a 3D map that the ground robot occupies (m)."""
     refine: bool = True
     """Refine the planner's polyline into a B-spline (else track the polyline)."""
+    refine_rounds: int = 4
+    """At most this many programs (re-linearised safety constraints) per refinement."""
     limits: DdrLimits = field(default_factory=DdrLimits)
     seed: int = 0
     """Replan k draws its random numbers from ``numpy.random.default_rng([seed, k])``."""
@@ -188,6 +196,19 @@ class IrpaPlannerSystem(LeafSystem):
         z0, z1 = self._config.z_band
         return footprint_map(occupancy, self._grid, z_min=z0, z_max=z1)
 
+    def _field(self, occupancy: np.ndarray, grid2: OccupancyGrid) -> OccupancyDistanceField:
+        """The distance field of the footprint map, memoised on the map's contents.
+
+        A cache, not state: the field is a pure function of the map, and the
+        map often does not change between two checks (its EDT costs ~10 ms)."""
+        memo = getattr(self, "_field_memo", None)
+        if memo is not None and memo[0].shape == occupancy.shape and np.array_equal(memo[0], occupancy):
+            return memo[1]
+        field_ = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=self._config.unknown_is_occupied,
+                                        max_distance=max(self._config.field_cap, self._config.inflation + 0.5))
+        self._field_memo = (occupancy.copy(), field_)
+        return field_
+
     def _planner_state(self, context) -> PlannerState:
         return context.get_abstract_state(self._state_index).get_value()
 
@@ -210,7 +231,7 @@ class IrpaPlannerSystem(LeafSystem):
             state.get_mutable_abstract_state(self._state_index).set_value(s)
             return EventStatus.Succeeded()
         occupancy, grid2 = self._footprint(self._map.Eval(context))
-        field_ = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=cfg.unknown_is_occupied)
+        field_ = self._field(occupancy, grid2)
         reason = self._replan_reason(s, now, pose, field_)
         if reason is None:
             return EventStatus.Succeeded()
@@ -222,6 +243,9 @@ class IrpaPlannerSystem(LeafSystem):
     def _replan_reason(self, s: PlannerState, now: float, pose, field_) -> str | None:
         cfg = self._config
         if s.trajectory is None:
+            last = s.events[-1] if s.events else None
+            if last is not None and last.status != "exact_solution" and now - last.time < cfg.retry_delay - 1e-9:
+                return None  # hold still a while before the next attempt: the map may clear
             return "no_trajectory"
         t = now - s.t0
         ref = np.asarray(s.trajectory.at(t))[:2].reshape(-1)
@@ -290,9 +314,15 @@ class IrpaPlannerSystem(LeafSystem):
 
             keep = max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin)
             motion = GridMotionValidator(field_, RealVectorSpace(lower, upper), inflation=keep)
+            # The program uses obstacles within 1.5 m of the required clearance (its
+            # ``influence``): the exact nearest-surface search need not look farther.
+            def surface_query(points, _cap=keep + 1.5 + field_.resolution):
+                return field_.surface_query(points, cap=_cap)
+
             out = refine_base_trajectory(
-                path, surface_query=field_.surface_query, motion_validator=motion, lower=lower, upper=upper,
-                safe_distance=keep, limits=cfg.limits, start_heading=float(pose[2]), start_speed=speed)
+                path, surface_query=surface_query, motion_validator=motion, lower=lower, upper=upper,
+                safe_distance=keep, limits=cfg.limits, start_heading=float(pose[2]), start_speed=speed,
+                max_rounds=cfg.refine_rounds)
             if out.status == "refined":
                 return out.trajectory, out.status, float(out.length)
             status = out.status
