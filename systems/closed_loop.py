@@ -151,6 +151,11 @@ class SimulationResult:
     refined_length: float
     planning_wall_time: float
     final_distance_to_goal: float
+    refined_plans: int
+    """Plans whose B-spline refinement passed every check (the others were timed as filleted polylines)."""
+    unrefined_plans: int
+    refinement_change: float
+    """Median over the refined plans of (refined - polyline length) / polyline length."""
     base_log: np.ndarray
     """(T, 7): t, x, y, theta, xdot, ydot, thetadot."""
     distance_log: np.ndarray
@@ -165,7 +170,8 @@ class SimulationResult:
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
                 "replans", "plan_failures", "min_signed_distance", "driven_length", "planned_length",
-                "refined_length", "planning_wall_time", "final_distance_to_goal")
+                "refined_length", "planning_wall_time", "final_distance_to_goal", "refined_plans",
+                "unrefined_plans", "refinement_change")
         out = {k: getattr(self, k) for k in keys}
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
@@ -366,6 +372,10 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
     pose = loop.plant.GetPositions(loop.plant.GetMyContextFromRoot(context))[:2]
     first = next((e for e in state.events if e.status == "exact_solution"), None)
     sim_time = context.get_time()
+    made = [e for e in state.events if e.status == "exact_solution"]
+    refined = [e for e in made if e.refinement == "refined"]
+    change = (float(np.median([(e.refined_length - e.path_length) / e.path_length for e in refined]))
+              if refined else math.nan)
     return SimulationResult(
         scenario=loop.scenario.name, seed=cfg.seed, reached=bool(np.isfinite(state.reached_time)),
         time_to_goal=float(state.reached_time), sim_time=sim_time, wall_time=wall,
@@ -375,5 +385,6 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         refined_length=first.refined_length if first else math.nan,
         planning_wall_time=float(sum(e.planning_time_s for e in state.events)),
         final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
+        refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
         predictor_class_share=predictor_share, events=list(state.events), recording=recording)

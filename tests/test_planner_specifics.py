@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ptm_drake.planners import ExtendedRRT, IRPA, IRPAOptions, RRTStar, make_planner, parse_options
-from ptm_drake.problem import ExactSolution, TimeLimit, path_length
+from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import TimeIndexedValidityChecker
 
@@ -128,3 +128,29 @@ def test_time_indexed_validity_sees_moving_obstacles():
     checker, motion = dut.at_time(5.0)
     assert not checker.is_valid(c5)[0]
     assert not motion.check_motion(c5 - 0.01, c5 + 0.01)
+
+
+def test_irpa_short_steps_near_obstacles_do_not_stall():
+    """Regression: with step_min (0.2) below barrier_radius (0.25) every move of a node
+    near obstacles (where the adaptive step is step_min) fell into its parent's barrier
+    mark and IRPA ran to its time limit. The map is the paper-3d closed loop's footprint
+    map at t = 15 s (seed 9), where 5 of 8 replans timed out."""
+    from pathlib import Path
+
+    from ptm_drake.occupancy import make_grid_problem
+    from ptm_drake.sensors import OccupancyGrid, SensorField
+
+    data = np.load(Path(__file__).parent / "data" / "paper3d_footprint_t15.npz")
+    occ = data["occupancy"]
+    grid = OccupancyGrid(data["lower"], float(data["resolution"]), occ.shape, np.ones(occ.shape, dtype=bool))
+    r = 0.447
+    lower = grid.lower + r
+    upper = grid.lower + np.asarray(occ.shape) * grid.resolution - r
+    problem = make_grid_problem(occ, grid, start=data["start"], goal=data["goal"], inflation=0.797,
+                                goal_tolerance=0.2, bounds=np.column_stack([lower, upper]),
+                                sensors=SensorField(data["sensor_positions"], data["sensor_radii"]))
+    for k in range(4):
+        planner = make_planner("irpa", rng=np.random.default_rng([9, k]), step=0.2, step_min=0.2,
+                               backtrack_step=0.2)
+        result = planner.solve(problem, IterationLimit(5000))
+        assert result.success, (k, result.status, result.extra)

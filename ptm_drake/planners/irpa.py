@@ -87,7 +87,8 @@ class IRPAOptions:
     barrier_marks: bool = True
     """Complex obstacle function on explored positions (reject re-exploration)."""
     barrier_radius: float = 0.25
-    """Radius of the extended area around each explored node."""
+    """Radius of the extended area around each explored node (at most half the
+    shortest step, step_min, so that a shortest move is never marked by its own parent)."""
     goal_connect: bool = True
     """A new closest-to-goal node tries the straight line to the goal."""
     use_sensors: bool = True
@@ -225,6 +226,11 @@ class IRPA(Planner):
         state = {"rejections": 0, "screen_rejections": 0, "n_dead": 0, "dead_pen": dead_pen,
                  "best_goal_dist": best_goal_dist}
 
+        # The marks may not cover the shortest step: a move of step_min from x_near
+        # would land in x_near's own mark, and near obstacles (where the adaptive
+        # step is step_min) the tree could never grow.
+        barrier_r2 = min(o.barrier_radius, 0.5 * (o.step_min if adaptive else o.step)) ** 2
+
         def propose():
             """One iteration up to the motion decision: a candidate tuple, or None."""
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
@@ -260,7 +266,7 @@ class IRPA(Planner):
                 extra["gated_rejections"] += 1
                 return None
             if o.barrier_marks and tree.size > 1:
-                if float(tree.sq_distances(x_new).min()) < o.barrier_radius ** 2:
+                if float(tree.sq_distances(x_new).min()) < barrier_r2:
                     extra["barrier_rejections"] += 1
                     return None
             c_new = self._clearances(oracle, x_new)
