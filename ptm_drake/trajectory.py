@@ -43,6 +43,7 @@ the occupancy-grid distance field) can implement it without pydrake.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Protocol
@@ -319,6 +320,62 @@ class BaseTrajectory:
         s_next = np.where(i + 1 < len(self._t0), self._i_s0[np.minimum(i + 1, len(self._t0) - 1)], self.length)
         s = np.minimum(s, np.where(self._kind[i] == 0, s_next, self._i_s0[i]))
         return np.where(t >= self.duration, self.length, s)
+
+    def __deepcopy__(self, memo):
+        # Immutable once built (the scalar tables are a deterministic cache), so
+        # copies - Drake copies abstract state at every unrestricted update - share it.
+        return self
+
+    def at_scalar(self, t: float) -> tuple[float, float, float, float, float]:
+        """:meth:`at` for one time, in plain Python floats.
+
+        A controller asks for the reference at every control period; the
+        vectorised :meth:`at` costs ~0.4 ms per scalar call in numpy overhead,
+        this ~20 us. Tests check that the two agree."""
+        if not hasattr(self, "_scalar"):
+            self._scalar = (list(self._t0), list(self._dur), list(self._i_s0), list(self._i_v0),
+                            list(self._i_acc), list(self._kind), list(self._i_piece), list(self._i_th0),
+                            list(self._i_rate), list(self._s0), list(self._len), list(self._k), list(self._th),
+                            [tuple(r) for r in self._xy])
+        t0, dur, i_s0, i_v0, i_acc, kind, i_piece, i_th0, i_rate, s0, ln, kk, th, xy = self._scalar
+        t = float(t)
+        if not t0:
+            x, y, h, _ = self._pose_scalar(0.0)
+            return x, y, h, 0.0, 0.0
+        if t >= self.duration:
+            return float(self._end_xy[0]), float(self._end_xy[1]), float(self._end_theta), 0.0, 0.0
+        n = len(t0)
+        i = min(max(bisect.bisect_right(t0, t) - 1, 0), n - 1)
+        tau = min(max(t - t0[i], 0.0), dur[i])
+        s = i_s0[i] + i_v0[i] * tau + 0.5 * i_acc[i] * tau * tau
+        s_next = i_s0[i + 1] if i + 1 < n else self.length
+        s = min(s, s_next if kind[i] == 0 else i_s0[i])
+        if kind[i] == 0:
+            if s0:
+                x, y, h, k = self._piece_scalar(i_piece[i], s)
+            else:
+                x, y, h, k = float(self._end_xy[0]), float(self._end_xy[1]), 0.0, 0.0
+            v = max(i_v0[i] + i_acc[i] * tau, 0.0)
+            return x, y, h, v, v * k
+        x, y, _, _ = self._pose_scalar(s)
+        return x, y, i_th0[i] + i_rate[i] * tau, 0.0, i_rate[i]
+
+    def _pose_scalar(self, s: float):
+        s0 = self._scalar[9] if hasattr(self, "_scalar") else list(self._s0)
+        s = min(max(float(s), 0.0), self.length)
+        if not s0:
+            return float(self._end_xy[0]), float(self._end_xy[1]), float(self._end_theta), 0.0
+        p = min(max(bisect.bisect_right(s0, s) - 1, 0), len(s0) - 1)
+        return self._piece_scalar(p, s)
+
+    def _piece_scalar(self, p: int, s: float):
+        _, _, _, _, _, _, _, _, _, s0, ln, kk, th, xy = self._scalar
+        sigma = min(max(s - s0[p], 0.0), ln[p])
+        k, th0 = kk[p], th[p]
+        half = 0.5 * k * sigma
+        chord = sigma * (math.sin(half) / half if half != 0.0 else 1.0)
+        return (xy[p][0] + chord * math.cos(th0 + half), xy[p][1] + chord * math.sin(th0 + half),
+                th0 + k * sigma, k)
 
     def at(self, t):
         """(x, y, theta, v, omega) at time(s) t; the final pose at rest after the end."""

@@ -125,7 +125,9 @@ def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -
 
 def run_study(*, scenario, config, seeds, out: Path, title: str, notes: list[str], meshcat_live: bool,
               record: bool, snapshot_times=()) -> list:
-    """Simulate every seed; tables, plot and (optionally) the recording of each run in ``out``."""
+    """Simulate every seed; tables, plot and (optionally) the recording of each run in ``out``.
+
+    ``scenario`` is in its own units; ``config.metres_per_unit`` scales it (once, in build_closed_loop)."""
     import dataclasses
 
     from systems.closed_loop import build_closed_loop, simulate
@@ -148,5 +150,10 @@ def run_study(*, scenario, config, seeds, out: Path, title: str, notes: list[str
               f"min_sd={result.min_signed_distance:.3f} m rtf={result.real_time_factor:.2f}"
               + (f" page={page} ({page.stat().st_size / 1e6:.1f} MB)" if page is not None and page.exists() else ""))
         write_tables([result_row(r) for r in results], out, title, notes)  # after every run: nothing lost
-    plot_runs(results, scenario, out / "runs.png", title, snapshot_times)
+    plot_runs(results, metric_scenario(scenario, config), out / "runs.png", title, snapshot_times)
     return results
+
+
+def metric_scenario(scenario, config):
+    """The scenario as the closed loop runs it: in metres (``config.metres_per_unit``)."""
+    return scenario if config.metres_per_unit == 1.0 else scenario.scaled(config.metres_per_unit)

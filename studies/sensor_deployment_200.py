@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--meshcat", action="store_true")
     ap.add_argument("--record", action="store_true")
     args = ap.parse_args(argv)
-    scenario = load_scenario("paper-200").scaled(METRES_PER_UNIT)
+    scenario = load_scenario("paper-200")  # scaled to metres by the config's metres_per_unit
     results = run_study(
         scenario=scenario, config=study_config(), seeds=args.seeds, out=args.out,
         title="Sensor-deployment map (paper-200 at 0.2 m per unit: 40 x 40 m), closed loop",
@@ -50,9 +50,10 @@ def main(argv=None) -> int:
                "real-time factor = simulated time / wall-clock time of the whole run (planning included)"],
         meshcat_live=args.meshcat, record=args.record, snapshot_times=())
     horizon = max(r.sim_time for r in results)
-    from studies.closed_loop_common import plot_runs
+    from studies.closed_loop_common import metric_scenario, plot_runs
 
-    plot_runs(results, scenario, args.out / "runs.png", "paper-200 (scaled), 6 snapshots of the moving obstacles",
+    plot_runs(results, metric_scenario(scenario, study_config()), args.out / "runs.png",
+              "paper-200 (0.2 m per unit), the moving obstacles at 6 instants",
               snapshot_times=[k * horizon / 5 for k in range(6)])
     return 0
 

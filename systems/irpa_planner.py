@@ -125,6 +125,11 @@ class PlannerState:
     reached_time: float = math.nan
     events: tuple[PlanEvent, ...] = ()
 
+    def __deepcopy__(self, memo):
+        # Frozen, and everything it holds is immutable: Drake's copies of the
+        # abstract state (one per unrestricted update) may share it.
+        return self
+
 
 class IrpaPlannerSystem(LeafSystem):
     """Replans the base's path on the sensor map and outputs the reference.
@@ -248,7 +253,7 @@ class IrpaPlannerSystem(LeafSystem):
                 return None  # hold still a while before the next attempt: the map may clear
             return "no_trajectory"
         t = now - s.t0
-        ref = np.asarray(s.trajectory.at(t))[:2].reshape(-1)
+        ref = np.asarray(s.trajectory.at_scalar(t)[:2])
         if np.linalg.norm(ref - pose[:2]) > cfg.deviation_limit:
             return "deviation"
         rest = np.vstack([pose[None, :2], s.trajectory.points_after(t, 0.1)])
@@ -337,8 +342,7 @@ class IrpaPlannerSystem(LeafSystem):
     def _calc_reference(self, context, output: BasicVector):
         s = self._planner_state(context)
         if s.trajectory is not None:
-            x, y, th, v, w = (float(np.asarray(a).reshape(-1)[0]) for a in s.trajectory.at(context.get_time() - s.t0))
-            output.SetFromVector([x, y, th, v, w])
+            output.SetFromVector(s.trajectory.at_scalar(context.get_time() - s.t0))
             return
         if s.hold is not None:
             output.SetFromVector([s.hold[0], s.hold[1], s.hold[2], 0.0, 0.0])

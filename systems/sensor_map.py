@@ -76,9 +76,28 @@ class SensorMapSystem(LeafSystem):
         covered = self._covered
         if self._position is not None:
             covered = covered | disc_cells(self._grid, np.asarray(self._position.Eval(context)), self._onboard_radius)
-        inside = rasterize_obstacles(obstacles, self._grid, self._margin)
+        inside = self._rasterize(obstacles)
         state.get_mutable_abstract_state(self._map_index).set_value(sensed_map_update(previous, covered, inside))
         return EventStatus.Succeeded()
+
+    def _rasterize(self, obstacles: ObstacleSet) -> np.ndarray:
+        """:func:`rasterize_obstacles`, one obstacle at a time, memoised per obstacle.
+
+        Static obstacles come back unchanged at every update: their cells are
+        computed once (a cache of pure results, not state; bounded)."""
+        cache = self.__dict__.setdefault("_raster_cache", {})
+        out = np.zeros(self._grid.shape, dtype=bool)
+        for shape in (*obstacles.spheres, *obstacles.boxes):
+            cells = cache.get(shape)
+            if cells is None:
+                if len(cache) > 4096:
+                    cache.clear()
+                single = ObstacleSet(len(self._grid.shape), [shape] if hasattr(shape, "radius") else [],
+                                     [] if hasattr(shape, "radius") else [shape])
+                cells = np.flatnonzero(rasterize_obstacles(single, self._grid, self._margin))
+                cache[shape] = cells
+            out.ravel()[cells] = True
+        return out
 
     def _calc_map(self, context, output):
         output.set_value(context.get_abstract_state(self._map_index).get_value().copy())

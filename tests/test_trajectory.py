@@ -182,3 +182,21 @@ def test_bad_limits_are_rejected(kwargs):
 def test_bad_trajectory_input_is_rejected(points, kwargs):
     with pytest.raises(ValueError):
         BaseTrajectory(points, LIMITS, **kwargs)
+
+
+def test_at_scalar_matches_at():
+    from ptm_drake.trajectory import BaseTrajectory, DdrLimits
+
+    rng = np.random.default_rng(4)
+    curves = [
+        np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0], [0.0, 0.5]]),   # turns, one near pi
+        np.column_stack([np.linspace(0, 6, 40), np.sin(np.linspace(0, 6, 40))]),  # smooth
+        np.array([[1.0, 1.0]]),                                                    # a single point
+    ]
+    for pts in curves:
+        for kw in ({}, {"start_heading": 2.5, "start_speed": 0.0}, {"max_deviation": 0.0}):
+            dut = BaseTrajectory(pts, DdrLimits(), **kw)
+            ts = np.concatenate([np.linspace(-0.1, dut.duration + 0.5, 400), rng.uniform(0, dut.duration, 50)])
+            vec = np.stack(dut.at(ts), axis=1)
+            sca = np.array([dut.at_scalar(t) for t in ts])
+            assert np.allclose(vec, sca, atol=1e-9), (pts.shape, kw)
