@@ -82,12 +82,22 @@ def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -
     env = scenario.environment()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.1, 1]})
 
+    band_top = 0.58 + scenario.safe_distance  # the folded robot's height band (docs/simulation.md)
+
+    def overhead(z_lo):
+        return scenario.dim == 3 and z_lo > band_top
+
     def draw(obstacles, colour, alpha):
+        # 3D: obstacles entirely above the robot's height band only as dashed outlines.
         for s in obstacles.spheres:
-            ax.add_patch(Circle(s.center[:2], s.radius, color=colour, alpha=alpha, lw=0))
+            up = overhead(s.center[2] - s.radius) if scenario.dim == 3 else False
+            ax.add_patch(Circle(s.center[:2], s.radius, color=colour, alpha=alpha, lw=1 if up else 0,
+                                fill=not up, ls="--"))
         for b in obstacles.boxes:
             lo, hi = np.asarray(b.lower)[:2], np.asarray(b.upper)[:2]
-            ax.add_patch(Rectangle(lo, *(hi - lo), color=colour, alpha=alpha, lw=0))
+            up = overhead(b.lower[2]) if scenario.dim == 3 else False
+            ax.add_patch(Rectangle(lo, *(hi - lo), color=colour, alpha=alpha, lw=1 if up else 0, fill=not up,
+                                   ls="--"))
 
     draw(env.static, "0.55", 0.9)
     times = list(snapshot_times) or [0.0]
@@ -106,7 +116,7 @@ def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title)
+    ax.set_title(title + ("\n(dashed: above the robot's height band)" if scenario.dim == 3 else ""), fontsize=10)
     ax.legend(fontsize=7, loc="upper left")
     for r in results:
         d = r.distance_log
