@@ -9,7 +9,6 @@ prints what it measured. Every other command is :mod:`ptm_drake.cli`'s.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys

@@ -34,7 +34,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -44,7 +43,7 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, LogVectorOutput, MatrixGain
+from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 
 from ptm_drake.config import load_config
 from ptm_drake.markov import MarkovSafetyParams

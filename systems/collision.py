@@ -213,8 +213,8 @@ class JointSubspace:
 # --------------------------------------------------------------------------- motion bound
 
 
-def _shape_radius(shape) -> float:
-    """Radius of a ball about the shape's frame origin that contains it."""
+def bounding_radius(shape) -> float:
+    """Radius of a ball about the shape's frame origin that contains it (primitive shapes)."""
     if isinstance(shape, Sphere):
         return shape.radius()
     if isinstance(shape, Box):
@@ -225,14 +225,14 @@ def _shape_radius(shape) -> float:
         return shape.radius() + 0.5 * shape.length()
     if isinstance(shape, Ellipsoid):
         return max(shape.a(), shape.b(), shape.c())
-    raise TypeError(f"no bounding radius for {type(shape).__name__} collision geometry")
+    raise ValueError(f"no bounding radius for {type(shape).__name__} geometry")
 
 
 def _body_balls(plant, inspector, body) -> list[tuple[np.ndarray, float]]:
     """(centre in the body frame, radius) of balls bounding the body's collision geometries."""
     balls = []
     for g in plant.GetCollisionGeometriesForBody(body):
-        balls.append((inspector.GetPoseInFrame(g).translation(), _shape_radius(inspector.GetShape(g))))
+        balls.append((inspector.GetPoseInFrame(g).translation(), bounding_radius(inspector.GetShape(g))))
     return balls
 
 

@@ -44,10 +44,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     Box as DrakeBox,
-    Capsule as DrakeCapsule,
     CollisionFilterDeclaration,
     Cylinder as DrakeCylinder,
-    Ellipsoid as DrakeEllipsoid,
     FramePoseVector,
     GeometryFrame,
     GeometryId,
@@ -65,6 +63,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from ptm_drake.geometry import Box, Sphere
 from ptm_drake.scenario import Scenario
+from systems.collision import bounding_radius
 
 __all__ = [
     "STATIC_COLOR",
@@ -360,21 +359,6 @@ def add_dynamic_obstacles(builder, *, scene_graph, scenario: Scenario, extrude_h
 # --------------------------------------------------------------------------- distance monitor
 
 
-def _bounding_radius(shape) -> float:
-    """Radius of a ball about the shape's frame origin that contains it."""
-    if isinstance(shape, DrakeSphere):
-        return shape.radius()
-    if isinstance(shape, DrakeBox):
-        return 0.5 * float(np.linalg.norm(shape.size()))
-    if isinstance(shape, DrakeCylinder):
-        return math.hypot(shape.radius(), 0.5 * shape.length())
-    if isinstance(shape, DrakeCapsule):
-        return shape.radius() + 0.5 * shape.length()
-    if isinstance(shape, DrakeEllipsoid):
-        return max(shape.a(), shape.b(), shape.c())
-    raise ValueError(f"no bounding radius for {type(shape).__name__} geometry")
-
-
 def _local_half_extent(shape, X_FG: RigidTransform) -> tuple[np.ndarray, np.ndarray]:
     """(centre, half extent) in frame F of an axis-aligned box containing the shape."""
     R = X_FG.rotation().matrix()
@@ -384,7 +368,7 @@ def _local_half_extent(shape, X_FG: RigidTransform) -> tuple[np.ndarray, np.ndar
     if isinstance(shape, DrakeCylinder):
         axis = np.abs(R[:, 2])
         return c, shape.radius() * np.sqrt(np.maximum(1.0 - axis**2, 0.0)) + 0.5 * shape.length() * axis
-    return c, np.full(3, _bounding_radius(shape))
+    return c, np.full(3, bounding_radius(shape))
 
 
 class RobotObstacleDistance(LeafSystem):
@@ -468,7 +452,7 @@ class RobotObstacleDistance(LeafSystem):
         frame_index = {f: k for k, f in enumerate(self._robot_frame_list)}
         self._robot_frame_of = np.array([frame_index[f] for f in robot_frames], dtype=np.int64)
         self._robot_centre_F = np.array([inspector.GetPoseInFrame(g).translation() for g in robot_ids])
-        self._robot_radius = np.array([_bounding_radius(inspector.GetShape(g)) for g in robot_ids])
+        self._robot_radius = np.array([bounding_radius(inspector.GetShape(g)) for g in robot_ids])
 
         # Obstacles: an axis-aligned box each, in its frame; anchored ones fixed in the world.
         world = inspector.world_frame_id()
