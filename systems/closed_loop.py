@@ -31,6 +31,7 @@ signed distance over the run, real-time factor, logs).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -231,13 +232,10 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     goal = np.asarray(scenario.goal, float)[:2]
     start = np.asarray(scenario.start, float)[:2]
     heading = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
-    planner_cfg = config.planner
-    if planner_cfg.seed != config.seed or planner_cfg.safe_distance != scenario.safe_distance:
-        import dataclasses
-
-        planner_cfg = dataclasses.replace(planner_cfg, seed=config.seed, safe_distance=scenario.safe_distance,
-                                          robot_radius=max(planner_cfg.robot_radius, FOOTPRINT_RADIUS),
-                                          z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
+    # The run's seed, the scenario's d_safe, and the robot's footprint and height band.
+    planner_cfg = dataclasses.replace(config.planner, seed=config.seed, safe_distance=scenario.safe_distance,
+                                      robot_radius=max(config.planner.robot_radius, FOOTPRINT_RADIUS),
+                                      z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
         start_pose=(start[0], start[1], heading)))

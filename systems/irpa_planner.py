@@ -167,7 +167,6 @@ class IrpaPlannerSystem(LeafSystem):
         if self._goal.shape != (2,):
             raise ValueError("goal must have at least x and y")
         self._arm = np.asarray(arm_configuration, dtype=float).reshape(6)
-        self._sensors = sensors
         self._options = parse_options(config.planner, dict(config.planner_options))
         dim = len(grid.shape)
         if dim not in (2, 3):
@@ -187,7 +186,6 @@ class IrpaPlannerSystem(LeafSystem):
         self.DeclareVectorOutputPort("goal_reached", 1, self._calc_reached)
         self.DeclareAbstractOutputPort("planner_state", lambda: AbstractValue.Make(PlannerState()),
                                        self._calc_state)
-        self._footprint_grid = self._footprint(np.zeros(grid.shape, dtype=np.int8))[1]
         # The planner's sensors live in the footprint plane.
         self._planar_sensors = None
         if sensors is not None:
