@@ -111,6 +111,11 @@ class BarrierPenaltyTorque(LeafSystem):
         period: 0 for direct feedthrough, else the zero-order-hold period (s).
         bodies: names of the robot's bodies the penalty acts on; default the
             bodies moved by the arm joints (not the base, which the planner steers).
+        filtered_obstacle_ids: obstacle geometries that collision filters hide
+            from the scene-wide pairwise query (e.g. the moving obstacles of
+            ``systems.scene.DynamicObstacleGeometry``, filtered from contact);
+            they are queried pair by pair against the counted arm geometries,
+            after a bounding-ball cull.
     """
 
     def __init__(
@@ -123,6 +128,7 @@ class BarrierPenaltyTorque(LeafSystem):
         influence_distance: float | None = None,
         period: float = 0.0,
         bodies: Sequence[str] | None = None,
+        filtered_obstacle_ids: Sequence = (),
     ):
         super().__init__()
         if not plant.is_finalized():
@@ -183,6 +189,12 @@ class BarrierPenaltyTorque(LeafSystem):
                 self._robot_frames[frame_id] = body if int(body.index()) in counted else None
         self._counted_names = tuple(plant.get_body(BodyIndex(b)).name() for b in sorted(counted))
 
+        # Obstacles that collision filters hide from the pairwise query (the moving obstacles of
+        # systems.scene.DynamicObstacleGeometry): asked pair by pair, which ignores filters.
+        self._filtered = tuple(filtered_obstacle_ids)
+        self._arm_ids = tuple(g for body in robot_bodies if int(body.index()) in counted
+                              for g in plant.GetCollisionGeometriesForBody(body))
+        self._radius = {}  # GeometryId -> bounding radius (memo)
         self._scratch = plant.CreateDefaultContext()  # cache only, see the class docstring
         # Memo (see _geometry): GeometryId -> row; per counted arm geometry its body and X_BG.
         self._geometries = {}
@@ -253,6 +265,8 @@ class BarrierPenaltyTorque(LeafSystem):
                 f"BarrierPenaltyTorque: the signed-distance query over the scene failed ({error}); every geometry "
                 f"pair within safe_distance must be a supported shape pair (e.g. a Box floor, not a HalfSpace)"
             ) from error
+        if self._filtered:
+            pairs = list(pairs) + self._filtered_pairs(query, inspector)
         for pair in pairs:
             phi = pair.distance
             if not phi < self._d_safe:
@@ -295,6 +309,24 @@ class BarrierPenaltyTorque(LeafSystem):
             )  # (3k, nv), point-major rows
             tau += J.T @ forces[mine].ravel()
         out[:] = tau[self._arm_v]
+        return out
+
+    def _filtered_pairs(self, query, inspector) -> list:
+        """Signed-distance pairs (arm geometry, filtered obstacle) that may be within d_safe."""
+        from systems.collision import bounding_radius
+
+        radius = self._radius
+        for g in (*self._arm_ids, *self._filtered):
+            if g not in radius:
+                radius[g] = bounding_radius(inspector.GetShape(g))
+        arm = [(g, query.GetPoseInWorld(g).translation()) for g in self._arm_ids]
+        out = []
+        for o in self._filtered:
+            p_o = query.GetPoseInWorld(o).translation()
+            for g, p_g in arm:
+                # Bounding balls farther apart than d_safe: the pair cannot be active.
+                if np.linalg.norm(p_o - p_g) - radius[o] - radius[g] < self._d_safe:
+                    out.append(query.ComputeSignedDistancePairClosestPoints(g, o))
         return out
 
     def _sample(self, context, discrete_state):

@@ -246,7 +246,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
 
     barrier = builder.AddNamedSystem("barrier_penalty_torque", BarrierPenaltyTorque(
         plant=plant, robot=robot, safe_distance=max(config.barrier_safe_distance, 1e-3),
-        gain=config.barrier_gain, period=0.01))
+        gain=config.barrier_gain, period=0.01, filtered_obstacle_ids=obstacles.geometry_ids()))
     builder.Connect(plant.get_state_output_port(), barrier.GetInputPort("plant_state"))
     builder.Connect(scene_graph.get_query_output_port(), barrier.GetInputPort("geometry_query"))
     builder.Connect(barrier.GetOutputPort("arm_torque"), control.arm_torque_offset)

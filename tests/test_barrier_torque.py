@@ -247,6 +247,36 @@ def test_obstacles_of_another_geometry_source_count():
     assert np.allclose(other.torque(), on_plant.torque())
 
 
+def test_filtered_obstacles_count_when_named():
+    """A moving obstacle is filtered from contact (systems/scene.py): the scene-wide query
+    misses it, the per-pair queries for ``filtered_obstacle_ids`` do not."""
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, Role
+
+    shape, xyz = SIDE_SPHERE
+    reference = Scene([], anchored=[(shape, xyz)])
+    reference.set(base=(0.1, 0.0, 0.0))
+    torques = []
+    for name in (False, True):
+        builder, plant, scene_graph, robot, _ = build([], anchored=[(shape, xyz)])
+        robot_ids = [g for b in plant.GetBodyIndices(robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
+        (obstacle,) = [g for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity)
+                       if g not in set(robot_ids)]
+        named = (obstacle,) if name else ()
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeBetween(GeometrySet(robot_ids), GeometrySet([obstacle])))
+        dut = builder.AddSystem(BarrierPenaltyTorque(plant=plant, robot=robot, safe_distance=D_SAFE, gain=50.0,
+                                                     filtered_obstacle_ids=named))
+        builder.Connect(plant.get_state_output_port(), dut.GetInputPort("plant_state"))
+        builder.Connect(scene_graph.get_query_output_port(), dut.GetInputPort("geometry_query"))
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        plant.SetPositions(plant.GetMyContextFromRoot(context),
+                           default_configuration(plant, robot, base_pose=(0.1, 0.0, 0.0), arm=ARM_UP))
+        torques.append(np.array(dut.GetOutputPort("arm_torque").Eval(dut.GetMyContextFromRoot(context))))
+    assert np.allclose(torques[0], 0.0)  # hidden by the filter
+    assert np.allclose(torques[1], reference.torque()) and np.linalg.norm(torques[1]) > 0
+
+
 def test_bodies_argument_and_bad_arguments():
     # At base x = 0.1 the sphere is within d_safe of several arm links: the torque is the sum of
     # the parts of the links, each counted alone.
