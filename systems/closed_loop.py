@@ -213,8 +213,18 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       extrude_height=config.extrude_height,
                                       pose_period=config.obstacle_pose_period)
 
-    # Sensors: the scenario's (an automatic deployment is computed on the map at t = 0).
-    sensors = build_problem(scenario).sensors
+    # Sensors: the scenario's (an automatic deployment is computed on the map at t = 0). A
+    # scenario without sensors gets IRPA's own automatic deployment, once, here: the planner
+    # would otherwise deploy it again at every replan.
+    problem = build_problem(scenario)
+    sensors = problem.sensors
+    if sensors is None:
+        from ptm_drake.planners.irpa import IRPAOptions
+        from ptm_drake.sensors import deploy_greedy, occupancy_grid
+
+        o = IRPAOptions()
+        sensors = deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper,
+                                               o.auto_sensor_resolution), o.auto_sensor_count, o.auto_sensor_radius)
     grid = _grid(scenario, config.map_resolution)
     half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(

@@ -24,8 +24,10 @@ Our readings (docs/simulation.md):
   ``robot_radius + safe_distance``. When an obstacle has come closer than
   that to the robot, the replan starts with the inflation shrunk to the
   current distance (never below ``min_inflation``), so the robot can still
-  leave; the check of an existing trajectory allows ``check_slack`` less
-  than the planning inflation, so a fresh plan is not rejected by rounding.
+  leave; that trajectory is then checked against the inflation it was
+  planned with, and planned again with the full one once the robot is
+  clear. The check of a trajectory allows ``check_slack`` less than its
+  planning inflation, so a fresh plan is not rejected by rounding.
 * Cells no sensor has seen yet are free (``unknown_is_occupied=False``):
   the robot's onboard sensor sees them before it gets there.
 """
@@ -120,6 +122,9 @@ class PlannerState:
     t0: float = 0.0
     hold: tuple[float, float, float] | None = None
     """Pose to hold (v = 0) when there is no trajectory to follow."""
+    inflation: float = math.nan
+    """The inflation the current trajectory was planned with (less than the nominal one
+    when the plan had to start closer than that to an obstacle)."""
     replans: int = 0
     failures: int = 0
     reached_time: float = math.nan
@@ -255,11 +260,14 @@ class IrpaPlannerSystem(LeafSystem):
         if np.linalg.norm(ref - pose[:2]) > cfg.deviation_limit:
             return "deviation"
         rest = np.vstack([pose[None, :2], s.trajectory.points_after(t, 0.1)])
-        # Allowed: what the robot has now, if an obstacle came nearer than the inflation.
+        # Checked against the inflation it was planned with (reduced when it had to start near
+        # an obstacle), and at most what the robot has now, if an obstacle came nearer.
         here = float(field_.distance(pose[None, :2])[0])
-        inflation = min(cfg.inflation, here) - cfg.check_slack
+        inflation = min(cfg.inflation, s.inflation, here) - cfg.check_slack
         if first_blocked_index(rest, field_, max(inflation, 1e-3)) is not None:
             return "blocked"
+        if s.inflation < cfg.inflation and here > cfg.inflation + cfg.plan_margin + 0.05:
+            return "restore_inflation"  # the robot got clear: plan again with the full margin
         return None
 
     def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str) -> PlannerState:
@@ -296,8 +304,8 @@ class IrpaPlannerSystem(LeafSystem):
         if trajectory is None:
             return dataclasses.replace(s, trajectory=None, hold=hold, failures=s.failures + 1,
                                        events=s.events + (event,))
-        return dataclasses.replace(s, trajectory=trajectory, t0=now, hold=None, replans=s.replans + 1,
-                                   events=s.events + (event,))
+        return dataclasses.replace(s, trajectory=trajectory, t0=now, hold=None, inflation=inflation,
+                                   replans=s.replans + 1, events=s.events + (event,))
 
     def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper):
         """The timed trajectory along ``path`` (planned with ``inflation``).

@@ -290,9 +290,10 @@ class DynamicObstacleGeometry(LeafSystem):
                     vels.append(np.asarray(d.motion.velocity, float))
                     los.append(np.minimum(lower + half, c0))
                     his.append(np.maximum(upper - half, c0))
-            self._linear = (np.array(rows, dtype=np.int64), np.array(c0s).reshape(len(rows), -1),
-                            np.array(vels).reshape(len(rows), -1), np.array(los).reshape(len(rows), -1),
-                            np.array(his).reshape(len(rows), -1))
+            d = self._scenario.dim
+            self._linear = (np.array(rows, dtype=np.int64), np.array(c0s).reshape(len(rows), d),
+                            np.array(vels).reshape(len(rows), d), np.array(los).reshape(len(rows), d),
+                            np.array(his).reshape(len(rows), d))
             self._others = [k for k, d in enumerate(self._scenario.dynamic_obstacles) if k not in set(rows)]
         rows, c0, vel, lo, hi = self._linear
         n = len(self._scenario.dynamic_obstacles)

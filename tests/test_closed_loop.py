@@ -112,3 +112,24 @@ def test_bad_config_is_rejected_with_the_field_named():
         IrpaPlannerConfig(planner_options=(("stepp", 0.2),))
     with pytest.raises(ValueError, match="map_resolution"):
         SimulationConfig(map_resolution=-1.0)
+
+
+def test_a_plan_that_starts_near_an_obstacle_is_kept_and_later_restored():
+    """The start is closer to a wall than the inflation: the plan uses the smaller
+    inflation, is not rejected by the next check, and is replanned with the full
+    inflation once the base is clear (moved there by hand: no deviation replans)."""
+    dut, grid = _planner(deviation_limit=100.0)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    occ = np.full(grid.shape, FREE, dtype=np.int8)
+    occ[:, :4] = OCCUPIED  # a wall along y in [0, 0.4]: the start (1, 1) is 0.6 m from it
+    dut.GetInputPort("occupancy_map").FixValue(context, occ)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    simulator.AdvanceTo(0.5)  # checks at 0.002, 0.202, 0.402
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.replans == 1 and state.inflation < IrpaPlannerConfig().inflation
+    dut.GetInputPort("base_state").FixValue(context, [2.0, 3.0, 0.8, 0.0, 0.0, 0.0])  # clear of the wall
+    simulator.AdvanceTo(0.7)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.replans == 2 and state.events[-1].reason == "restore_inflation"
+    assert state.inflation > IrpaPlannerConfig().inflation
