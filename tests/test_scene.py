@@ -541,3 +541,17 @@ def test_sampled_poses_hold_the_last_sample():
     held = np.array([poses.value(f).translation() for f in dut.frame_ids()])
     assert np.allclose(held, dut.centre_at(0.2)) and not np.allclose(held, dut.centre_at(0.25))
     assert np.allclose(dut._fast_centres(0.25), dut.centre_at(0.25))
+
+
+def test_sampled_poses_with_no_moving_obstacle():
+    from pydrake.geometry import SceneGraph
+    from pydrake.systems.analysis import Simulator
+
+    from ptm_drake.scenario import load_scenario
+    from systems.scene import DynamicObstacleGeometry
+
+    dut = DynamicObstacleGeometry(scene_graph=SceneGraph(), scenario=load_scenario("paper-2d"), pose_period=0.1)
+    simulator = Simulator(dut)
+    simulator.AdvanceTo(0.25)
+    assert dut.frame_ids() == () and dut._fast_centres(0.25).shape == (0, 3)
+    assert dut.GetOutputPort("obstacles").Eval(simulator.get_context()).count == 13
