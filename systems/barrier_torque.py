@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from systems.collision import bounding_radius
 from systems.robot import ARM_ACTUATORS, ARM_JOINTS
 
 __all__ = ["BarrierPenaltyTorque"]
@@ -313,8 +314,6 @@ class BarrierPenaltyTorque(LeafSystem):
 
     def _filtered_pairs(self, query, inspector) -> list:
         """Signed-distance pairs (arm geometry, filtered obstacle) that may be within d_safe."""
-        from systems.collision import bounding_radius
-
         radius = self._radius
         for g in (*self._arm_ids, *self._filtered):
             if g not in radius:
