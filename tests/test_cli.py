@@ -125,3 +125,14 @@ def test_plan_with_the_pretrained_screen_and_a_missing_model(tmp_path):
                       "--json", str(tmp_path / "m.json"))
     assert missing.returncode == 2
     assert len(missing.stderr.strip().splitlines()) == 1 and "nope.json" in missing.stderr
+
+
+def test_result_files_are_readable_by_others(tmp_path):
+    import stat
+
+    from ptm_drake.cli import main as cli_main
+
+    out = tmp_path / "r.json"
+    assert cli_main(["plan", "paper-2d", "--planner", "rrt_connect", "--seed", "0", "--time-limit", "5",
+                     "--json", str(out)]) == 0
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644
