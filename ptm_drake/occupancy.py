@@ -424,6 +424,19 @@ def _check_inflation(field: OccupancyDistanceField, inflation) -> float:
     return inflation
 
 
+def _check_field(field) -> None:
+    if not isinstance(field, OccupancyDistanceField):
+        raise ValueError(f"field must be an OccupancyDistanceField, got {type(field).__name__}")
+
+
+def _checked_setup(field, space: RealVectorSpace, inflation: float):
+    """(field, space, inflation) of a grid checker, validated."""
+    _check_field(field)
+    if space.dim != field.dim:
+        raise ValueError(f"space has dimension {space.dim} but the field {field.dim}")
+    return field, space, _check_inflation(field, inflation)
+
+
 class GridValidityChecker(StateValidityChecker, ClearanceOracle):
     """Valid = inside the bounds and farther than ``inflation`` from the occupied cells.
 
@@ -437,13 +450,7 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
 
     def __init__(self, field: OccupancyDistanceField, space: RealVectorSpace, *, inflation: float):
         super().__init__()
-        if not isinstance(field, OccupancyDistanceField):
-            raise ValueError(f"field must be an OccupancyDistanceField, got {type(field).__name__}")
-        if space.dim != field.dim:
-            raise ValueError(f"space has dimension {space.dim} but the field {field.dim}")
-        self.field = field
-        self.space = space
-        self.inflation = _check_inflation(field, inflation)
+        self.field, self.space, self.inflation = _checked_setup(field, space, inflation)
 
     def _is_valid(self, states):
         out = self.space.contains(states)
@@ -530,13 +537,7 @@ class GridMotionValidator(MotionValidator):
     def __init__(self, field: OccupancyDistanceField, space: RealVectorSpace, *, inflation: float,
                  exact_below: float | None = None, max_steps: int = 100_000):
         super().__init__()
-        if not isinstance(field, OccupancyDistanceField):
-            raise ValueError(f"field must be an OccupancyDistanceField, got {type(field).__name__}")
-        if space.dim != field.dim:
-            raise ValueError(f"space has dimension {space.dim} but the field {field.dim}")
-        self.field = field
-        self.space = space
-        self.inflation = _check_inflation(field, inflation)
+        self.field, self.space, self.inflation = _checked_setup(field, space, inflation)
         self.exact_below = 0.5 * field.resolution if exact_below is None else float(exact_below)
         if not (self.exact_below > 0 and np.isfinite(self.exact_below)):
             raise ValueError(f"exact_below must be a positive number, got {exact_below}")
@@ -586,8 +587,7 @@ def first_blocked_index(points, field: OccupancyDistanceField, inflation: float,
     Points are checked with distance <= inflation; segments by the same
     sphere tracing as :class:`GridMotionValidator` (no bounds).
     """
-    if not isinstance(field, OccupancyDistanceField):
-        raise ValueError(f"field must be an OccupancyDistanceField, got {type(field).__name__}")
+    _check_field(field)
     inflation = _check_inflation(field, inflation)
     p = field._points(points)
     if p.shape[0] == 0:
