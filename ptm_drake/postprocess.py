@@ -13,7 +13,10 @@ Table 2) in our reading (see docs/irpa.md):
 
 :func:`refine` iterates both on the path resampled every ``backtrack_step``
 until the length changes by less than ``tolerance`` between rounds (the
-paper's iteration error Path_er and its 0.01 threshold).
+paper's iteration error Path_er and its 0.01 threshold). Given a path whose
+segments the motion validator accepts, it returns one too: a round whose
+result holds a segment the validator rejects is dropped, and refinement
+stops with the previous round's path.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 
 from ptm_drake.problem import path_length
 from ptm_drake.space import MotionValidator
+from ptm_drake.validation import segments_valid
 
 __all__ = ["densify", "backtrack_marked", "simplify_dead_zones", "shortcut", "refine"]
 
@@ -158,6 +162,10 @@ def refine(
         if backtracking:
             dense = cut_corners(dense, seen, motion)
         new = _drop_collinear(dense, motion)
+        # A round's pieces of earlier segments were never asked about as such: a round is
+        # kept only when the motion validator accepts every segment of its result.
+        if not segments_valid(new, motion).all():
+            break
         lengths.append(path_length(new))
         path = new
         if abs(lengths[-2] - lengths[-1]) < tolerance:

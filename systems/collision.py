@@ -12,7 +12,10 @@ the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
   of states, plus clearances from ``CalcRobotClearance`` (the
   :class:`~ptm_drake.space.ClearanceOracle` that IRPA's safety circles and
   gating use);
-* :class:`DrakeMotionValidator` - ``CheckEdgeCollisionFree`` per segment.
+* :class:`DrakeMotionValidator` - segments certified collision-free at
+  every point, not only at its samples: samples spaced so that no robot
+  point moves more than a margin between them, each checked with the
+  padding raised by that margin (see the class and docs/drake.md).
 
 Planning happens in a *subspace* of the plant's 11 positions (x, y, theta of
 the base, the two wheel angles, the six arm joints): :class:`JointSubspace`
@@ -29,7 +32,8 @@ clearance must bound how far the *configuration* may move before anything
 touches. It is the workspace distance from ``CalcRobotClearance`` divided by
 a Lipschitz constant L of the robot's geometry (no robot point moves more than
 L * |dq| when the planned coordinates move by dq), computed from the model by
-:func:`motion_bound`.
+:func:`motion_bound`, after the motion validator's margin is taken off (so a
+segment the clearances certify is one the motion validator accepts).
 """
 
 from __future__ import annotations
@@ -103,6 +107,7 @@ __all__ = [
     "DrakeValidityChecker",
     "DrakeMotionValidator",
     "make_drake_problem",
+    "robot_validators",
 ]
 
 SCENE_URL = "package://ptm_drake_models/scene_paper2d.urdf"
@@ -342,14 +347,21 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
 
     Clearances come from ``CalcRobotClearance(q, influence_distance)``: per
     obstacle body of the scene (one column each, in body order, named by
-    :attr:`obstacle_names`) the least padded distance to any robot body,
-    divided by the Lipschitz constant ``lipschitz`` so that it is a distance
-    in the planning space (see :func:`motion_bound`). Obstacles farther than
-    ``influence_distance`` report ``influence_distance / lipschitz`` (a lower
-    bound). When the planned joints move the robot's bodies relative to one
-    another (``self_collision=True``), one more column, ``"self"``, holds the
-    least self-collision distance divided by ``2 * lipschitz`` (both bodies of
-    a pair may move).
+    :attr:`obstacle_names`) the least padded distance d to any robot body,
+    less the motion validator's ``motion_margin`` m, divided by the Lipschitz
+    constant ``lipschitz``: (d - m) / L, a distance in the planning space
+    (see :func:`motion_bound`). A state x with clearance r > 0 certifies the
+    ball |y - x| < r: every robot point at y is within L |y - x| < d - m of
+    where it is at x, so y is farther than padding + m from the obstacle, and
+    :class:`DrakeMotionValidator` with margin m accepts any segment inside
+    such balls. Obstacles farther than ``influence_distance`` (padded) report
+    ``(influence_distance - m) / L`` (a lower bound). When the planned joints
+    move the robot's bodies relative to one another (``self_collision=True``),
+    one more column, ``"self"``, holds (d_self - m) / L for the least padded
+    self-collision distance d_self: two robot points move relative to each
+    other by at most L |dq| too (see :class:`DrakeMotionValidator`). A valid
+    state closer than m to contact has clearance <= 0: it certifies nothing,
+    and the motion validator rejects every segment through it.
     """
 
     def __init__(
@@ -361,6 +373,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         lipschitz: float,
         influence_distance: float = 3.0,
         self_collision: bool = False,
+        motion_margin: float = 0.0,
         parallelize: bool = False,
     ):
         super().__init__()
@@ -370,12 +383,15 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
             raise ValueError("lipschitz must be > 0")
         if not influence_distance > 0:
             raise ValueError("influence_distance must be > 0")
+        if not (math.isfinite(motion_margin) and 0.0 <= motion_margin < influence_distance):
+            raise ValueError(f"motion_margin must be in [0, influence_distance), got {motion_margin!r}")
         self.checker = checker
         self.space = space
         self.subspace = subspace
         self.lipschitz = float(lipschitz)
         self.influence_distance = float(influence_distance)
         self.self_collision = bool(self_collision)
+        self.motion_margin = float(motion_margin)
         self._parallelism = Parallelism(bool(parallelize))
         plant = checker.plant()
         robot_instances = set(checker.robot_model_instances())
@@ -417,9 +433,9 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
             np.minimum.at(out[n], col[keep], d[keep])
             if self.self_collision and (~is_env).any():
                 out[n, -1] = min(out[n, -1], float(d[~is_env].min()))
-        out[:, : self._n_env] /= self.lipschitz
+        out[:, : self._n_env] = (out[:, : self._n_env] - self.motion_margin) / self.lipschitz
         if self.self_collision:
-            out[:, -1] /= 2.0 * self.lipschitz
+            out[:, -1] = (out[:, -1] - self.motion_margin) / self.lipschitz
         return out
 
     def clearance(self, states) -> np.ndarray:
@@ -428,39 +444,274 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         return c.min(axis=1) if c.shape[1] else np.full(c.shape[0], np.inf)
 
 
-class DrakeMotionValidator(MotionValidator):
-    """Straight segments in the planning space, checked by ``CheckEdgeCollisionFree``.
+def _bisection_order(n: int) -> np.ndarray:
+    """Sample indices 0..n, both ends first, then coarse-to-fine (0, n, n/2, n/4, 3n/4, ...).
 
-    Drake checks both ends and configurations spaced ``edge_step_size``
-    apart in its (weighted) configuration distance, so obstacles thinner than
-    a step can be missed, as with any discrete edge check. Segments are first
-    checked against the space's bounds (a box: a segment is inside iff both
-    ends are).
+    A segment that hits an obstacle usually shows it at a coarse sample, so
+    rejections need few checks (OMPL's DiscreteMotionValidator does the same)."""
+    inner = np.arange(1, n, dtype=np.int64)
+    lowbit = inner & -inner
+    return np.concatenate([[0, n], inner[np.argsort(-lowbit, kind="stable")]]).astype(np.int64)
+
+
+class DrakeMotionValidator(MotionValidator):
+    """Straight segments certified collision-free at every point, not only at samples.
+
+    The guarantee (argued in docs/drake.md): for a segment dq the robot's
+    points move at most D = |dxy| + sum_k c_k |dq_k| (the lever arms c_k of
+    :func:`motion_bound`; |dxy| only when the base translates). The segment
+    is sampled at n + 1 evenly spaced configurations, n = ceil(D /
+    ``edge_step_size``); every configuration of the segment is within half a
+    sample gap of a sample, where the robot's points are at most
+    ``margin = edge_step_size / 2`` away from where they are at the sample.
+    Each sample is checked with the robot-environment padding raised by
+    ``margin`` (and, when the planned joints move bodies relative to one
+    another, the robot-robot padding too), on a clone of the validity
+    checker's ``checker``. For a robot-robot pair the bound holds as well:
+    distances are the same in every frame, so take the frame of the pair's
+    common ancestor body; there a point of either body moves only through
+    the joints between that ancestor and its body, at most c_k |dq_k| each,
+    and the two bodies' joint sets are disjoint, so the pair's relative
+    displacement is at most sum_k c_k |dq_k| <= D. A sample free under the
+    raised padding leaves every configuration within half a gap free under
+    the validity checker's own padding, so an accepted segment has no
+    configuration in collision anywhere along it.
+
+    Samples are checked in batches (``CheckConfigsCollisionFree``), both ends
+    first then coarse to fine, and a segment stops at its first colliding
+    sample. Verdicts are cached per segment (the direction does not matter):
+    asking again about a segment, as post-processing and the final path check
+    do, costs no geometry. :attr:`samples_checked` counts the configurations
+    sent to Drake.
+
+    Pieces of accepted segments. Post-processing splits segments (a jump
+    that ends inside a segment, a cut corner): such a piece is collision-free
+    because its parent is, but its own samples fall elsewhere and one may
+    land within the margin of an obstacle the parent grazes. So a segment
+    whose samples fail is still accepted when it lies on one of the last
+    ``registry_size`` segments this validator accepted (both ends within
+    ``_ON_SEGMENT`` m of it, measured by the displacement bound). The samples
+    are spaced for ``margin - _ON_SEGMENT``, so every configuration of an
+    accepted segment is free under the padding plus ``_ON_SEGMENT``, which
+    covers such a piece.
     """
 
+    _ON_SEGMENT = 1e-6
+    """How far (m, robot displacement) a piece may lie off the accepted segment it belongs to."""
+    _CACHE_LIMIT = 1 << 18
+
     def __init__(
-        self, *, checker: CollisionChecker, space: RealVectorSpace, subspace: JointSubspace, parallelize: bool = False
+        self,
+        *,
+        checker: CollisionChecker,
+        space: RealVectorSpace,
+        subspace: JointSubspace,
+        lever: np.ndarray,
+        translation: Sequence[int] = (),
+        edge_step_size: float = 0.05,
+        self_collision: bool = False,
+        parallelize: bool = False,
+        registry_size: int = 8192,
     ):
         super().__init__()
         if space.dim != subspace.dim:
             raise ValueError(f"space has {space.dim} dimensions, subspace {subspace.dim}")
-        self.checker = checker
+        if registry_size < 1:
+            raise ValueError(f"registry_size must be >= 1, got {registry_size!r}")
+        lever = np.asarray(lever, dtype=float).reshape(-1)
+        if lever.shape != (space.dim,) or not np.all(np.isfinite(lever)) or np.any(lever < 0):
+            raise ValueError(f"lever must be {space.dim} finite numbers >= 0, got {lever!r}")
+        if not (math.isfinite(edge_step_size) and edge_step_size > 0):
+            raise ValueError(f"edge_step_size must be a finite number > 0, got {edge_step_size!r}")
         self.space = space
         self.subspace = subspace
+        self.edge_step_size = float(edge_step_size)
+        self.margin = 0.5 * self.edge_step_size
+        self._translation = np.asarray(translation, dtype=np.int64)
+        self._rotation = np.setdiff1d(np.arange(space.dim), self._translation)
+        self._lever = lever[self._rotation]
         self._parallelism = Parallelism(bool(parallelize))
+        self._plain = checker
+        self.checker = checker.Clone()
+        self.checker.SetPaddingMatrix(_raised_padding(self.checker, self.margin, self_collision))
+        self.samples_checked = 0
+        self._cache: dict[bytes, bool] = {}
+        # The last accepted segments, a ring buffer: start points, directions, |direction|^2.
+        self._registry_size = int(registry_size)
+        self._accepted_a = np.zeros((self._registry_size, space.dim))
+        self._accepted_u = np.zeros((self._registry_size, space.dim))
+        self._accepted_uu = np.full(self._registry_size, -1.0)  # -1: empty slot
+        self._accepted_next = 0
+        # Robot displacement per unit of planning-space distance (Cauchy-Schwarz, for the on-segment test).
+        self._unit_bound = float(np.linalg.norm(self._lever)) + (1.0 if self._translation.size else 0.0)
+
+    def displacement_bound(self, a, b) -> np.ndarray:
+        """(N,) upper bound on how far any robot point moves along each segment (m)."""
+        d = np.abs(np.atleast_2d(b) - np.atleast_2d(a))
+        out = d[:, self._rotation] @ self._lever
+        if self._translation.size:
+            out = out + np.linalg.norm(d[:, self._translation], axis=1)
+        return out
 
     def _check_motions(self, a, b):
         out = self.space.contains(a) & self.space.contains(b)
-        rows = np.nonzero(out)[0]
-        if rows.size == 1:
-            i = rows[0]
-            qa, qb = self.subspace.full(a[i])[0], self.subspace.full(b[i])[0]
-            out[i] = self.checker.CheckEdgeCollisionFree(qa, qb)
-        elif rows.size:
-            qa, qb = self.subspace.full(a[rows]), self.subspace.full(b[rows])
-            free = self.checker.CheckEdgesCollisionFree(list(zip(qa, qb)), parallelize=self._parallelism)
-            out[rows] = np.asarray(free, dtype=bool)
+        todo = []
+        for i in np.nonzero(out)[0]:
+            ka, kb = a[i].tobytes(), b[i].tobytes()
+            key = ka + kb if ka <= kb else kb + ka
+            hit = self._cache.get(key)
+            if hit is None:
+                todo.append((i, key))
+            else:
+                out[i] = hit
+        if todo:
+            rows = np.array([i for i, _ in todo])
+            free, hit_at = self._check_uncached(a[rows], b[rows])
+            rejected = np.nonzero(~free)[0]
+            if rejected.size:
+                # A sample in collision under the plain padding settles it; only one that lies
+                # in the margin band may belong to a piece of an accepted segment.
+                in_band = np.asarray(self._plain.CheckConfigsCollisionFree(list(self.subspace.full(hit_at[rejected]))),
+                                     dtype=bool)
+                for k in rejected[in_band]:
+                    free[k] = self._on_accepted_segment(a[rows[k]], b[rows[k]])
+            for k in np.nonzero(free)[0]:
+                self._register(a[rows[k]], b[rows[k]])
+            out[rows] = free
+            if len(self._cache) + len(todo) > self._CACHE_LIMIT:
+                self._cache.clear()
+            for (_, key), ok in zip(todo, free.tolist()):
+                self._cache[key] = ok
         return out
+
+    def _register(self, a, b) -> None:
+        k = self._accepted_next
+        self._accepted_a[k] = a
+        self._accepted_u[k] = b - a
+        self._accepted_uu[k] = float((b - a) @ (b - a))
+        self._accepted_next = (k + 1) % self._registry_size
+
+    def _on_accepted_segment(self, c, d) -> bool:
+        """Do c and d both lie on one accepted segment (within ``_ON_SEGMENT`` m of robot motion)?"""
+        used = self._accepted_uu >= 0.0
+        if not used.any() or self._unit_bound == 0.0:
+            return False
+        a, u, uu = self._accepted_a[used], self._accepted_u[used], self._accepted_uu[used]
+        tol = self._ON_SEGMENT / self._unit_bound
+        ok = np.ones(len(a), dtype=bool)
+        for p in (c, d):
+            w = p - a
+            t = np.clip(np.einsum("kd,kd->k", w, u) / np.maximum(uu, 1e-300), 0.0, 1.0)
+            off = w - t[:, None] * u
+            ok &= np.einsum("kd,kd->k", off, off) <= tol * tol
+        return bool(ok.any())
+
+    def _check_uncached(self, a, b) -> tuple[np.ndarray, np.ndarray]:
+        """Sample every segment; (free (N,), first colliding sample per rejected segment (N, d))."""
+        # One canonical direction per segment, so a -> b and b -> a get the same samples.
+        swap = np.array([x.tobytes() > y.tobytes() for x, y in zip(a, b)])
+        if swap.any():
+            a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)
+        # Half a gap moves the robot at most margin - _ON_SEGMENT (see the class docstring).
+        gap = self.edge_step_size - 2.0 * self._ON_SEGMENT
+        n = np.maximum(1, np.ceil(self.displacement_bound(a, b) / gap)).astype(np.int64)
+        free = np.ones(len(a), dtype=bool)
+        hit_at = np.zeros_like(a)
+        if len(a) == 1:  # what planners ask most: one segment, no bookkeeping across segments
+            order = _bisection_order(int(n[0]))
+            first, chunk, d = 0, 2, b[0] - a[0]
+            while first < order.size:
+                t = order[first: first + chunk] / n[0]
+                states = a[0] + t[:, None] * d
+                ok = self.checker.CheckConfigsCollisionFree(list(self.subspace.full(states)),
+                                                            parallelize=self._parallelism)
+                self.samples_checked += t.size
+                if not all(ok):
+                    free[0] = False
+                    hit_at[0] = states[ok.index(False)]
+                    break
+                first += chunk
+                chunk = min(2 * chunk, 1024)
+            return free, hit_at
+        orders = [_bisection_order(int(k)) for k in n]
+        done = np.zeros(len(a), dtype=np.int64)  # samples checked so far, per segment
+        chunk = 2
+        alive = np.arange(len(a))
+        while alive.size:
+            seg, t = [], []
+            for i in alive.tolist():
+                idx = orders[i][done[i]: done[i] + chunk]
+                seg.append(np.full(idx.size, i))
+                t.append(idx / n[i])
+                done[i] += idx.size
+            seg = np.concatenate(seg)
+            t = np.concatenate(t)[:, None]
+            states = a[seg] + t * (b[seg] - a[seg])
+            ok = np.asarray(self.checker.CheckConfigsCollisionFree(
+                list(self.subspace.full(states)), parallelize=self._parallelism), dtype=bool)
+            self.samples_checked += int(ok.size)
+            bad = np.nonzero(~ok)[0]
+            rejected, first_bad = np.unique(seg[bad], return_index=True)
+            free[rejected] = False
+            hit_at[rejected] = states[bad[first_bad]]
+            alive = alive[free[alive] & (done[alive] < n[alive] + 1)]
+            chunk = min(2 * chunk, 1024)
+        return free, hit_at
+
+
+def _raised_padding(checker: CollisionChecker, margin: float, self_collision: bool) -> np.ndarray:
+    """The checker's padding matrix with robot-environment pairs and, with
+    ``self_collision``, robot-robot pairs raised by ``margin``."""
+    plant = checker.plant()
+    padding = np.array(checker.GetPaddingMatrix(), dtype=float)
+    robot = np.array([checker.IsPartOfRobot(BodyIndex(i)) for i in range(plant.num_bodies())], dtype=bool)
+    env_pairs = robot[:, None] ^ robot[None, :]
+    robot_pairs = robot[:, None] & robot[None, :] & ~np.eye(robot.size, dtype=bool)
+    padding[env_pairs] += margin
+    if self_collision:
+        padding[robot_pairs] += margin
+    return padding
+
+
+def robot_validators(
+    *,
+    checker: CollisionChecker,
+    space: RealVectorSpace,
+    subspace: JointSubspace,
+    joints: "Joints",
+    edge_step_size: float = 0.05,
+    influence_distance: float = 3.0,
+    parallelize: bool = False,
+) -> tuple[DrakeValidityChecker, DrakeMotionValidator]:
+    """The validity checker and the motion validator of a robot problem, consistent with each other.
+
+    Sets the checker's configuration distance weights to the lever arms of
+    :func:`motion_bound` (for Drake's own edge functions; ours sample by the
+    displacement bound). With ``joints="base"`` the robot is rigid: its
+    self-collision is decided once, here (ValueError when the held arm is in
+    self-collision), and no self-collision column or margin is used.
+    """
+    if not (math.isfinite(edge_step_size) and edge_step_size > 0):
+        raise ValueError(f"edge_step_size must be a finite number > 0, got {edge_step_size!r}")
+    lipschitz, lever = motion_bound(checker, subspace)
+    checker.SetDistanceAndInterpolationProvider(LinearDistanceAndInterpolationProvider(checker.plant(), lever))
+    self_collision = joints != "base"
+    if not self_collision:
+        rc = checker.CalcRobotClearance(subspace.nominal, 0.01)
+        touching = [d for d, t in zip(rc.distances(), rc.collision_types())
+                    if t == RobotCollisionType.kSelfCollision and d <= 0.0]
+        if touching:
+            arm = arm_position_indices(checker.plant(), checker.robot_model_instances()[0])
+            raise ValueError(f"arm_configuration {subspace.nominal[arm]} is in self-collision")
+    base_start = checker.plant().GetJointByName(BASE_JOINT).position_start()
+    translation = [j for j, i in enumerate(subspace.indices.tolist()) if i in (base_start, base_start + 1)]
+    motion = DrakeMotionValidator(checker=checker, space=space, subspace=subspace, lever=lever[subspace.indices],
+                                  translation=translation, edge_step_size=edge_step_size,
+                                  self_collision=self_collision, parallelize=parallelize)
+    validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
+                                    influence_distance=influence_distance, self_collision=self_collision,
+                                    motion_margin=motion.margin, parallelize=parallelize)
+    return validity, motion
 
 
 # --------------------------------------------------------------------------- problem
@@ -540,23 +791,10 @@ def make_drake_problem(
     if np.any(nominal[arm_idx] < arm_lo) or np.any(nominal[arm_idx] > arm_hi):
         raise ValueError(f"arm_configuration {nominal[arm_idx]} is outside the joint limits")
 
-    # The lever arms need the checker's model, so the distance weights are
-    # set once it exists (they only matter for edge checks).
     checker = make_collision_checker(diagram=diagram, robot=robot, edge_step_size=edge_step_size, padding=padding)
-    lipschitz, lever = motion_bound(checker, subspace)
-    checker.SetDistanceAndInterpolationProvider(LinearDistanceAndInterpolationProvider(checker.plant(), lever))
-    # With the arm held, the robot is rigid: self-collision is decided once, here.
-    self_collision = joints != "base"
-    if not self_collision:
-        rc = checker.CalcRobotClearance(nominal, 0.01)
-        touching = [d for d, t in zip(rc.distances(), rc.collision_types())
-                    if t == RobotCollisionType.kSelfCollision and d <= 0.0]
-        if touching:
-            raise ValueError(f"arm_configuration {nominal[arm_idx]} is in self-collision")
-    validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
-                                    influence_distance=influence_distance, self_collision=self_collision,
-                                    parallelize=parallelize)
-    motion = DrakeMotionValidator(checker=checker, space=space, subspace=subspace, parallelize=parallelize)
+    validity, motion = robot_validators(checker=checker, space=space, subspace=subspace, joints=joints,
+                                        edge_step_size=edge_step_size, influence_distance=influence_distance,
+                                        parallelize=parallelize)
     if goal_tolerance is None:
         goal_tolerance = paper.goal_tolerance if joints == "base" else 0.1
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors,

@@ -615,18 +615,12 @@ def make_scenario_drake_problem(
     attached as given. A start or goal outside the space or in collision
     raises ValueError saying which obstacle it hits.
     """
-    from pydrake.planning import LinearDistanceAndInterpolationProvider, RobotCollisionType, RobotDiagramBuilder
+    from pydrake.planning import RobotDiagramBuilder
 
     from ptm_drake.problem import Problem
     from ptm_drake.scenario import load_scenario
     from ptm_drake.space import RealVectorSpace
-    from systems.collision import (
-        DrakeMotionValidator,
-        DrakeValidityChecker,
-        JointSubspace,
-        make_collision_checker,
-        motion_bound,
-    )
+    from systems.collision import JointSubspace, make_collision_checker, robot_validators
     from systems.robot import (
         ARM_JOINTS,
         FOLDED_ARM,
@@ -679,18 +673,9 @@ def make_scenario_drake_problem(
     space = RealVectorSpace(lower, upper)
 
     checker = make_collision_checker(diagram=diagram, robot=robot, edge_step_size=edge_step_size, padding=padding)
-    lipschitz, lever = motion_bound(checker, subspace)
-    checker.SetDistanceAndInterpolationProvider(LinearDistanceAndInterpolationProvider(checker.plant(), lever))
-    self_collision = joints != "base"
-    if not self_collision:
-        rc = checker.CalcRobotClearance(nominal, 0.01)
-        pairs = zip(rc.distances(), rc.collision_types())
-        if any(t == RobotCollisionType.kSelfCollision and d <= 0.0 for d, t in pairs):
-            raise ValueError(f"arm_configuration {arm_q} is in self-collision")
-    validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
-                                    influence_distance=influence_distance, self_collision=self_collision,
-                                    parallelize=parallelize)
-    motion = DrakeMotionValidator(checker=checker, space=space, subspace=subspace, parallelize=parallelize)
+    validity, motion = robot_validators(checker=checker, space=space, subspace=subspace, joints=joints,
+                                        edge_step_size=edge_step_size, influence_distance=influence_distance,
+                                        parallelize=parallelize)
 
     if start is None:
         start = default_start

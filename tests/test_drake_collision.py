@@ -178,7 +178,8 @@ def test_agrees_with_pure_python_paper_2d_checker(paper_2d, base_problem):
     # clearances are scaled by the Lipschitz constant into configuration-space
     # units, and obstacles beyond the influence distance are not measured).
     dut = base_problem.validity
-    drake = dut.obstacle_clearances(states[:50]) * dut.lipschitz
+    # (Clearances are also less the motion validator's margin: added back here.)
+    drake = dut.obstacle_clearances(states[:50]) * dut.lipschitz + dut.motion_margin
     d_point = np.column_stack([_distance(pts[:50], ob) for ob in paper_2d.obstacles])
     seen = (drake < dut.influence_distance - 1e-9) & (d_point > R_OUT + tol)
     lo, hi = d_point - R_OUT - PADDING - tol, d_point - R_IN - PADDING + tol
@@ -197,19 +198,23 @@ def _distance(points, ob):
 @pytest.mark.parametrize("which", ["base", "arm"])
 def test_clearance_certifies_a_free_ball(which, base_problem, arm_problem):
     # IRPA skips the motion check of a segment shorter than its endpoints'
-    # clearances, so any straight move shorter than clearance(x) must be free.
+    # clearances, so any straight move shorter than clearance(x) must be free,
+    # and accepted by the motion validator (the path IRPA returns must pass it).
     problem = base_problem if which == "base" else arm_problem
     dut = problem.validity
     rng = np.random.default_rng(5)
-    x = problem.space.sample_uniform(rng, 400)
-    x = x[dut.is_valid(x)][:40]
+    x = problem.space.sample_uniform(rng, 800)
+    x = x[dut.is_valid(x)]
     r = dut.clearance(x)
-    assert (r > 0).all() and len(x) >= 20
+    # A valid state within the motion margin of contact certifies nothing.
+    x, r = x[r > 0][:40], r[r > 0][:40]
+    assert len(x) >= 20
     u = rng.normal(size=x.shape)
     y = x + 0.999 * r[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True)
     y = np.clip(y, problem.space.lower, problem.space.upper)  # a shorter move in the same ball
     for a, b in zip(x, y):
         assert _dense_path_free(problem, np.stack([a, b]), spacing=0.005)
+        assert problem.motion.check_motion(a, b)
 
 
 def test_arm_problem_needs_a_detour(arm_problem):

@@ -11,6 +11,7 @@ from ptm_drake.planners import PLANNERS, make_planner
 from ptm_drake.problem import IterationLimit, Problem, Status, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario, parse_scenario
 from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
+from ptm_drake.validation import check_path
 
 NAMES = sorted(PLANNERS)
 
@@ -191,3 +192,92 @@ def test_a_failing_checker_gives_status_error(name):
     assert result.status == Status.ERROR and not result.success
     assert "sensor offline" in result.extra["error"]
     assert result.to_json_dict()["status"] == "error"
+
+
+# --------------------------------------------------------------------------- claimed solutions are valid paths
+#
+# The contract: a path is valid when every point of every segment is valid.
+# Every solution a planner reports is re-checked here independently of the
+# planner: each segment with the problem's own motion validator, and points
+# every 0.01 along each segment with the problem's validity checker.
+
+
+def _assert_claims_valid(runs):
+    """runs: (label, problem, result); returns the number of claimed solutions."""
+    claimed = 0
+    for label, problem, result in runs:
+        if not result.success:
+            continue
+        claimed += 1
+        check = check_path(result.path, problem.validity, problem.motion, spacing=0.01)
+        assert check.valid, (f"{label}: segments {check.rejected_segments} rejected by the motion validator, "
+                             f"{check.invalid_points} of {check.points} dense points invalid")
+    return claimed
+
+
+@pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])
+def test_robot_base_solutions_pass_the_dense_recheck(scene):
+    # The issue's 40 runs: IRPA and RRT-Connect planning ddr_arm's base with
+    # Drake's collision checker, seeds 0-9, on each paper map (20 per map).
+    from systems.scene import make_scenario_drake_problem
+
+    runs = []
+    for name in ("irpa", "rrt_connect"):
+        for seed in range(10):
+            problem = make_scenario_drake_problem(scene, joints="base")
+            result = make_planner(name, rng=np.random.default_rng(seed)).solve(
+                problem, IterationLimit(5000) | TimeLimit(60.0))
+            runs.append((f"{scene} {name} seed {seed}", problem, result))
+    assert _assert_claims_valid(runs) >= 18
+
+
+ARM_START = np.array([1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
+ARM_GOAL = np.array([-1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
+
+
+def _robot_problem(joints):
+    from systems.collision import make_drake_problem
+
+    if joints == "base":
+        return make_drake_problem(joints="base", start=[3.0, 8.0, 0.0], goal=[11.0, 16.0, 1.0])
+    if joints == "arm":  # the base parked in front of box_1: the arm must lift over it
+        return make_drake_problem(joints="arm", start=ARM_START, goal=ARM_GOAL, base_pose=(18.0, 11.5, np.pi / 2))
+    return make_drake_problem(joints="all", start=np.r_[3.0, 8.0, 0.0, ARM_START],
+                              goal=np.r_[11.0, 16.0, 1.0, ARM_GOAL])
+
+
+@pytest.mark.parametrize("joints", ["base", "arm", "all"])
+def test_robot_solutions_of_every_planner_pass_the_dense_recheck(joints):
+    runs = []
+    for name in NAMES:
+        problem = _robot_problem(joints)
+        result = make_planner(name, rng=np.random.default_rng(0)).solve(problem, IterationLimit(1500) | TimeLimit(3.0))
+        runs.append((f"{joints} {name}", problem, result))
+    # Most planners solve these; the check must not pass vacuously.
+    assert _assert_claims_valid(runs) >= 4
+
+
+def _scenario_problems():
+    from ptm_drake.occupancy import make_grid_problem
+    from ptm_drake.sensors import FREE, OCCUPIED, occupancy_grid
+
+    yield "paper-2d", build_problem(load_scenario("paper-2d"))
+    yield "paper-3d", build_problem(load_scenario("paper-3d"))
+    # The occupancy-grid backend: paper-2d rasterised at 0.5, planned with an inflation.
+    scenario = load_scenario("paper-2d")
+    exact = build_problem(scenario)
+    grid = occupancy_grid(exact.validity, scenario.lower, scenario.upper, 0.5)
+    occupancy = np.where(grid.free, FREE, OCCUPIED).astype(np.int8)
+    yield "paper-2d grid", make_grid_problem(occupancy, grid, start=scenario.start, goal=scenario.goal,
+                                             inflation=0.3, goal_tolerance=0.5)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_scenario_solutions_pass_the_dense_recheck(name):
+    runs = []
+    for seed in range(2):
+        for label, problem in _scenario_problems():
+            result = make_planner(name, rng=np.random.default_rng(seed)).solve(
+                problem, IterationLimit(5000) | TimeLimit(10.0))
+            runs.append((f"{label} {name} seed {seed}", problem, result))
+    assert _assert_claims_valid(runs) >= 3

@@ -9,8 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition
+from ptm_drake.validation import segments_valid
 
-__all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler"]
+__all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError"]
+
+
+class InvalidSolutionError(RuntimeError):
+    """A planner produced a solution that is not a valid path: a bug, never a status."""
 
 
 class Tree:
@@ -167,6 +172,8 @@ class Planner(ABC):
                               extra={"error": f"{type(exc).__name__}: {exc}"})
         if progress.iterations:
             self._notify(progress, out.trees)
+        if out.status == Status.EXACT_SOLUTION:
+            self._check_solution(problem, out.path)
         elapsed = time.perf_counter() - t0
         nodes = sum(t.size for t in out.trees)
         tree_nodes = np.concatenate([t.nodes for t in out.trees]) if out.trees else empty
@@ -192,6 +199,21 @@ class Planner(ABC):
         )
 
     _observer = None
+
+    def _check_solution(self, problem: Problem, path: np.ndarray) -> None:
+        """The contract's guarantee: every segment of a reported solution passes the problem's
+        motion validator (one batched query; validators that cache, like Drake's, answer
+        segments they already accepted without new geometry). A failure is a planner bug."""
+        path = np.asarray(path, dtype=float)
+        if path.ndim != 2 or len(path) < 1 or not np.allclose(path[0], problem.start):
+            raise InvalidSolutionError(f"{self.name} returned a solution that does not start at the start state")
+        if not problem.reached(path[-1:])[0]:
+            raise InvalidSolutionError(f"{self.name} returned a solution that does not end in the goal region")
+        bad = np.nonzero(~segments_valid(path, problem.motion))[0]
+        if bad.size:
+            raise InvalidSolutionError(
+                f"{self.name} returned a solution whose segment {int(bad[0])} of {len(path) - 1} "
+                f"({path[bad[0]].tolist()} -> {path[bad[0] + 1].tolist()}) fails the problem's motion validator")
 
     def _notify(self, progress: Progress, trees: list[Tree]) -> None:
         if self._observer is not None:
