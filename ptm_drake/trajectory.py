@@ -426,6 +426,11 @@ class BaseTrajectory:
         x, y, _, _ = self.pose_at_s(grid)
         return grid, np.column_stack([x, y])
 
+    @property
+    def max_curvature(self) -> float:
+        """Largest |curvature| of the planar curve (its pieces are lines and circular arcs; 1/m)."""
+        return float(np.abs(self._k).max(initial=0.0))
+
     def limit_maxima(self) -> dict[str, float]:
         """Exact maxima over the trajectory of |v|, |omega|, |a_tan|, a_lat and the wheel spin rates."""
         lim = self.limits

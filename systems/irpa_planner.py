@@ -24,10 +24,14 @@ Our readings (docs/simulation.md):
   ``robot_radius + safe_distance``. When an obstacle has come closer than
   that to the robot, the replan starts with the inflation shrunk to the
   current distance (never below ``min_inflation``), so the robot can still
-  leave; that trajectory is then checked against the inflation it was
-  planned with, and planned again with the full one once the robot is
-  clear. The check of a trajectory allows ``check_slack`` less than its
-  planning inflation, so a fresh plan is not rejected by rounding.
+  leave; that trajectory is then checked against the inflation it keeps,
+  and planned again with the full one once the robot is clear. The check of
+  a trajectory allows ``check_slack`` less than the inflation it keeps, so a
+  fresh plan is not rejected by rounding.
+* A plan is accepted only when the curve the robot will drive keeps its
+  inflation everywhere on the map it was planned on (:func:`trajectory_keeps`,
+  exact on the map's distance field); otherwise the next candidate is used,
+  down to the planner's own polyline, which always does.
 * Cells no sensor has seen yet are free (``unknown_is_occupied=False``):
   the robot's onboard sensor sees them before it gets there.
 """
@@ -43,13 +47,40 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from ptm_drake.occupancy import OccupancyDistanceField, footprint_map, first_blocked_index, make_grid_problem
+from ptm_drake.occupancy import (
+    GridValidityChecker,
+    OccupancyDistanceField,
+    first_blocked_index,
+    footprint_map,
+    make_grid_problem,
+)
 from ptm_drake.planners import make_planner, parse_options
 from ptm_drake.problem import TimeLimit
 from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
-__all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem"]
+__all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem", "trajectory_keeps"]
+
+
+def trajectory_keeps(trajectory: BaseTrajectory, field_: OccupancyDistanceField, space, inflation: float,
+                     spacing: float = 0.01) -> bool:
+    """Does every point of the executed curve keep more than ``inflation`` from the map's occupied cells?
+
+    The curve (lines and circular arcs) is sampled at most ``spacing`` apart
+    in arc length, and each chord between consecutive samples is checked by
+    the exact :class:`~ptm_drake.occupancy.GridMotionValidator` at
+    ``inflation`` plus the chord's sagitta bound ``kappa_max * spacing^2 / 8``:
+    the curve between two samples lies within that of the chord, and the
+    map's distance is 1-Lipschitz.
+    """
+    from ptm_drake.occupancy import GridMotionValidator
+
+    _, pts = trajectory.sample(spacing)
+    sagitta = trajectory.max_curvature * spacing * spacing / 8.0
+    if len(pts) < 2:
+        return bool(GridValidityChecker(field_, space, inflation=inflation + sagitta).is_valid(pts).all())
+    motion = GridMotionValidator(field_, space, inflation=inflation + sagitta)
+    return bool(np.all(motion.check_motions(pts[:-1], pts[1:])))
 
 
 @dataclass(frozen=True)
@@ -123,8 +154,9 @@ class PlannerState:
     hold: tuple[float, float, float] | None = None
     """Pose to hold (v = 0) when there is no trajectory to follow."""
     inflation: float = math.nan
-    """The inflation the current trajectory was planned with (less than the nominal one
-    when the plan had to start closer than that to an obstacle)."""
+    """The inflation the current trajectory keeps everywhere on the map it was planned on
+    (checked when it was accepted; less than the nominal one when the plan had to start
+    closer than that to an obstacle)."""
     replans: int = 0
     failures: int = 0
     reached_time: float = math.nan
@@ -297,8 +329,8 @@ class IrpaPlannerSystem(LeafSystem):
             if result.success:
                 path = np.asarray(result.path, dtype=float)
                 path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-                trajectory, refinement, refined_length = self._trajectory(path, pose, speed, field_, problem,
-                                                                          inflation, lower, upper)
+                trajectory, inflation, refinement, refined_length = self._trajectory(
+                    path, pose, speed, field_, problem, inflation, lower, upper)
         elapsed = time.perf_counter() - tic
         event = PlanEvent(now, reason, status, elapsed, refinement, path_length, refined_length)
         if trajectory is None:
@@ -308,23 +340,30 @@ class IrpaPlannerSystem(LeafSystem):
                                    replans=s.replans + 1, events=s.events + (event,))
 
     def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper):
-        """The timed trajectory along ``path`` (planned with ``inflation``).
+        """The timed trajectory along ``path`` (planned with ``inflation``), the inflation it
+        keeps, its refinement status and length.
 
-        The spline may use half the plan margin (it must keep
-        ``inflation - plan_margin / 2``, checked densely by an exact motion
-        validator at that inflation); without refinement, or when it fails,
-        the polyline's corners are rounded by fillets at most a quarter of the
-        margin from it, inside what the plan kept free.
+        The trajectory may use half the plan margin: it must keep ``keep =
+        max(min_inflation, inflation - plan_margin / 2)`` (at most
+        ``inflation``) from the map's occupied cells. Candidates, in order: the
+        B-spline refinement, the polyline with its corners rounded by fillets
+        at most a quarter of the margin from it, and the polyline itself
+        (turning in place at its corners). The first whose executed curve
+        :func:`trajectory_keeps` ``keep`` is taken; the polyline always
+        does, since the planner's motion validator accepted each of its
+        segments at ``inflation``.
         """
         cfg = self._config
-        fillet = max(0.01, 0.25 * cfg.plan_margin)
+        keep = min(inflation, max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin))
+        from ptm_drake.occupancy import GridMotionValidator
+        from ptm_drake.space import RealVectorSpace
+
+        space = RealVectorSpace(lower, upper)
+        status = "off"
         if cfg.refine:
-            from ptm_drake.occupancy import GridMotionValidator
-            from ptm_drake.space import RealVectorSpace
             from systems.spline_refinement import refine_base_trajectory
 
-            keep = max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin)
-            motion = GridMotionValidator(field_, RealVectorSpace(lower, upper), inflation=keep)
+            motion = GridMotionValidator(field_, space, inflation=keep)
             # The program uses obstacles within 1.5 m of the required clearance (its
             # ``influence``): the exact nearest-surface search need not look farther.
             def surface_query(points, _cap=keep + 1.5 + field_.resolution):
@@ -334,14 +373,18 @@ class IrpaPlannerSystem(LeafSystem):
                 path, surface_query=surface_query, motion_validator=motion, lower=lower, upper=upper,
                 safe_distance=keep, limits=cfg.limits, start_heading=float(pose[2]), start_speed=speed,
                 max_rounds=cfg.refine_rounds)
-            if out.status == "refined":
-                return out.trajectory, out.status, float(out.length)
             status = out.status
-        else:
-            status = "off"
+            if out.status == "refined" and trajectory_keeps(out.trajectory, field_, space, keep):
+                return out.trajectory, keep, out.status, float(out.length)
+            if out.status == "refined":
+                status = "refined_rejected"
+        fillet = max(0.01, 0.25 * cfg.plan_margin)
         traj = BaseTrajectory(path, cfg.limits, start_speed=speed, start_heading=float(pose[2]),
                               max_deviation=fillet)
-        return traj, status, traj.length
+        if trajectory_keeps(traj, field_, space, keep):
+            return traj, keep, status, traj.length
+        traj = BaseTrajectory(path, cfg.limits, start_speed=speed, start_heading=float(pose[2]), max_deviation=0.0)
+        return traj, keep, status + "_polyline", traj.length
 
     # ------------------------------------------------------------------ outputs
 

@@ -133,3 +133,60 @@ def test_a_plan_that_starts_near_an_obstacle_is_kept_and_later_restored():
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.replans == 2 and state.events[-1].reason == "restore_inflation"
     assert state.inflation > IrpaPlannerConfig().inflation
+
+
+@pytest.mark.parametrize("refine", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_an_accepted_plan_keeps_its_inflation_on_the_map_it_was_planned_on(refine, seed):
+    # Clutter around the route, and a start near a wall (the reduced-inflation case).
+    from ptm_drake.occupancy import OccupancyDistanceField
+
+    rng = np.random.default_rng(seed)
+    dut, grid = _planner(refine=refine, seed=seed, deviation_limit=100.0)
+    occ = np.full(grid.shape, FREE, dtype=np.int8)
+    occ[:, :4] = OCCUPIED
+    for _ in range(4):
+        i, j = rng.integers(20, 60), rng.integers(15, 50)
+        occ[i:i + rng.integers(2, 5), j:j + rng.integers(2, 5)] = OCCUPIED
+    occ[5:15, 5:15] = FREE  # the start (1, 1) and its surroundings
+    occ[65:75, 40:50] = FREE  # the goal (7, 4.5)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    dut.GetInputPort("occupancy_map").FixValue(context, occ)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    simulator.AdvanceTo(0.1)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.trajectory is not None, state.events
+    field = OccupancyDistanceField(occ, grid)
+    # Independent of the acceptance check: points 2 mm apart along the driven curve.
+    _, pts = state.trajectory.sample(0.002)
+    assert field.distance(pts).min() > state.inflation - 1e-9
+
+
+def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
+    # A polyline that passes over a box's corner just outside the inflation and turns
+    # down by 0.3 rad there: a fillet at that corner cuts towards the box.
+    from ptm_drake.occupancy import OccupancyDistanceField
+
+    dut, grid = _planner(refine=False, plan_margin=0.0)
+    occ = np.full(grid.shape, FREE, dtype=np.int8)
+    occ[30:41, 20:31] = OCCUPIED  # the box [3.0, 4.1] x [2.0, 3.1]
+    field = OccupancyDistanceField(occ, grid)
+    inflation = 0.5
+    # The two legs are tangent to the circle of radius r0 about the corner C: the
+    # first one horizontal, the second turned down by phi; they meet at the vertex.
+    corner, r0, phi = np.array([4.1, 3.1]), inflation + 0.001, 0.3
+    vertex = corner + r0 / np.cos(phi / 2) * np.array([np.sin(phi / 2), np.cos(phi / 2)])
+    path = np.vstack([[1.5, corner[1] + r0], vertex, vertex + 2.0 * np.array([np.cos(phi), -np.sin(phi)])])
+    lower, upper = np.full(2, 0.45), np.array([7.55, 5.55])
+    traj, keep, status, _ = dut._trajectory(path, np.r_[path[0], 0.0], 0.0, field, None, inflation,
+                                             lower, upper)
+    assert keep == pytest.approx(inflation)
+    assert status == "off_polyline"
+    _, pts = traj.sample(0.002)
+    assert field.distance(pts).min() > keep - 1e-9
+    # The rejected candidate really did cut in.
+    from ptm_drake.trajectory import BaseTrajectory
+
+    filleted = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0, max_deviation=0.01)
+    assert field.distance(filleted.sample(0.002)[1]).min() < keep
