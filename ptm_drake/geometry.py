@@ -119,6 +119,9 @@ def segment_box_distance_pairs(a, b, lo, hi):
     ps = (1.0 - ts) * a3 + ts * b[:, None, :]
     gap = np.maximum(np.maximum(lo3 - ps, ps - hi3), 0.0)
     d2 = np.einsum("pkd,pkd->pk", gap, gap)
+    # A piece whose midpoint lies in the box runs through it: distance exactly 0 (its
+    # minimiser, the piece's end on a face, can round to a point 1e-16 outside).
+    d2 = np.where((below | above).any(axis=2), d2, 0.0)
     return np.sqrt(d2.min(axis=1))
 
 

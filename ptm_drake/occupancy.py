@@ -458,14 +458,14 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
             out[out] = self.field.distance(states[out], cap=self.inflation + self.field.resolution) > self.inflation
         return out
 
-    def clearance(self, states):
+    def _clearance(self, states):
         return self.field.distance(np.atleast_2d(np.asarray(states, float))) - self.inflation
 
-    def obstacle_clearances(self, states):
+    def _obstacle_clearances(self, states):
         s = np.atleast_2d(np.asarray(states, float))
         if self.field.empty:
             return np.zeros((s.shape[0], 0))
-        return self.clearance(s)[:, None]
+        return self._clearance(s)[:, None]
 
 
 def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflation: float,

@@ -9,8 +9,9 @@ IRPA uses). A termination condition is a callable on :class:`Progress`;
 from __future__ import annotations
 
 import enum
-from abc import ABC, abstractmethod
+import math
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -60,7 +61,13 @@ class Problem:
 
     @property
     def checks(self) -> int:
+        """State checks plus motion checks asked of the problem's checkers."""
         return self.validity.state_checks + self.motion.motion_checks
+
+    @property
+    def clearance_queries(self) -> int:
+        """Distance queries asked of the validity checker, when it is a clearance oracle."""
+        return int(getattr(self.validity, "clearance_queries", 0))
 
 
 @dataclass
@@ -70,6 +77,9 @@ class Progress:
     start_time: float = field(default_factory=time.perf_counter)
     iterations: int = 0
     solved: bool = False
+    best_length: float = math.inf
+    """Length of the best exact solution found so far (inf: none yet); anytime planners
+    lower it as they improve their solution, so observers can record it over time."""
 
     @property
     def elapsed(self) -> float:
@@ -152,6 +162,8 @@ class PlanResult:
     search_time_s: float = 0.0
     scenario: str = ""
     seed: int | None = None
+    clearance_queries: int = 0
+    """Distance queries and the motions they certified without a motion check."""
     # Tree edges (parent, child) for plotting; not part of the JSON contract.
     tree_nodes: np.ndarray | None = None
     tree_parents: np.ndarray | None = None

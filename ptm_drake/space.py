@@ -96,15 +96,35 @@ class MotionValidator(ABC):
 
 
 class ClearanceOracle(ABC):
-    """Optional: distances to obstacles, for planners that use them (IRPA)."""
+    """Optional: distances to obstacles, for planners that use them (IRPA, DW-RRT).
 
-    @abstractmethod
+    Every query is counted in :attr:`clearance_queries` (one per state), as
+    state and motion checks are: a benchmark compares planners by all the
+    geometry they ask for. Subclasses implement ``_clearance`` and
+    ``_obstacle_clearances``.
+    """
+
+    clearance_queries = 0
+
     def clearance(self, states) -> np.ndarray:
         """Distance to the nearest inflated obstacle, (N,); > 0 means valid."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        self.clearance_queries += s.shape[0]
+        return self._clearance(s)
 
-    @abstractmethod
     def obstacle_clearances(self, states) -> np.ndarray:
         """Distance to each inflated obstacle's surface, (N, M)."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        self.clearance_queries += s.shape[0]
+        return self._obstacle_clearances(s)
+
+    @abstractmethod
+    def _clearance(self, states: np.ndarray) -> np.ndarray:
+        """(N,) for states (N, d)."""
+
+    @abstractmethod
+    def _obstacle_clearances(self, states: np.ndarray) -> np.ndarray:
+        """(N, M) for states (N, d)."""
 
 
 class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
@@ -127,10 +147,10 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
     def _is_valid(self, states):
         return self.space.contains(states) & (self.obstacles.clearance(states) > 0.0)
 
-    def clearance(self, states):
+    def _clearance(self, states):
         return self.obstacles.clearance(states)
 
-    def obstacle_clearances(self, states):
+    def _obstacle_clearances(self, states):
         return self.obstacles.distances(states) - self.obstacles.safe_distance
 
 

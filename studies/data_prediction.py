@@ -257,7 +257,7 @@ def run_episode(method: str, scenario_seed: int, index: int, *, max_iterations: 
         data["stage_of_attempt"] = np.searchsorted(starts, iteration, side="right") - 1
         failed = int((~added).sum())
     extra = int(result.expanded_nodes) - 1 - int(added.sum())
-    allowed = (0, 1) if (method == "dw_rrt" and result.success) else (0,)
+    allowed = (0, 1) if (method in ("dw_rrt", "irpa") and result.success) else (0,)  # the goal joins the tree
     if extra not in allowed:
         raise RuntimeError(f"{method} on seed {scenario_seed}: {result.expanded_nodes} nodes but "
                            f"{int(added.sum())} recorded additions")

@@ -415,7 +415,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
             out[rows] = np.asarray(free, dtype=bool)
         return out
 
-    def obstacle_clearances(self, states) -> np.ndarray:
+    def _obstacle_clearances(self, states) -> np.ndarray:
         """(N, M) clearance to each obstacle (and ``"self"``) in planning-space units."""
         q = self.subspace.full(states)
         m = self._n_env + (1 if self.self_collision else 0)
@@ -438,9 +438,9 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
             out[:, -1] = (out[:, -1] - self.motion_margin) / self.lipschitz
         return out
 
-    def clearance(self, states) -> np.ndarray:
+    def _clearance(self, states) -> np.ndarray:
         """(N,) least clearance in planning-space units; > 0 means no contact within it."""
-        c = self.obstacle_clearances(states)
+        c = self._obstacle_clearances(states)
         return c.min(axis=1) if c.shape[1] else np.full(c.shape[0], np.inf)
 
 

@@ -61,10 +61,10 @@ def test_actual_steps_count_every_expanded_node(episodes):
             act = ep.actual(WINDOW)
             assert act.shape == (ep.n_steps(WINDOW),) == (math.ceil(ep.iterations / WINDOW),)
             assert act.sum() == ep.expanded_nodes - 1
-            assert act.max(initial=0) <= WINDOW + 1  # at most one node per iteration (+ DW-RRT's goal node)
+            assert act.max(initial=0) <= WINDOW + 1  # at most one node per iteration (+ a goal node)
             assert ep.iteration.shape == ep.added.shape
             assert ep.iteration.size == 0 or (ep.iteration.min() >= 1 and ep.iteration.max() <= ep.iterations)
-            assert ep.extra_nodes in ((0, 1) if m == "dw_rrt" else (0,))
+            assert ep.extra_nodes in ((0, 1) if m in ("dw_rrt", "irpa") else (0,))  # a goal joining the tree
             assert 0 <= ep.failed_checks <= ep.iteration.size
 
 

@@ -503,3 +503,18 @@ def test_point_box_distance_is_distance_to_the_clamped_point(data):
         # Outside by more than a gap whose square underflows: strictly positive.
         gap = np.max(np.maximum(lower - p, p - upper))
         assert dut > 0.0 or gap < 1e-150
+
+
+def test_a_segment_through_a_box_has_distance_zero_in_both_directions():
+    # Found by the final solution check: B -> A crossed the box but rounding put the
+    # minimiser (the entry point on a face) 8.9e-16 outside, so with d_safe = 0 the
+    # segment counted as free in one direction only.
+    from ptm_drake.geometry import segment_box_distance_pairs
+
+    a = np.array([[3.14017837, 9.04828469]])
+    b = np.array([[5.81581154, 8.13123118]])
+    lo, hi = np.array([[5.0, 5.0]]), np.array([[5.5, 9.0]])
+    assert segment_box_distance_pairs(a, b, lo, hi)[0] == 0.0
+    assert segment_box_distance_pairs(b, a, lo, hi)[0] == 0.0
+    dut = ObstacleSet(2, boxes=[Box((5.0, 5.0), (5.5, 9.0))])
+    assert not dut.segments_free(a, b)[0] and not dut.segments_free(b, a)[0]

@@ -52,11 +52,11 @@ def test_recorder_labels_match_the_tree():
     result = IRPA(rng=np.random.default_rng(0), recorder=recorder).solve(build_problem(scenario), TimeLimit(10.0))
     assert result.success and recorder.solved
     labels = np.asarray(recorder.labels)
-    # Every tree node but the root was recorded once, as toward_goal or dead_end.
-    assert np.sum(labels < 2) == result.expanded_nodes - 1
-    raw_nodes_on_path = len(result.raw_path) - 1 - (1 if np.allclose(result.raw_path[-1], scenario.goal) and
-                                                     not np.any(np.all(result.tree_nodes == scenario.goal, axis=1)) else 0)
-    assert np.sum(labels == 0) == raw_nodes_on_path
+    # Every tree node but the root was recorded once, as toward_goal or dead_end; a goal
+    # reached by the final connection joins the tree last, with no expansion of its own.
+    goal_joined = int(np.array_equal(result.tree_nodes[-1], scenario.goal))
+    assert np.sum(labels < 2) == result.expanded_nodes - 1 - goal_joined
+    assert np.sum(labels == 0) == len(result.raw_path) - 1 - goal_joined
     assert all(s.shape == (6, N_FEATURES) for s in recorder.sequences)
 
 

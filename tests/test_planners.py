@@ -281,3 +281,79 @@ def test_scenario_solutions_pass_the_dense_recheck(name):
                 problem, IterationLimit(5000) | TimeLimit(10.0))
             runs.append((f"{label} {name} seed {seed}", problem, result))
     assert _assert_claims_valid(runs) >= 3
+
+
+# --------------------------------------------------------------------------- one counting rule for every planner
+
+
+class _CountingValidity(ObstacleValidityChecker):
+    """Counts, independently of the checker's own counters, every state and clearance asked."""
+
+    def __init__(self, space, obstacles):
+        super().__init__(space, obstacles)
+        self.seen_states = 0
+        self.seen_clearances = 0
+
+    def _is_valid(self, states):
+        self.seen_states += len(states)
+        return super()._is_valid(states)
+
+    def _clearance(self, states):
+        self.seen_clearances += len(states)
+        return super()._clearance(states)
+
+    def _obstacle_clearances(self, states):
+        self.seen_clearances += len(states)
+        return super()._obstacle_clearances(states)
+
+
+class _CountingMotion(ObstacleMotionValidator):
+    def __init__(self, space, obstacles):
+        super().__init__(space, obstacles)
+        self.seen_segments = 0
+
+    def _check_motions(self, a, b):
+        self.seen_segments += len(a)
+        return super()._check_motions(a, b)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_query_is_counted_the_same_way(name, paper_2d):
+    # collision_checks = every state and segment asked; clearance_queries = every
+    # distance query plus the motions certified without a check.
+    obstacles = build_problem(paper_2d).validity.obstacles
+    space = RealVectorSpace(paper_2d.lower, paper_2d.upper)
+    validity, motion = _CountingValidity(space, obstacles), _CountingMotion(space, obstacles)
+    problem = Problem(space, validity, motion, paper_2d.start, paper_2d.goal, paper_2d.goal_tolerance)
+    result = make_planner(name, rng=np.random.default_rng(4)).solve(problem, IterationLimit(3000) | TimeLimit(20.0))
+    assert result.success
+    assert result.collision_checks == validity.seen_states + motion.seen_segments > 0
+    certified = result.clearance_queries - validity.seen_clearances
+    assert certified >= 0
+    if name == "irpa":
+        assert certified == result.extra["certified_motions"] > 0
+    elif name == "bp_rrt_star":
+        assert certified == result.extra["envelope_certified"]
+    else:
+        assert certified == 0
+
+
+def test_irpa_with_every_component_off_is_goal_bias_rrt(paper_2d):
+    from ptm_drake.planners import GoalBiasRRTOptions, IRPAOptions
+
+    off = IRPAOptions(adaptive_step=False, gating=False, barrier_marks=False, goal_connect=False, certify=False,
+                      use_sensors=False, backtracking=False, dead_zone_simplification=False, goal_bias=0.05)
+    assert GoalBiasRRTOptions().goal_bias == 0.05 and off.step is None and GoalBiasRRTOptions().step is None
+    for seed in range(5):
+        runs = []
+        for name, options in (("irpa", off), ("goal_bias_rrt", None)):
+            problem = build_problem(paper_2d)
+            runs.append(make_planner(name, rng=np.random.default_rng(seed), options=options).solve(
+                problem, IterationLimit(5000) | TimeLimit(20.0)))
+        irpa, rrt = runs
+        assert irpa.success and rrt.success
+        assert np.array_equal(irpa.path, rrt.path)
+        assert np.array_equal(irpa.tree_nodes, rrt.tree_nodes)
+        assert (irpa.iterations, irpa.collision_checks, irpa.clearance_queries) == \
+            (rrt.iterations, rrt.collision_checks, rrt.clearance_queries)
+        assert irpa.clearance_queries == 0

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner
+from ptm_drake.planners.base import Planner, coerce_option
 from ptm_drake.planners.bp_rrt_star import BPRRTStar, BPRRTStarOptions
 from ptm_drake.planners.dw_rrt import DWRRT, DWRRTOptions
 from ptm_drake.planners.extended_rrt import ExtendedRRT, ExtendedRRTOptions
@@ -28,9 +28,25 @@ PLANNERS: dict[str, type[Planner]] = {
     cls.name: cls for cls in (RRT, GoalBiasRRT, ExtendedRRT, RRTStar, RRTConnect, IRPA, DWRRT, BPRRTStar)
 }
 
+_OMPL_PREFIX = "ompl:"
+
+
+def _ompl_planners(name: str):
+    """The OMPL adapter module, imported on first use so the package works without ompl."""
+    try:
+        from ptm_drake.planners import ompl_planner
+    except ImportError as exc:
+        if not (exc.name or "").startswith("ompl"):
+            raise
+        raise ValueError(f"planner {name!r} needs the ompl Python bindings, which are not installed "
+                         f"(pip install '.[ompl]')") from None
+    return ompl_planner
+
 
 def parse_options(planner: str, overrides: dict[str, object]):
     """The planner's options with ``overrides`` applied; clear errors for bad keys/values."""
+    if planner.startswith(_OMPL_PREFIX):
+        return _ompl_planners(planner).parse_ompl_options(planner, overrides)
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (known: {', '.join(PLANNERS)})")
     base = PLANNERS[planner].default_options()
@@ -39,29 +55,14 @@ def parse_options(planner: str, overrides: dict[str, object]):
     for key, raw in overrides.items():
         if key not in fields:
             raise ValueError(f"planner {planner!r} has no option {key!r} (options: {', '.join(fields)})")
-        default = getattr(base, key)
-        values[key] = _coerce(raw, type(default), f"option {key}")
+        values[key] = coerce_option(type(base), key, raw, f"option {key}")
     return dataclasses.replace(base, **values)
-
-
-def _coerce(raw, kind, what):
-    if not isinstance(raw, str):
-        return kind(raw)
-    text = raw.strip()
-    if kind is bool:
-        if text.lower() in ("1", "true", "yes", "on"):
-            return True
-        if text.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError(f"{what}: expected true/false, got {raw!r}")
-    try:
-        return kind(text)
-    except ValueError:
-        raise ValueError(f"{what}: expected {kind.__name__}, got {raw!r}") from None
 
 
 def make_planner(name: str, *, rng: np.random.Generator | int, options=None, **overrides) -> Planner:
     """Build a planner by contract name; ``rng`` may be a Generator or a seed."""
+    if name.startswith(_OMPL_PREFIX):
+        return _ompl_planners(name).make_ompl_planner(name, rng=rng, options=options, **overrides)
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
     if not isinstance(rng, np.random.Generator):

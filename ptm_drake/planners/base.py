@@ -2,16 +2,84 @@
 
 from __future__ import annotations
 
+import math
 import time
+import typing
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition
+from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition, path_length
 from ptm_drake.validation import segments_valid
 
-__all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError"]
+__all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
+           "RANGE_FRACTION", "resolve_range", "check_length"]
+
+RANGE_FRACTION = 0.2
+"""The default range (step) of every planner: this fraction of the space's maximum extent,
+the rule OMPL's planners use to configure themselves (``SelfConfig::configurePlannerRange``)."""
+
+
+def resolve_range(value: float | None, space) -> float:
+    """A planner's step or range: ``value`` when set, else ``RANGE_FRACTION`` x the space's
+    maximum extent (the length of its diagonal)."""
+    if value is not None:
+        return float(value)
+    extent = float(space.extent)
+    if not (extent > 0 and math.isfinite(extent)):
+        raise ValueError(f"the space's extent must be finite and > 0 to configure a range, got {extent}")
+    return RANGE_FRACTION * extent
+
+
+def coerce_option(options_cls, key: str, raw, what: str):
+    """``raw`` (a command-line string or a YAML value) as the type of field ``key`` of an
+    options dataclass: bool, int, float, str, or one of them or None (``none``/``null``)."""
+    hint = typing.get_type_hints(options_cls)[key]
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    optional = len(args) < len(typing.get_args(hint))
+    kind = args[0] if args else hint
+    if raw is None or (isinstance(raw, str) and raw.strip().lower() in ("none", "null")):
+        if optional:
+            return None
+        raise ValueError(f"{what}: expected {kind.__name__}, got {raw!r}")
+    if kind is bool:
+        if isinstance(raw, bool):
+            return raw
+        text = str(raw).strip().lower()
+        if text in ("1", "true", "yes", "on"):
+            return True
+        if text in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"{what}: expected true/false, got {raw!r}")
+    if isinstance(raw, bool):
+        raise ValueError(f"{what}: expected {kind.__name__}, got {raw!r}")
+    if kind is int:
+        if isinstance(raw, int):
+            return raw
+        try:
+            return int(str(raw).strip())
+        except ValueError:
+            raise ValueError(f"{what}: expected int, got {raw!r}") from None
+    if kind is float:
+        if isinstance(raw, (int, float)):
+            return float(raw)
+        try:
+            return float(str(raw).strip())
+        except ValueError:
+            raise ValueError(f"{what}: expected float, got {raw!r}") from None
+    if kind is str:
+        return str(raw)
+    raise ValueError(f"{what}: options of type {hint} cannot be set here")
+
+
+def check_length(owner: str, name: str, value, *, allow_none: bool = True) -> None:
+    """Range check of a length option: a finite number > 0 (or None when allowed)."""
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{owner}.{name} must be a finite number > 0{' or None' if allow_none else ''}, "
+                         f"got {value!r}")
 
 
 class InvalidSolutionError(RuntimeError):
@@ -128,6 +196,9 @@ class SearchOutcome:
     search_time_s: float
     raw_path: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    certified_motions: int = 0
+    """Motions accepted without a motion check, certified by clearances or envelopes
+    (counted in the result's ``clearance_queries``)."""
 
 
 class Planner(ABC):
@@ -151,6 +222,7 @@ class Planner(ABC):
         self._observer = observer
         t0 = time.perf_counter()
         checks0 = problem.checks
+        clearance0 = problem.clearance_queries
         progress = Progress(start_time=t0)
         dim = problem.space.dim
         empty = np.zeros((0, dim))
@@ -174,6 +246,7 @@ class Planner(ABC):
             self._notify(progress, out.trees)
         if out.status == Status.EXACT_SOLUTION:
             self._check_solution(problem, out.path)
+            progress.best_length = min(progress.best_length, path_length(out.path))
         elapsed = time.perf_counter() - t0
         nodes = sum(t.size for t in out.trees)
         tree_nodes = np.concatenate([t.nodes for t in out.trees]) if out.trees else empty
@@ -190,6 +263,7 @@ class Planner(ABC):
             expanded_nodes=nodes,
             iterations=progress.iterations,
             collision_checks=problem.checks - checks0,
+            clearance_queries=problem.clearance_queries - clearance0 + int(out.certified_motions),
             search_time_s=out.search_time_s,
             scenario=problem.name,
             tree_nodes=tree_nodes,

@@ -85,8 +85,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.geometry import ObstacleSet
-from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, steer
-from ptm_drake.planners.rrt_star import RRTStar
+from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.rrt_star import RRTStar, rewiring_radius_rule
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import (
     DiscreteMotionValidator,
@@ -101,15 +101,16 @@ __all__ = ["BPRRTStar", "BPRRTStarOptions", "SphereEnvelopes", "EnvelopedMotion"
 
 @dataclass(frozen=True)
 class BPRRTStarOptions:
-    step: float = 0.5
-    """Extension length (as RRT*)."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.1
     """Probability of sampling the goal."""
-    gamma: float = 20.0
-    """Radius constant: r = min(gamma sqrt(ln n / n), max_radius)."""
-    max_radius: float = 1.0
+    gamma: float | None = None
+    """Rewiring radius constant, as RRT*'s (None: OMPL's choice)."""
+    max_radius: float | None = None
     """Upper bound of the neighbourhood radius."""
-    refine_iterations: int = 300
+    refine_iterations: int | None = 300
     """Iterations spent improving the path after the first solution."""
     envelopes: bool = True
     """Sphere-envelope pre-test of motions (when the obstacles are known)."""
@@ -494,8 +495,10 @@ class BPRRTStar(RRTStar):
         o = self.options
         dim = problem.space.dim
         goal = problem.goal
+        step = resolve_range(o.step, problem.space)
+        self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
         motion = EnvelopedMotion.for_problem(problem, o.max_envelopes_per_box, o.envelopes,
-                                           reach=max(o.step, o.max_radius))
+                                           reach=max(step, self._radius_rule(2)))
         regions = SplitSampler(problem.space.lower, problem.space.upper, problem.start, goal,
                                regions_per_axis=o.regions_per_axis, max_regions=o.max_regions,
                                decay=o.region_decay, uniform_floor=o.uniform_floor,
@@ -523,7 +526,8 @@ class BPRRTStar(RRTStar):
             recorder.begin(problem)
 
         while not termination(progress):
-            if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
+            if solved_at is not None and o.refine_iterations is not None \
+                    and progress.iterations - solved_at >= o.refine_iterations:
                 break
             if progress.iterations:
                 self._notify(progress, [tree])
@@ -551,7 +555,7 @@ class BPRRTStar(RRTStar):
                 x_rand, region = regions.sample(unit.uniform(), unit.coin())
             i_near = tree.nearest(x_rand)
             x_near = tree.nodes[i_near]
-            x_new = steer(x_near, x_rand, o.step)
+            x_new = steer(x_near, x_rand, step)
             valid = motion.check_motion(x_near, x_new)
             if recorder is not None:
                 recorder.attempt(progress.iterations, valid)
@@ -563,12 +567,14 @@ class BPRRTStar(RRTStar):
             cost, i_new = self._insert(tree, children, motion, i_near, x_new)
             d_goal = float(np.linalg.norm(goal - x_new))
             best_goal = min(best_goal, d_goal)
-            if d_goal <= o.step and motion.check_motion(x_new, goal):
+            if d_goal <= step and motion.check_motion(x_new, goal):
                 goal_nodes.append(i_new)
                 if solved_at is None:
                     solved_at = progress.iterations
                     first_solution_s = progress.elapsed
                     progress.solved = True
+            if goal_nodes:
+                progress.best_length = self._best_goal_cost(tree, goal_nodes, goal)
 
         extra = {
             "stages": len(stage_sizes),
@@ -579,7 +585,9 @@ class BPRRTStar(RRTStar):
             "envelope_certified": motion.certified,
         }
         if solved_at is None:
-            return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
+            return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra,
+                                 certified_motions=motion.certified)
         path = self._goal_path(tree, goal_nodes, goal)
         extra["first_solution_s"] = first_solution_s
-        return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed, extra=extra)
+        return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed, extra=extra,
+                             certified_motions=motion.certified)

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
 
@@ -74,8 +74,9 @@ __all__ = ["DWRRT", "DWRRTOptions", "WeightMap"]
 
 @dataclass(frozen=True)
 class DWRRTOptions:
-    step: float = 0.5
-    """Extension length (as the other baselines: the zhm-real/PathPlanning 0.5)."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.05
     """Probability of sampling the goal (as goal_bias_rrt, so the map is the only difference)."""
     resolution: float = 0.5
@@ -292,7 +293,7 @@ class DWRRT(Planner):
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
         extra["map_build_s"] = time.perf_counter() - t_map
 
-        step = o.step
+        step = resolve_range(o.step, space)
         goal = problem.goal
         motion = problem.motion
         sampler = UniformBatchSampler(self.rng, space.lower, space.upper)

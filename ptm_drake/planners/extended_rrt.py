@@ -23,8 +23,9 @@ __all__ = ["ExtendedRRT", "ExtendedRRTOptions"]
 
 @dataclass(frozen=True)
 class ExtendedRRTOptions:
-    step: float = 0.5
-    """Extension length."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     p_goal: float = 0.1
     """Probability of sampling the goal (zhm-real/PathPlanning: 0.1)."""
     p_waypoint: float = 0.6

@@ -17,8 +17,9 @@ __all__ = ["GoalBiasRRT", "GoalBiasRRTOptions"]
 
 @dataclass(frozen=True)
 class GoalBiasRRTOptions:
-    step: float = 0.5
-    """Extension length."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.05
     """Probability of sampling the goal."""
 

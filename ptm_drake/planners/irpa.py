@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
@@ -63,16 +63,25 @@ __all__ = ["IRPA", "IRPAOptions"]
 
 @dataclass(frozen=True)
 class IRPAOptions:
-    step: float = 0.5
-    """Nominal step: the fixed step when ``adaptive_step`` is off, and the scale of k_t."""
+    step: float | None = None
+    """The fixed step when ``adaptive_step`` is off (also the goal-connection radius then).
+    None: the range every planner gets by default, 0.2 x the space's maximum extent
+    (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.1
     """Probability of sampling the goal (the paper's traditional RRT uses 0.1)."""
     adaptive_step: bool = True
     """Step within the safety limit curve: clip(R + k_t, step_min, step_max)."""
     step_min: float = 0.5
-    step_max: float = 6.0
+    """Shortest adaptive step (a length in the space's units); at most ``step_max``."""
+    step_max: float | None = None
+    """Longest adaptive step: IRPA's range. None: 0.2 x the space's maximum extent, as for
+    every other planner."""
     equilibrium_gain: float = 2.0
-    """k_t = equilibrium_gain * step * cos(angle to the goal direction)."""
+    """k_t = equilibrium_gain * step_min * cos(angle to the goal direction)."""
+    certify: bool = True
+    """Safety-circle certification: a motion shorter than the sum of its endpoints'
+    clearances is accepted without a motion check (counted as a clearance query). Off:
+    every motion goes to the motion validator."""
     gating: bool = True
     """Excitation/inhibition gating of expansions."""
     potential: str = "length"
@@ -164,11 +173,22 @@ class IRPA(Planner):
         goal = problem.goal
         motion = problem.motion
         space = problem.space
-        oracle = problem.validity if isinstance(problem.validity, ClearanceOracle) else None
+        recorder = self.recorder
+        track = recorder is not None
+        # Clearances are asked for only by the components that use them: with every
+        # component off, IRPA asks exactly what Goal-bias RRT asks.
+        wants_clearance = o.adaptive_step or o.gating or o.certify or track or self.screener is not None
+        oracle = problem.validity if wants_clearance and isinstance(problem.validity, ClearanceOracle) else None
         sensors = self._sensors(problem)
         adaptive = o.adaptive_step and oracle is not None
         gating = o.gating and oracle is not None
+        certify = o.certify and oracle is not None
         prune = o.dead_zone_simplification and sensors is not None
+        step_max = resolve_range(o.step_max, space)
+        step_min = min(o.step_min, step_max)
+        step_fixed = resolve_range(o.step, space)
+        # Nodes other than the closest so far try the goal within one (shortest) step.
+        connect_radius = step_min if adaptive else step_fixed
 
         tree = Tree(dim)
         tree.add(problem.start, -1, 0.0)
@@ -180,15 +200,13 @@ class IRPA(Planner):
         failures = [0]
         dead_pen = np.zeros(1024)  # +inf once a node is pruned
         in_dead_zone = [bool(sensors is not None and sensors.dead_zone(problem.start)[0])]
-        recorder = self.recorder
-        track = recorder is not None
         if track:
             recorder.begin(problem)
         node_features = []
         if track or self.screener is not None:
             node_features = [expansion_features(
                 problem.start, problem.start, goal, space.lower, space.upper, radius_near=radii[0],
-                clearances_new=c_start, covered=not in_dead_zone[0], step_max=o.step_max,
+                clearances_new=c_start, covered=not in_dead_zone[0], step_max=step_max,
                 inhibition_band=o.inhibition_band)]
         best_goal_dist = float(np.linalg.norm(goal - problem.start))
         sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
@@ -197,9 +215,9 @@ class IRPA(Planner):
         def finish(i_last: int, with_goal: bool) -> SearchOutcome:
             if track:
                 recorder.end(tree.parents.copy(), i_last)
+            if with_goal:  # the goal joins the tree, as in every RRT of the project
+                i_last = tree.add(goal, i_last, tree.costs[i_last] + float(np.linalg.norm(goal - tree.nodes[i_last])))
             raw = tree.path_to(i_last)
-            if with_goal:
-                raw = np.vstack([raw, goal[None]])
             search_time = progress.elapsed
             progress.solved = True
             path = raw
@@ -212,9 +230,10 @@ class IRPA(Planner):
                 )
                 extra["refine_lengths"] = lengths
             extra["sensors"] = 0 if sensors is None else len(sensors)
-            return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], search_time, raw_path=raw, extra=extra)
+            return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], search_time, raw_path=raw, extra=extra,
+                                 certified_motions=extra["certified_motions"])
 
-        if motion.check_motion(problem.start, goal):
+        if o.goal_connect and motion.check_motion(problem.start, goal):
             return finish(0, True)
 
         lower, upper = space.lower, space.upper
@@ -229,7 +248,7 @@ class IRPA(Planner):
         # The marks may not cover the shortest step: a move of step_min from x_near
         # would land in x_near's own mark, and near obstacles (where the adaptive
         # step is step_min) the tree could never grow.
-        barrier_r2 = min(o.barrier_radius, 0.5 * (o.step_min if adaptive else o.step)) ** 2
+        barrier_r2 = min(o.barrier_radius, 0.5 * (step_min if adaptive else step_fixed)) ** 2
 
         def propose():
             """One iteration up to the motion decision: a candidate tuple, or None."""
@@ -251,13 +270,13 @@ class IRPA(Planner):
             if adaptive:
                 ng = goal_dist[i_near]
                 cos_goal = float(direction @ (goal - x_near)) / ng if ng > 0 else 0.0
-                step = min(max(radius + o.equilibrium_gain * o.step * cos_goal, o.step_min), o.step_max)
+                step = min(max(radius + o.equilibrium_gain * step_min * cos_goal, step_min), step_max)
             else:
-                step = o.step
+                step = step_fixed
             if dist <= step:
                 x_new, length = x_rand.copy(), dist
             else:
-                x_new, length = x_near + direction * step, step
+                x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
             d_goal = math.dist(x_new, goal)
             gate_open = state["rejections"] >= o.max_rejections
             # Phi >= goal distance, so this cheap test rejects most bad moves early.
@@ -283,7 +302,7 @@ class IRPA(Planner):
             if need_seq and not trivial:
                 f_new = expansion_features(
                     x_near, x_new, goal, lower, upper, radius_near=radius, clearances_new=c_new,
-                    covered=not new_in_dead_zone, step_max=o.step_max, inhibition_band=o.inhibition_band)
+                    covered=not new_in_dead_zone, step_max=step_max, inhibition_band=o.inhibition_band)
                 seq = branch_sequence(node_features, tree.parents, i_near, f_new, seq_len)
             return (i_near, x_new, length, radius, d_goal, c_new, phi_new, r_new, new_in_dead_zone,
                     trivial, f_new, seq, progress.iterations)
@@ -296,7 +315,7 @@ class IRPA(Planner):
             # The safety circles of x_near and x_new are obstacle-free; when
             # together they cover the segment it needs no collision check.
             in_bounds = bool(np.all((x_new >= lower) & (x_new <= upper)))
-            if in_bounds and length < radius + r_new:
+            if certify and in_bounds and length < radius + r_new:
                 extra["certified_motions"] += 1
             elif trivial or not motion.check_motion(x_near, x_new):
                 if track and not trivial:
@@ -325,9 +344,11 @@ class IRPA(Planner):
                 return finish(i_new, False)
             if o.goal_connect and d_goal < state["best_goal_dist"]:
                 state["best_goal_dist"] = d_goal
-                if d_goal < r_new + r_goal or motion.check_motion(x_new, goal):
+                certified_goal = certify and d_goal < r_new + r_goal
+                if certified_goal or motion.check_motion(x_new, goal):
+                    extra["certified_motions"] += int(certified_goal)
                     return finish(i_new, True)
-            elif d_goal <= o.step and motion.check_motion(x_new, goal):
+            elif d_goal <= connect_radius and motion.check_motion(x_new, goal):
                 return finish(i_new, True)
             return None
 
@@ -370,7 +391,8 @@ class IRPA(Planner):
                     return done
         if track:
             recorder.end(tree.parents.copy(), None)
-        return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
+        return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra,
+                             certified_motions=extra["certified_motions"])
 
     @staticmethod
     def _clearances(oracle, x):

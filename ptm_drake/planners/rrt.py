@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRT", "RRTOptions"]
@@ -23,8 +23,9 @@ __all__ = ["RRT", "RRTOptions"]
 
 @dataclass(frozen=True)
 class RRTOptions:
-    step: float = 0.5
-    """Extension length (the zhm-real/PathPlanning map uses 0.5)."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.0
     """Probability of sampling the goal instead of a uniform state."""
 
@@ -49,7 +50,7 @@ class RRT(Planner):
         """Hook called with the solution path (Extended RRT caches it)."""
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
-        step = self.options.step
+        step = resolve_range(self.options.step, problem.space)
         tree = Tree(problem.space.dim)
         tree.add(problem.start, -1, 0.0)
         self._begin(problem)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRTConnect", "RRTConnectOptions"]
@@ -22,8 +22,9 @@ __all__ = ["RRTConnect", "RRTConnectOptions"]
 
 @dataclass(frozen=True)
 class RRTConnectOptions:
-    step: float = 0.5
-    """Extension length of EXTEND and of each CONNECT step."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
 
 
 class RRTConnect(Planner):
@@ -34,7 +35,7 @@ class RRTConnect(Planner):
         return RRTConnectOptions()
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
-        step = self.options.step
+        step = resolve_range(self.options.step, problem.space)
         motion = problem.motion
         dim = problem.space.dim
         t_start, t_goal = Tree(dim), Tree(dim)

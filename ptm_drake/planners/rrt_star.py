@@ -12,29 +12,51 @@ the best path found.
 
 from __future__ import annotations
 
+import math
+
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
-__all__ = ["RRTStar", "RRTStarOptions"]
+__all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule"]
+
+
+def rewiring_radius_rule(gamma: float | None, max_radius: float | None, step: float, space):
+    """n -> min(gamma (ln n / n)^(1/d), max_radius), with OMPL's defaults for None
+    (``RRTstar::calculateRewiringLowerBounds``: rewire factor 1.1, the space's measure)."""
+    d = space.dim
+    if gamma is None:
+        measure = float(np.prod(space.upper - space.lower))
+        unit_ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
+        gamma = 1.1 * 2.0 * (1.0 + 1.0 / d) ** (1.0 / d) * (measure / unit_ball) ** (1.0 / d)
+    cap = step if max_radius is None else float(max_radius)
+    inv_d = 1.0 / d
+
+    def radius(n: int) -> float:
+        return min(gamma * (math.log(n) / n) ** inv_d, cap) if n > 1 else cap
+
+    return radius
 
 
 @dataclass(frozen=True)
 class RRTStarOptions:
-    step: float = 0.5
-    """Extension length."""
+    step: float | None = None
+    """Extension length. None: 0.2 x the space's maximum extent, the range every planner
+    gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.1
     """Probability of sampling the goal."""
-    gamma: float = 20.0
-    """Radius constant: r = min(gamma sqrt(ln n / n), max_radius)."""
-    max_radius: float = 1.0
-    """Upper bound of the neighbourhood radius."""
-    refine_iterations: int = 1000
-    """Iterations spent improving the path after the first solution."""
+    gamma: float | None = None
+    """Rewiring radius constant: r = min(gamma (ln n / n)^(1/d), max_radius). None: OMPL's
+    choice, 1.1 x 2 (1 + 1/d)^(1/d) (measure of the space / volume of the unit d-ball)^(1/d)."""
+    max_radius: float | None = None
+    """Upper bound of the rewiring radius. None: the step (OMPL caps it at its range)."""
+    refine_iterations: int | None = 1000
+    """Iterations spent improving the path after the first solution. None: refine until the
+    termination condition stops the run (an anytime planner, as OMPL's RRT*)."""
 
 
 class RRTStar(Planner):
@@ -55,8 +77,11 @@ class RRTStar(Planner):
         goal_nodes: list[int] = []
         solved_at = None
         first_solution_s = 0.0
+        step = resolve_range(o.step, problem.space)
+        self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
         while not termination(progress):
-            if solved_at is not None and progress.iterations - solved_at >= o.refine_iterations:
+            if solved_at is not None and o.refine_iterations is not None \
+                    and progress.iterations - solved_at >= o.refine_iterations:
                 break
             if progress.iterations:
                 self._notify(progress, [tree])
@@ -64,17 +89,19 @@ class RRTStar(Planner):
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             i_near = tree.nearest(x_rand)
             x_near = tree.nodes[i_near]
-            x_new = steer(x_near, x_rand, o.step)
+            x_new = steer(x_near, x_rand, step)
             if not motion.check_motion(x_near, x_new):
                 continue
             cost, i_new = self._insert(tree, children, motion, i_near, x_new)
             d_goal = float(np.linalg.norm(goal - x_new))
-            if d_goal <= o.step and motion.check_motion(x_new, goal):
+            if d_goal <= step and motion.check_motion(x_new, goal):
                 goal_nodes.append(i_new)
                 if solved_at is None:
                     solved_at = progress.iterations
                     first_solution_s = progress.elapsed
                     progress.solved = True
+            if goal_nodes:  # rewiring may have shortened the best solution
+                progress.best_length = self._best_goal_cost(tree, goal_nodes, goal)
         if solved_at is None:
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed)
         path = self._goal_path(tree, goal_nodes, goal)
@@ -85,8 +112,7 @@ class RRTStar(Planner):
         """Choose-parent and rewiring for a new node x_new reached from i_near: (cost, index)."""
         o = self.options
         x_near = tree.nodes[i_near]
-        n = tree.size + 1
-        radius = min(o.gamma * np.sqrt(np.log(n) / n), o.max_radius)
+        radius = self._radius_rule(tree.size + 1)
         near = tree.near(x_new, radius)
         near = near[near != i_near]
         # Choose the parent that gives the cheapest valid connection.
@@ -114,6 +140,11 @@ class RRTStar(Planner):
                 children[i_new].append(k)
                 self._propagate(tree, children, k, float(new_cost[j]))
         return cost, i_new
+
+    @staticmethod
+    def _best_goal_cost(tree: Tree, goal_nodes: list[int], goal: np.ndarray) -> float:
+        g = np.asarray(goal_nodes)
+        return float((tree.costs[g] + np.linalg.norm(tree.nodes[g] - goal, axis=1)).min())
 
     @staticmethod
     def _goal_path(tree: Tree, goal_nodes: list[int], goal: np.ndarray) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""The benchmark harness: experiments, runs, records, reports."""
