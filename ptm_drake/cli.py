@@ -219,6 +219,49 @@ def cmd_dataset(args) -> int:
     return 0
 
 
+def suite_experiment() -> Path:
+    """The bundled benchmark suite (ptm_drake/bench/suite/suite.yaml)."""
+    from importlib import resources
+
+    return Path(str(resources.files("ptm_drake") / "bench" / "suite" / "suite.yaml"))
+
+
+def cmd_bench(args) -> int:
+    from ptm_drake.bench.experiment import ExperimentError, load_experiment
+    from ptm_drake.bench.sweep import BenchError, run_experiment
+
+    if args.target == "report":
+        from ptm_drake.bench.report import write_report
+
+        if not args.extra:
+            raise CliError("bench report: give the sweep's directory, e.g. ptm-drake bench report results/bench")
+        try:
+            summary, plots = write_report(Path(args.extra))
+        except BenchError as exc:
+            raise CliError(str(exc)) from None
+        print(f"wrote {summary} and {len(plots)} plots in {summary.parent / 'plots'}")
+        return 0
+    if args.extra:
+        raise CliError(f"bench: unexpected argument {args.extra!r}")
+    if args.suite == (args.target is not None):
+        raise CliError("bench: give an EXPERIMENT.yaml or --suite (not both)")
+    if args.out is None:
+        raise CliError("bench: --out DIR is required")
+    path = suite_experiment() if args.suite else Path(args.target)
+    try:
+        experiment = load_experiment(path)
+        if args.jobs is not None and args.jobs < 1:
+            raise CliError(f"--jobs must be >= 1, got {args.jobs}")
+        records = run_experiment(experiment, Path(args.out), jobs=args.jobs, scheduler=args.scheduler,
+                                 resume=args.resume, progress=not args.quiet)
+    except (ExperimentError, BenchError) as exc:
+        raise CliError(str(exc)) from None
+    solved = sum(bool(r.get("success")) for r in records)
+    print(f"{experiment.name}: {len(records)} runs recorded in {Path(args.out) / 'runs.jsonl'} "
+          f"({solved} solved); OMPL logs beside it; `ptm-drake bench report {args.out}` for the summary")
+    return 0
+
+
 def build_parser(extensions=()) -> argparse.ArgumentParser:
     """The parser; each of ``extensions`` is called with the subparsers to add commands
     (``systems.cli`` adds ``simulate``, so this package never imports ``systems``)."""
@@ -261,6 +304,21 @@ def build_parser(extensions=()) -> argparse.ArgumentParser:
     ds.add_argument("--seq-len", type=int, default=8, help="branch sequence length (default 8)")
     ds.add_argument("--time-limit", type=float, default=5.0, help="seconds per episode (default 5)")
     ds.set_defaults(func=cmd_dataset)
+    be = sub.add_parser("bench", help="run a benchmark experiment (or `bench report DIR`)",
+                        description="ptm-drake bench EXPERIMENT.yaml --out DIR [--jobs N] [--scheduler ADDRESS] "
+                                    "[--resume] | ptm-drake bench --suite --out DIR | ptm-drake bench report DIR "
+                                    "(docs/benchmarking.md)")
+    be.add_argument("target", nargs="?", default=None, metavar="EXPERIMENT.yaml|report",
+                    help="the experiment file, or `report` followed by a sweep directory")
+    be.add_argument("extra", nargs="?", default=None, metavar="DIR", help=argparse.SUPPRESS)
+    be.add_argument("--suite", action="store_true", help="run the bundled benchmark suite")
+    be.add_argument("--out", default=None, metavar="DIR", help="where runs.jsonl and the OMPL logs go")
+    be.add_argument("--jobs", type=int, default=None, help="local worker processes (default: the number of cores)")
+    be.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="run on this Dask distributed scheduler instead of local processes")
+    be.add_argument("--resume", action="store_true", help="skip the runs already recorded in DIR/runs.jsonl")
+    be.add_argument("--quiet", action="store_true", help="no progress bar")
+    be.set_defaults(func=cmd_bench)
     return p
 
 

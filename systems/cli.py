@@ -14,6 +14,7 @@ import math
 import sys
 from pathlib import Path
 
+import systems.bench  # noqa: F401  (registers the robot scenes of `ptm-drake bench`)
 from ptm_drake import cli as core
 from ptm_drake.config import ConfigError
 from ptm_drake.scenario import bundled_scenarios

@@ -14,7 +14,7 @@ from ptm_drake.problem import PlanResult, Problem, Progress, Status, Termination
 from ptm_drake.validation import segments_valid
 
 __all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
-           "RANGE_FRACTION", "resolve_range", "check_length"]
+           "RANGE_FRACTION", "resolve_range", "check_length", "check_options", "coerce_option"]
 
 RANGE_FRACTION = 0.2
 """The default range (step) of every planner: this fraction of the space's maximum extent,
@@ -71,6 +71,39 @@ def coerce_option(options_cls, key: str, raw, what: str):
     if kind is str:
         return str(raw)
     raise ValueError(f"{what}: options of type {hint} cannot be set here")
+
+
+_RULES = {
+    "length": ("a finite number > 0", lambda v: _is_real(v) and math.isfinite(v) and v > 0),
+    "nonnegative": ("a finite number >= 0", lambda v: _is_real(v) and math.isfinite(v) and v >= 0),
+    "finite": ("a finite number", lambda v: _is_real(v) and math.isfinite(v)),
+    "fraction": ("a number in [0, 1]", lambda v: _is_real(v) and 0.0 <= v <= 1.0),
+    "count": ("an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1),
+    "count0": ("an integer >= 0", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+    "flag": ("true or false", lambda v: isinstance(v, bool)),
+}
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_options(options, **rules: str) -> None:
+    """Range checks of an options dataclass, for its ``__post_init__``: ``field=rule`` with a
+    rule of ``_RULES`` (length, nonnegative, finite, fraction, count, count0, flag). A field
+    annotated ``... | None`` may also be None. Raises ValueError naming the class and field."""
+    hints = typing.get_type_hints(type(options))
+    for name, rule in rules.items():
+        value = getattr(options, name)
+        optional = type(None) in typing.get_args(hints[name])
+        if value is None and optional:
+            continue
+        what, ok = _RULES[rule]
+        if not ok(value):
+            text = repr(value)
+            text = text if len(text) <= 40 else text[:37] + "..."
+            raise ValueError(f"{type(options).__name__}.{name} must be {what}{' or None' if optional else ''}, "
+                             f"got {text}")
 
 
 def check_length(owner: str, name: str, value, *, allow_none: bool = True) -> None:

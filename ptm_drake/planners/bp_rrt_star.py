@@ -85,7 +85,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.geometry import ObstacleSet
-from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, check_options, resolve_range, steer
 from ptm_drake.planners.rrt_star import RRTStar, rewiring_radius_rule
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import (
@@ -142,6 +142,12 @@ class BPRRTStarOptions:
     """Training pairs kept: the last this many stages."""
 
     def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction", gamma="length", max_radius="length",
+                      refine_iterations="count0", envelopes="flag", max_envelopes_per_box="count",
+                      regions_per_axis="count", max_regions="count", region_decay="fraction",
+                      uniform_floor="fraction", weight_width="length", weight_floor="fraction", stage_min="count",
+                      stage_max="count", mlp_hidden="count", mlp_learning_rate="length", mlp_epochs="count",
+                      mlp_memory="count")
         if not 1 <= self.stage_min <= self.stage_max:
             raise ValueError("need 1 <= stage_min <= stage_max")
         if self.regions_per_axis < 1 or self.max_regions < 1 or self.max_envelopes_per_box < 1:

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
 
@@ -95,6 +95,9 @@ class DWRRTOptions:
     """K: after this many pre-rejections in a row the next edge is checked anyway."""
     max_sample_tries: int = 10
     """Uniform samples drawn per iteration before the map's refusal is overridden."""
+
+    def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction", resolution="length", max_cells="count", influence_distance="length", collision_rise="nonnegative", decay="fraction", prereject_threshold="fraction", max_prerejections="count0", max_sample_tries="count")
 
 
 class WeightMap:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.planners.base import check_options
 from ptm_drake.planners.rrt import RRT
 
 __all__ = ["ExtendedRRT", "ExtendedRRTOptions"]
@@ -32,6 +33,9 @@ class ExtendedRRTOptions:
     """Probability of sampling a cached waypoint (zhm-real/PathPlanning: 0.6)."""
     cache_size: int = 100
     """Most waypoints kept across replans."""
+
+    def __post_init__(self):
+        check_options(self, step="length", p_goal="fraction", p_waypoint="fraction", cache_size="count0")
 
 
 class ExtendedRRT(RRT):

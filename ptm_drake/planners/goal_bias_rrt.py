@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ptm_drake.planners.base import check_options
 from ptm_drake.planners.rrt import RRT
 
 __all__ = ["GoalBiasRRT", "GoalBiasRRTOptions"]
@@ -22,6 +23,9 @@ class GoalBiasRRTOptions:
     gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.05
     """Probability of sampling the goal."""
+
+    def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction")
 
 
 class GoalBiasRRT(RRT):

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, check_options
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
@@ -131,6 +131,9 @@ class IRPAOptions:
     screen_max_rejections: int = 10
     """After this many screened-out candidates in a row one is decided anyway
     (the learned screen may be wrong; completeness must not depend on it)."""
+
+    def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
 
 class IRPA(Planner):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRT", "RRTOptions"]
@@ -28,6 +28,9 @@ class RRTOptions:
     gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.0
     """Probability of sampling the goal instead of a uniform state."""
+
+    def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction")
 
 
 class RRT(Planner):

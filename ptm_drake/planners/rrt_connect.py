@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRTConnect", "RRTConnectOptions"]
@@ -25,6 +25,9 @@ class RRTConnectOptions:
     step: float | None = None
     """Extension length. None: 0.2 x the space's maximum extent, the range every planner
     gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
+
+    def __post_init__(self):
+        check_options(self, step="length")
 
 
 class RRTConnect(Planner):

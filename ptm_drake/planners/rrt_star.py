@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule"]
@@ -57,6 +57,9 @@ class RRTStarOptions:
     refine_iterations: int | None = 1000
     """Iterations spent improving the path after the first solution. None: refine until the
     termination condition stops the run (an anytime planner, as OMPL's RRT*)."""
+
+    def __post_init__(self):
+        check_options(self, step="length", goal_bias="fraction", gamma="length", max_radius="length", refine_iterations="count0")
 
 
 class RRTStar(Planner):
