@@ -2,9 +2,13 @@
 
 ``ptm-drake plan SCENARIO|NAME --planner NAME --seed N --time-limit S
 [--max-iterations N] --json OUT [--plot OUT.png] [--option KEY=VALUE ...]``
-writes the plan-result JSON of ``shared/scenario-format.md``. Bad input ends
-with a one-line error and exit status 2; outputs are written to a temporary
-file and renamed, so a failed run leaves nothing half-written.
+writes the plan-result JSON of ``shared/scenario-format.md``; ``plan MAP.map
+--scen MAP.map.scen --query K ...``, ``plan MAP.map --start X Y --goal X Y
+...`` and ``plan MAP_SERVER.yaml --start X Y --goal X Y ...`` plan on a
+MovingAI or ROS map_server map (:mod:`ptm_drake.maps`), adding a ``map`` object
+to the same JSON. Bad input ends with a one-line error and exit status 2;
+outputs are written to a temporary file and renamed, so a failed run leaves
+nothing half-written.
 """
 
 from __future__ import annotations
@@ -61,6 +65,85 @@ def _check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> None:
         raise CliError(f"{flag} {path}: is a directory")
 
 
+_MAP_FLAGS = (("scen", "--scen"), ("query", "--query"), ("start", "--start"), ("goal", "--goal"),
+              ("safe_distance", "--safe-distance"), ("goal_tolerance", "--goal-tolerance"))
+
+
+def _map_kind(target: str) -> str | None:
+    """"movingai" for a ``.map`` file, "ros" for a YAML file with an ``image`` key, None for a scenario."""
+    import yaml
+
+    from ptm_drake.maps import MAX_YAML_BYTES
+
+    path = Path(target)
+    if path.suffix.lower() == ".map":
+        return "movingai"
+    try:
+        if not path.is_file() or path.stat().st_size > MAX_YAML_BYTES:
+            return None
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except Exception:  # noqa: BLE001 - not readable YAML: the scenario loader reports it
+        return None
+    return "ros" if isinstance(doc, dict) and "image" in doc else None
+
+
+def _map_plan_problem(args, kind: str):
+    """(problem, name, the JSON's ``map`` object, the GridMap) of ``plan MAP ...``; MapError -> CliError."""
+    import math
+
+    from ptm_drake.maps import MapError, load_movingai_map, load_movingai_scen, load_ros_map, map_problem, query_problem
+
+    source = args.scenario
+    if kind == "ros" and (args.scen is not None or args.query is not None):
+        flag = "--scen" if args.scen is not None else "--query"
+        raise CliError(f"{source}: {flag}: .scen queries are for MovingAI maps; give --start X Y --goal X Y")
+    if args.query is not None and args.scen is None:
+        raise CliError(f"{source}: --query needs --scen FILE.scen, the file the query index counts in")
+    if args.scen is not None and args.query is None:
+        raise CliError(f"{source}: --scen needs --query K, the 0-based index of a query in {args.scen}")
+    if args.query is not None and (args.start is not None or args.goal is not None):
+        raise CliError(f"{source}: give --scen and --query, or --start and --goal, not both")
+    if args.query is None and (args.start is None or args.goal is None):
+        missing = "--start" if args.start is None else "--goal"
+        other = " (or --scen FILE.scen --query K)" if kind == "movingai" else ""
+        raise CliError(f"{source}: {missing} X Y is required{other}")
+    safe = 0.0 if args.safe_distance is None else float(args.safe_distance)
+    tol = 0.5 if args.goal_tolerance is None else float(args.goal_tolerance)
+    for flag, value in (("--safe-distance", safe), ("--goal-tolerance", tol)):
+        if not (math.isfinite(value) and value >= 0):
+            raise CliError(f"{flag} must be a finite number >= 0, got {value:g}")
+    query = None
+    try:
+        grid_map = load_movingai_map(source) if kind == "movingai" else load_ros_map(source)
+        if args.query is None:
+            name = grid_map.name
+            problem = map_problem(grid_map, start=args.start, goal=args.goal, safe_distance=safe,
+                                  goal_tolerance=tol, name=name)
+        else:
+            queries = load_movingai_scen(args.scen)
+            if not 0 <= args.query < len(queries):
+                have = f"{len(queries)} queries (0 to {len(queries) - 1})" if queries else "no queries"
+                raise MapError(args.scen, "query", f"{args.query} is out of range: the file has {have}")
+            query = queries[args.query]
+            name = f"{grid_map.name}-q{args.query}"
+            try:
+                problem = query_problem(grid_map, query, safe_distance=safe, goal_tolerance=tol, name=name)
+            except MapError as exc:
+                raise CliError(f"{exc} (query {args.query} of {args.scen})") from None
+    except MapError as exc:
+        raise CliError(str(exc)) from None
+    if query is not None and Path(query.map_name).name != Path(source).name:
+        print(f"ptm-drake: warning: query {args.query} of {args.scen} is for {query.map_name!r}; "
+              f"planning it on {source}", file=sys.stderr)
+    info = {"file": source, "kind": kind, "resolution": float(grid_map.grid.resolution),
+            "start": [float(v) for v in problem.start], "goal": [float(v) for v in problem.goal],
+            "safe_distance": safe, "goal_tolerance": tol}
+    if query is not None:
+        info.update(scen=args.scen, query=args.query, bucket=query.bucket,
+                    optimal_length=float(query.optimal_length))
+    return problem, name, info, grid_map
+
+
 def cmd_plan(args) -> int:
     if args.time_limit is not None and not (args.time_limit > 0):
         raise CliError(f"--time-limit must be > 0, got {args.time_limit}")
@@ -77,8 +160,19 @@ def cmd_plan(args) -> int:
         options = parse_options(args.planner, _parse_overrides(args.option))
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    scenario = load_scenario(args.scenario)
-    problem = build_problem(scenario)
+    kind = _map_kind(args.scenario)
+    map_info = grid_map = scenario = None
+    if kind is None:
+        scenario = load_scenario(args.scenario)
+        given = [flag for attr, flag in _MAP_FLAGS if getattr(args, attr) is not None]
+        if given:
+            raise CliError(f"{args.scenario}: {', '.join(given)}: only for a map (a MovingAI .map file or a "
+                           f"ROS map_server YAML file); this is a scenario, whose file sets start, goal, "
+                           f"safe_distance and goal_tolerance")
+        problem = build_problem(scenario)
+        name = scenario.name
+    else:
+        problem, name, map_info, grid_map = _map_plan_problem(args, kind)
     try:
         planner = make_planner(args.planner, rng=np.random.default_rng(args.seed), options=options)
     except ValueError as exc:  # e.g. a screening model file that is missing or corrupted
@@ -88,19 +182,35 @@ def cmd_plan(args) -> int:
         termination = termination | IterationLimit(args.max_iterations)
     result = planner.solve(problem, termination)
     result.seed = args.seed
-    result.scenario = scenario.name
+    result.scenario = name
     payload = result.to_json_dict()
+    if map_info is not None:
+        payload["map"] = map_info
 
     # Render the figure first so that a plotting failure writes no JSON.
     if plot_path is not None:
-        from ptm_drake.plotting import save_plan_figure
+        from ptm_drake.plotting import save_map_plan_figure, save_plan_figure
 
-        title = (f"{scenario.name}: {args.planner}, seed {args.seed}: {result.status.value}, "
+        title = (f"{name}: {args.planner}, seed {args.seed}: {result.status.value}, "
                  f"L={result.path_length:.2f}, nodes={result.expanded_nodes}")
+        if map_info is not None and "optimal_length" in map_info:
+            title += f", .scen optimum {map_info['optimal_length']:.2f}"
 
         def write_png(tmp):
-            save_plan_figure(tmp, problem.validity.obstacles, scenario.lower, scenario.upper,
-                             scenario.start, scenario.goal, result, problem.sensors, title)
+            if map_info is None:
+                save_plan_figure(tmp, problem.validity.obstacles, scenario.lower, scenario.upper,
+                                 scenario.start, scenario.goal, result, problem.sensors, title)
+            elif kind == "movingai":
+                save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
+                                     problem.start, problem.goal, result, validity=problem.validity,
+                                     safe_distance=map_info["safe_distance"], title=title, y_down=True,
+                                     xlabel="x: map column [map units]",
+                                     ylabel="y: map row index, growing down as in the .map file [map units]")
+            else:
+                save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
+                                     problem.start, problem.goal, result, validity=problem.validity,
+                                     safe_distance=map_info["safe_distance"], title=title, xlabel="x [m]",
+                                     ylabel="y [m]", unknown_label="unknown cell (blocked)")
 
         tmp_png = plot_path.with_name(f".{plot_path.stem}.tmp.png")
         write_png(tmp_png)
@@ -113,8 +223,9 @@ def cmd_plan(args) -> int:
     _atomic_write(json_path, write_json)
     if plot_path is not None:
         os.replace(tmp_png, plot_path)
-    print(f"{scenario.name} {args.planner} seed={args.seed}: {result.status.value}, "
-          f"length {result.path_length:.3f}, {result.expanded_nodes} nodes, "
+    optimum = f" (.scen optimum {map_info['optimal_length']:.3f})" if map_info and "query" in map_info else ""
+    print(f"{name} {args.planner} seed={args.seed}: {result.status.value}, "
+          f"length {result.path_length:.3f}{optimum}, {result.expanded_nodes} nodes, "
           f"{result.planning_time_s:.3f} s -> {json_path}")
     return 0
 
@@ -269,18 +380,37 @@ def build_parser(extensions=()) -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     for extend in extensions:
         extend(sub)
-    plan = sub.add_parser("plan", help="plan on a scenario and write the result JSON")
-    plan.add_argument("scenario", help="a scenario YAML file or a bundled name "
-                                       f"({', '.join(bundled_scenarios())})")
+    plan = sub.add_parser("plan", help="plan on a scenario or a map and write the result JSON",
+                          description="ptm-drake plan SCENARIO|NAME ... | plan MAP.map --scen MAP.map.scen "
+                                      "--query K ... | plan MAP.map --start X Y --goal X Y ... | "
+                                      "plan MAP_SERVER.yaml --start X Y --goal X Y ...")
+    plan.add_argument("scenario", metavar="SCENARIO|NAME|MAP",
+                      help="a scenario YAML file, a bundled name "
+                           f"({', '.join(bundled_scenarios())}), a MovingAI .map file or a ROS map_server "
+                           "YAML file (a YAML file with an image key)")
     plan.add_argument("--planner", required=True, choices=sorted(PLANNERS), metavar="NAME",
                       help=f"one of: {', '.join(PLANNERS)}")
     plan.add_argument("--seed", type=int, default=0)
     plan.add_argument("--time-limit", type=float, default=10.0, help="seconds (default 10)")
     plan.add_argument("--max-iterations", type=int, default=None)
     plan.add_argument("--json", required=True, help="where to write the plan result")
-    plan.add_argument("--plot", default=None, help="also write a Fig. 10 style PNG")
+    plan.add_argument("--plot", default=None, help="also write a Fig. 10 style PNG (on a map: its blocked "
+                                                   "cells, the tree and the path)")
     plan.add_argument("--option", action="append", metavar="KEY=VALUE",
                       help="set a planner option (repeatable), e.g. --option gating=false")
+    on_map = plan.add_argument_group(
+        "maps", "only with a MovingAI .map or ROS map_server YAML file (docs/benchmarking.md, \"Map import\"); "
+                "coordinates are the map's: MovingAI cell (x, y) is [x, x+1] x [y, y+1] with y the row "
+                "index down the file, ROS maps are in metres from the origin")
+    on_map.add_argument("--scen", default=None, metavar="FILE.scen", help="the MovingAI scenario file of --query")
+    on_map.add_argument("--query", type=int, default=None, metavar="K",
+                        help="plan the K-th query of --scen (0-based, over the whole file)")
+    on_map.add_argument("--start", type=float, nargs=2, default=None, metavar=("X", "Y"), help="start point")
+    on_map.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"), help="goal point")
+    on_map.add_argument("--safe-distance", type=float, default=None, metavar="D",
+                        help="clearance to keep from blocked cells (default 0)")
+    on_map.add_argument("--goal-tolerance", type=float, default=None, metavar="T",
+                        help="goal reached within this distance (default 0.5)")
     plan.set_defaults(func=cmd_plan)
     sc = sub.add_parser("scenarios", help="list the bundled scenarios")
     sc.set_defaults(func=cmd_scenarios)

@@ -21,7 +21,7 @@ from ptm_drake.geometry import ObstacleSet  # noqa: E402
 from ptm_drake.problem import PlanResult  # noqa: E402
 from ptm_drake.sensors import SensorField  # noqa: E402
 
-__all__ = ["draw_plan", "save_plan_figure"]
+__all__ = ["draw_plan", "save_plan_figure", "draw_map_plan", "save_map_plan_figure"]
 
 
 def draw_plan(ax, obstacles: ObstacleSet, lower, upper, start, goal, result: PlanResult | None = None,
@@ -69,4 +69,73 @@ def save_plan_figure(path: str | Path, obstacles, lower, upper, start, goal, res
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+_BLOCKED_COLOUR = "#808080"
+_UNKNOWN_COLOUR = "#c9b99a"
+_INFLATED_COLOUR = "#d9d9d9"
+
+
+def draw_map_plan(ax, occupancy, lower, resolution: float, start, goal, result: PlanResult | None = None, *,
+                  validity=None, safe_distance: float = 0.0, title: str | None = None, xlabel: str = "x",
+                  ylabel: str = "y", y_down: bool = False, unknown_label: str = "unknown cell") -> None:
+    """A plan on an occupancy map: its blocked cells, the tree, the path, start and goal, and a legend.
+
+    ``occupancy`` is int8 UNKNOWN/FREE/OCCUPIED indexed ``[x, y]``; cell
+    ``[i, j]`` is the box from ``lower + (i, j) * resolution`` to
+    ``lower + (i + 1, j + 1) * resolution``. With a ``validity`` checker and
+    ``safe_distance > 0`` the invalid region around the blocked cells is shaded
+    lighter (sampled at most 800 points a side). ``y_down`` inverts the y axis
+    (MovingAI maps, whose y is the row index down the file).
+    """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from ptm_drake.sensors import OCCUPIED, UNKNOWN
+
+    occ = np.asarray(occupancy)
+    lower = np.asarray(lower, float)
+    upper = lower + float(resolution) * np.asarray(occ.shape, float)
+    extent = (lower[0], upper[0], lower[1], upper[1])
+    handles = [Patch(facecolor=_BLOCKED_COLOUR, label="blocked cell")]
+    if validity is not None and safe_distance > 0:
+        n = np.minimum(4 * np.asarray(occ.shape), 800)
+        xs = lower[0] + (np.arange(n[0]) + 0.5) * (upper[0] - lower[0]) / n[0]
+        ys = lower[1] + (np.arange(n[1]) + 0.5) * (upper[1] - lower[1]) / n[1]
+        gx, gy = np.meshgrid(xs, ys)  # (ny, nx): rows are y, as imshow wants
+        bad = ~np.asarray(validity.is_valid(np.column_stack([gx.ravel(), gy.ravel()])), bool).reshape(gx.shape)
+        ax.imshow(np.ma.masked_where(~bad, bad.astype(float)), cmap=ListedColormap([_INFLATED_COLOUR]),
+                  extent=extent, origin="lower", interpolation="nearest", zorder=1)
+        handles.append(Patch(facecolor=_INFLATED_COLOUR, label=f"within safe distance {safe_distance:g}"))
+    code = np.where(occ == OCCUPIED, 2.0, np.where(occ == UNKNOWN, 1.0, 0.0)).T  # (y, x)
+    ax.imshow(np.ma.masked_where(code == 0, code), cmap=ListedColormap([_UNKNOWN_COLOUR, _BLOCKED_COLOUR]),
+              vmin=1.0, vmax=2.0, extent=extent, origin="lower", interpolation="nearest", zorder=2)
+    if np.any(occ == UNKNOWN):
+        handles.insert(1, Patch(facecolor=_UNKNOWN_COLOUR, label=unknown_label))
+    draw_plan(ax, ObstacleSet(2), lower, upper, start, goal, result, None, title)
+    if result is not None and result.tree_nodes is not None and len(result.tree_nodes) > 1:
+        handles.append(Line2D([], [], color="#2ca02c", lw=0.8, label="tree"))
+    if result is not None and len(result.path):
+        handles.append(Line2D([], [], color="#d62728", lw=2.0, label="path"))
+    handles += [Line2D([], [], ls="none", marker="s", color="#1f3fbf", label="start"),
+                Line2D([], [], ls="none", marker="s", color="#1a9e1a", label="goal")]
+    if y_down:
+        ax.invert_yaxis()
+    ax.set_xlabel(xlabel, fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
+
+
+def save_map_plan_figure(path: str | Path, occupancy, lower, resolution: float, start, goal, result=None,
+                         **kwargs) -> None:
+    """:func:`draw_map_plan` into a PNG file (the keyword arguments are draw_map_plan's)."""
+    shape = np.asarray(np.shape(occupancy), float)
+    aspect = shape[1] / max(shape[0], 1.0)
+    fig, ax = plt.subplots(figsize=(10, max(3.0, 8 * aspect + 0.8)))
+    draw_map_plan(ax, occupancy, lower, resolution, start, goal, result, **kwargs)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # "tight": the legend beside the axes is kept
     plt.close(fig)

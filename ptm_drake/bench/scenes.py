@@ -22,14 +22,21 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["SceneSpec", "resolve_scenes", "problem_for", "register_scene_kind", "SCENE_KINDS",
-           "reference_length_2d", "MAX_REFERENCE_OBSTACLES"]
+           "reference_length_2d", "reference_sides", "MAX_REFERENCE_OBSTACLES"]
 
 SCENE_KINDS: dict[str, str] = {}
 """Plugin scene kinds: the entry key (e.g. ``robot``) -> "module:function" building the Problem
 from the spec's params (called in the worker; the module is imported there)."""
 
-MAX_REFERENCE_OBSTACLES = 200
+MAX_REFERENCE_OBSTACLES = 400
 """2D scenes with more obstacles get no visibility-graph reference (its graph grows quadratically)."""
+
+
+def reference_sides(obstacles: int) -> int:
+    """Polygon sides per obstacle outline for the reference: 96 up to 50 obstacles, fewer beyond
+    (about 4800 vertices in all, at least 16 sides: a circle's outline is then at most 2 % of
+    its radius longer, so the reference stays within a fraction of a percent)."""
+    return 96 if obstacles <= 50 else max(16, 4800 // obstacles)
 
 
 def register_scene_kind(key: str, factory: str) -> None:
@@ -251,7 +258,8 @@ def reference_length_2d(ref: str) -> float | None:
     obstacles = problem.validity.obstacles
     if problem.space.dim != 2 or obstacles.count > MAX_REFERENCE_OBSTACLES:
         return None
-    _, length = visibility_graph_shortest_path(problem.space, obstacles, problem.start, problem.goal)
+    _, length = visibility_graph_shortest_path(problem.space, obstacles, problem.start, problem.goal,
+                                               sides=reference_sides(obstacles.count))
     return float(length) if math.isfinite(length) else None
 
 

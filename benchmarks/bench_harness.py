@@ -1,0 +1,132 @@
+"""Figures of the benchmark harness itself: per-run overhead, --jobs scaling, a 10,000-run sweep with a kill.
+
+    python -m benchmarks.bench_harness                 # overhead and scaling (about 2 minutes)
+    python -m benchmarks.bench_harness --sweep 10000   # also a 10,000-run sweep of the 2D suite, killed and resumed
+
+1. Overhead: ``execute_run`` in process for runs of about 20 ms (rrt_connect
+   on paper-2d at a 1.0 step), its wall time against the run's
+   ``planning_time_s`` (problem set-up, the common simplifier, the record);
+   then end to end through ``run_experiment`` with one worker: the time per
+   run over the steady state (a sweep of 2N runs minus one of N) against the
+   mean planning time.
+2. Scaling: the same experiment with ``--jobs 1`` and ``--jobs 2``, runs per
+   second over the steady state, side by side in one run.
+3. ``--sweep N``: N runs over the 2D scenes of the bundled suite (short
+   iteration limits, so a run takes milliseconds) in a ``ptm-drake bench``
+   process killed with SIGKILL part-way, then resumed: runs lost and
+   duplicated are counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from ptm_drake.bench.experiment import load_experiment
+from ptm_drake.bench.runner import execute_run
+from ptm_drake.bench.sweep import plan_runs, read_records, run_experiment
+
+
+def _experiment(directory: Path, runs: int, name: str = "overhead") -> Path:
+    path = directory / f"{name}-{runs}.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": name, "seed": 0, "runs": runs, "termination": {"time_limit": 5.0, "max_iterations": 100000},
+        "scenarios": ["paper-2d"], "planners": [{"name": "rrt_connect", "options": {"step": 1.0}}]}))
+    return path
+
+
+def _sweep_time(path: Path, out: Path, jobs: int) -> tuple[float, list[dict]]:
+    t0 = time.perf_counter()
+    records = run_experiment(load_experiment(path), out, jobs=jobs, progress=False)
+    return time.perf_counter() - t0, records
+
+
+def overhead_and_scaling(n: int) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        small, large = _experiment(tmp, n), _experiment(tmp, 2 * n)
+        specs = plan_runs(load_experiment(small))
+        in_process = []
+        for spec in specs[: min(n, 100)]:
+            t0 = time.perf_counter()
+            rec = execute_run(spec)
+            in_process.append((time.perf_counter() - t0, rec["planning_time_s"]))
+        wall = statistics.median(w for w, _ in in_process)
+        plan = statistics.median(p for _, p in in_process)
+        print(f"in process, {len(in_process)} runs: median wall {1e3 * wall:.2f} ms, planning {1e3 * plan:.2f} ms, "
+              f"harness overhead {1e3 * (wall - plan):.2f} ms = {100 * (wall - plan) / plan:.1f} % of planning")
+        figures = {}
+        for jobs in (1, 2):
+            t_small, _ = _sweep_time(small, tmp / f"s{jobs}", jobs)
+            t_large, recs = _sweep_time(large, tmp / f"l{jobs}", jobs)
+            per_run = (t_large - t_small) / n
+            mean_plan = statistics.fmean(r["planning_time_s"] for r in recs)
+            figures[jobs] = per_run
+            print(f"--jobs {jobs}: {n} runs in {t_small:.2f} s, {2 * n} in {t_large:.2f} s; steady state "
+                  f"{1e3 * per_run:.2f} ms per run ({1 / per_run:.1f} runs/s), mean planning {1e3 * mean_plan:.2f} ms"
+                  + (f", overhead {100 * (per_run - mean_plan) / mean_plan:.1f} % of planning" if jobs == 1 else ""))
+        print(f"throughput --jobs 2 / --jobs 1: {figures[1] / figures[2]:.2f}x (target >= 1.8x)")
+
+
+def kill_and_resume(total: int, jobs: int) -> None:
+    from ptm_drake.cli import suite_experiment
+
+    suite = yaml.safe_load(suite_experiment().read_text())
+    base = suite_experiment().parent
+    scenes = [s for s in suite["scenarios"] if isinstance(s, str) and "3d" not in s]
+    planners = ["rrt_connect", {"name": "irpa", "label": "irpa-plain", "options": {"use_sensors": False}}]
+    runs = max(1, total // (len(scenes) * len(planners)))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        path = tmp / "sweep.yaml"
+        path.write_text(yaml.safe_dump({
+            "name": "sweep", "seed": 0, "runs": runs, "termination": {"max_iterations": 300, "time_limit": 2.0},
+            "scenarios": [str(base / s) for s in scenes], "planners": planners}))
+        planned = load_experiment(path).total_runs
+        out = tmp / "out"
+        cmd = [sys.executable, "-m", "ptm_drake.cli", "bench", str(path), "--out", str(out), "--jobs", str(jobs),
+               "--quiet"]
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        runs_file = out / "runs.jsonl"
+        while proc.poll() is None and (not runs_file.exists() or runs_file.stat().st_size < 1):
+            time.sleep(0.1)
+        while proc.poll() is None and runs_file.read_text().count("\n") < planned // 2:
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        killed_at = len(read_records(runs_file))
+        done = subprocess.run(cmd + ["--resume"], capture_output=True)
+        wall = time.perf_counter() - t0
+        records = read_records(runs_file)
+        keys = [(r["scenario"], r["planner"], r["run"]) for r in records]
+        expected = {(s.scene.name, s.label, s.run) for s in plan_runs(load_experiment(path))}
+        print(f"sweep: {planned} runs planned over {len(scenes)} 2D suite scenes x {len(planners)} planners; "
+              f"killed (SIGKILL) after {killed_at} records, resumed (exit {done.returncode}); {len(records)} records "
+              f"in {wall:.0f} s: lost {len(expected - set(keys))}, duplicated {len(keys) - len(set(keys))}, "
+              f"unplanned {len(set(keys) - expected)}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=150, help="N for the overhead and scaling figures")
+    ap.add_argument("--sweep", type=int, default=0, help="also run a sweep of this many runs, killed and resumed")
+    ap.add_argument("--jobs", type=int, default=2, help="workers of the killed sweep")
+    args = ap.parse_args(argv)
+    overhead_and_scaling(args.runs)
+    if args.sweep:
+        kill_and_resume(args.sweep, args.jobs)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
