@@ -4,7 +4,7 @@
     python -m benchmarks.bench_harness --sweep 10000   # also a 10,000-run sweep of the 2D suite, killed and resumed
 
 1. Overhead: ``execute_run`` in process for runs of about 20 ms (rrt_connect
-   on paper-2d at a 1.0 step), its wall time against the run's
+   on paper-2d at a 2.0 step), its wall time against the run's
    ``planning_time_s`` (problem set-up, the common simplifier, the record);
    then end to end through ``run_experiment`` with one worker: the time per
    run over the steady state (a sweep of 2N runs minus one of N) against the
@@ -40,7 +40,7 @@ def _experiment(directory: Path, runs: int, name: str = "overhead") -> Path:
     path = directory / f"{name}-{runs}.yaml"
     path.write_text(yaml.safe_dump({
         "name": name, "seed": 0, "runs": runs, "termination": {"time_limit": 5.0, "max_iterations": 100000},
-        "scenarios": ["paper-2d"], "planners": [{"name": "rrt_connect", "options": {"step": 1.0}}]}))
+        "scenarios": ["paper-2d"], "planners": [{"name": "rrt_connect", "options": {"step": 2.0}}]}))
     return path
 
 
@@ -59,11 +59,14 @@ def overhead_and_scaling(n: int) -> None:
         for spec in specs[: min(n, 100)]:
             t0 = time.perf_counter()
             rec = execute_run(spec)
-            in_process.append((time.perf_counter() - t0, rec["planning_time_s"]))
-        wall = statistics.median(w for w, _ in in_process)
-        plan = statistics.median(p for _, p in in_process)
-        print(f"in process, {len(in_process)} runs: median wall {1e3 * wall:.2f} ms, planning {1e3 * plan:.2f} ms, "
-              f"harness overhead {1e3 * (wall - plan):.2f} ms = {100 * (wall - plan) / plan:.1f} % of planning")
+            in_process.append((time.perf_counter() - t0, rec["planning_time_s"], rec["simplifier_time_s"]))
+        wall = statistics.median(w for w, _, _ in in_process)
+        plan = statistics.median(p for _, p, _ in in_process)
+        simp = statistics.median(s for _, _, s in in_process)
+        rest = statistics.median(w - p - s for w, p, s in in_process)
+        print(f"in process, {len(in_process)} runs (medians): wall {1e3 * wall:.2f} ms, planning {1e3 * plan:.2f} ms; "
+              f"the common simplifier {1e3 * simp:.2f} ms ({100 * simp / plan:.1f} % of planning), the rest of the "
+              f"harness (problem, record) {1e3 * rest:.2f} ms ({100 * rest / plan:.1f} %)")
         figures = {}
         for jobs in (1, 2):
             t_small, _ = _sweep_time(small, tmp / f"s{jobs}", jobs)
@@ -90,7 +93,7 @@ def kill_and_resume(total: int, jobs: int) -> None:
         path = tmp / "sweep.yaml"
         path.write_text(yaml.safe_dump({
             "name": "sweep", "seed": 0, "runs": runs, "termination": {"max_iterations": 300, "time_limit": 2.0},
-            "scenarios": [str(base / s) for s in scenes], "planners": planners}))
+            "scenarios": [str(base / s) if s.endswith(".yaml") else s for s in scenes], "planners": planners}))
         planned = load_experiment(path).total_runs
         out = tmp / "out"
         cmd = [sys.executable, "-m", "ptm_drake.cli", "bench", str(path), "--out", str(out), "--jobs", str(jobs),

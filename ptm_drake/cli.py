@@ -2,7 +2,7 @@
 
 ``ptm-drake plan SCENARIO|NAME --planner NAME --seed N --time-limit S
 [--max-iterations N] --json OUT [--plot OUT.png] [--option KEY=VALUE ...]``
-writes the plan-result JSON of ``shared/scenario-format.md``; ``plan MAP.map
+writes the plan-result JSON of ``docs/scenario-format.md``; ``plan MAP.map
 --scen MAP.map.scen --query K ...``, ``plan MAP.map --start X Y --goal X Y
 ...`` and ``plan MAP_SERVER.yaml --start X Y --goal X Y ...`` plan on a
 MovingAI or ROS map_server map (:mod:`ptm_drake.maps`), adding a ``map`` object

@@ -1,4 +1,4 @@
-"""Scenario files (YAML, version 1 of ``shared/scenario-format.md``).
+"""Scenario files (YAML, version 1 of ``docs/scenario-format.md``).
 
 :func:`load_scenario` takes a path or the name of a bundled scenario
 (``paper-2d``, ``paper-200``, ``paper-3d``) and returns a validated

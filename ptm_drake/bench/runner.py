@@ -160,8 +160,11 @@ def execute_run(spec: RunSpec) -> dict:
     raw = result.raw_path if result.raw_path is not None else result.path
     simplified_length = simplified_valid = None
     simplifier_checks = 0
+    simplifier_time = 0.0
     if result.success:
+        t0 = time.perf_counter()
         simplified = simplify_path(result.path, problem.motion, extent=problem.space.extent)
+        simplifier_time = time.perf_counter() - t0
         simplified_length, simplified_valid = simplified.length, simplified.valid
         simplifier_checks = simplified.motion_checks
     from ptm_drake.bench.experiment import options_dict
@@ -177,6 +180,7 @@ def execute_run(spec: RunSpec) -> dict:
         "path_length_simplified": simplified_length,
         "simplified_valid": simplified_valid,
         "simplifier_checks": simplifier_checks,
+        "simplifier_time_s": simplifier_time,
         "clearance_queries": int(result.clearance_queries),
         "search_time_s": float(result.search_time_s),
         "reference_length": spec.scene.reference_length,
