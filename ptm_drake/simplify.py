@@ -11,7 +11,9 @@ the current point, jump to the farthest point that the motion validator
 connects directly (the farthest reachable corner first, then the farthest
 point on the segment after it, as :mod:`ptm_drake.postprocess` does), and
 drop collinear points. Rounds repeat until the length improves by less than
-``tolerance`` (relative) or after ``max_rounds``. The result is checked
+``tolerance`` (relative) or after ``max_rounds``: one by default, since a
+second round shortened RRT-Connect's paths on paper-2d by a median 0.1 % at
+nearly twice the cost (the simplifier runs after every benchmarked solve). The result is checked
 segment by segment with the motion validator; a path that fails is
 reported as such (``valid=False``), never hidden.
 """
@@ -42,7 +44,7 @@ class SimplifiedPath:
 
 
 def simplify_path(path, motion: MotionValidator, *, extent: float | None = None, spacing: float | None = None,
-                  tolerance: float = 1e-3, max_rounds: int = 5) -> SimplifiedPath:
+                  tolerance: float = 1e-3, max_rounds: int = 1) -> SimplifiedPath:
     """Shortcut ``path`` (see the module docstring); ``extent`` sets the default spacing."""
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or len(path) == 0:
