@@ -67,17 +67,24 @@ def overhead_and_scaling(n: int) -> None:
         print(f"in process, {len(in_process)} runs (medians): wall {1e3 * wall:.2f} ms, planning {1e3 * plan:.2f} ms; "
               f"the common simplifier {1e3 * simp:.2f} ms ({100 * simp / plan:.1f} % of planning), the rest of the "
               f"harness (problem, record) {1e3 * rest:.2f} ms ({100 * rest / plan:.1f} %)")
-        figures = {}
+        # Alternate the job counts, three times each: the machine is shared and its load drifts.
+        per_run: dict[int, list[float]] = {1: [], 2: []}
+        planning: dict[int, list[float]] = {1: [], 2: []}
+        for rep in range(3):
+            for jobs in (1, 2):
+                t_small, _ = _sweep_time(small, tmp / f"s{jobs}-{rep}", jobs)
+                t_large, recs = _sweep_time(large, tmp / f"l{jobs}-{rep}", jobs)
+                per_run[jobs].append((t_large - t_small) / n)
+                planning[jobs].append(statistics.fmean(r["planning_time_s"] + r["simplifier_time_s"] for r in recs))
         for jobs in (1, 2):
-            t_small, _ = _sweep_time(small, tmp / f"s{jobs}", jobs)
-            t_large, recs = _sweep_time(large, tmp / f"l{jobs}", jobs)
-            per_run = (t_large - t_small) / n
-            mean_plan = statistics.fmean(r["planning_time_s"] for r in recs)
-            figures[jobs] = per_run
-            print(f"--jobs {jobs}: {n} runs in {t_small:.2f} s, {2 * n} in {t_large:.2f} s; steady state "
-                  f"{1e3 * per_run:.2f} ms per run ({1 / per_run:.1f} runs/s), mean planning {1e3 * mean_plan:.2f} ms"
-                  + (f", overhead {100 * (per_run - mean_plan) / mean_plan:.1f} % of planning" if jobs == 1 else ""))
-        print(f"throughput --jobs 2 / --jobs 1: {figures[1] / figures[2]:.2f}x (target >= 1.8x)")
+            pr = statistics.median(per_run[jobs])
+            pl = statistics.median(planning[jobs])
+            print(f"--jobs {jobs}: steady state {1e3 * pr:.2f} ms per run ({1 / pr:.1f} runs/s; the 3 repetitions "
+                  f"{', '.join(f'{1e3 * x:.1f}' for x in per_run[jobs])} ms), planning + simplifier {1e3 * pl:.2f} ms"
+                  + (f"; end-to-end harness overhead beyond those {100 * (pr - pl) / pl:.1f} %" if jobs == 1 else ""))
+        ratios = [a / b for a, b in zip(per_run[1], per_run[2])]
+        print(f"throughput --jobs 2 / --jobs 1: median {statistics.median(ratios):.2f}x over the 3 alternating pairs "
+              f"({', '.join(f'{r:.2f}' for r in ratios)}; target >= 1.8x)")
 
 
 def kill_and_resume(total: int, jobs: int) -> None:
@@ -87,7 +94,7 @@ def kill_and_resume(total: int, jobs: int) -> None:
     base = suite_experiment().parent
     scenes = [s for s in suite["scenarios"] if isinstance(s, str) and "3d" not in s]
     planners = ["rrt_connect", {"name": "irpa", "label": "irpa-plain", "options": {"use_sensors": False}}]
-    runs = max(1, total // (len(scenes) * len(planners)))
+    runs = max(1, -(-total // (len(scenes) * len(planners))))  # at least ``total``
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         path = tmp / "sweep.yaml"

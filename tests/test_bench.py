@@ -298,3 +298,17 @@ def test_robot_scenes_plan_ddr_arm_with_drake(tmp_path):
     assert exp.scenes[0].name == "paper-2d/ddr_arm-base" and exp.scenes[0].dim == 3
     rec = execute_run(plan_runs(exp)[0])
     assert rec["success"] and rec["simplified_valid"] and len(rec["path"][0]) == 3
+
+
+def test_the_bundled_suite_loads_with_its_references():
+    from ptm_drake.cli import suite_experiment
+
+    dut = load_experiment(suite_experiment())
+    names = [s.name for s in dut.scenes]
+    assert {"paper-2d", "paper-3d", "maze-15x15", "window-3d", "arena-b2-0", "room-32-32-4-b4-0"} <= set(names)
+    by_name = {s.name: s for s in dut.scenes}
+    assert by_name["paper-2d"].reference_length == pytest.approx(54.226, abs=1e-3)
+    assert by_name["clutter-300"].reference_length is not None  # the bitangent graph handles 300 obstacles
+    assert by_name["window-3d"].reference_length is None  # no 3D reference
+    assert all(s.reference_length for s in dut.scenes if s.kind == "movingai")
+    assert "extended_rrt" not in {p.name for p in dut.planners}  # single-query runs: it is Goal-bias RRT

@@ -28,7 +28,7 @@ scenarios:
   - window-3d-double.yaml
   - clutter-3d-350.yaml
   - {movingai: maps/arena.map, scen: maps/arena.map.scen, buckets: [2, 7, 12], per_bucket: 1}
-  - {movingai: maps/random-32-32-20.map, scen: maps/random-32-32-20.map.scen, buckets: [4, 7], per_bucket: 1}
+  - {movingai: maps/random-32-32-20.map, scen: maps/random-32-32-20.map.scen, buckets: [4, 6], per_bucket: 1}
   - {movingai: maps/room-32-32-4.map, scen: maps/room-32-32-4.map.scen, buckets: [4, 6], per_bucket: 1}
 planners:
   - irpa
