@@ -8,7 +8,7 @@ import pytest
 from conftest import NoMotion, OnlyEndpointsValid, dense_path_valid
 from ptm_drake.geometry import ObstacleSet
 from ptm_drake.planners import PLANNERS, make_planner
-from ptm_drake.problem import IterationLimit, Problem, Status, TimeLimit, path_length
+from ptm_drake.problem import ExactSolution, IterationLimit, Problem, Status, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario, parse_scenario
 from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
 from ptm_drake.validation import check_path
@@ -317,7 +317,15 @@ class _CountingMotion(ObstacleMotionValidator):
         return super()._check_motions(a, b)
 
 
-@pytest.mark.parametrize("name", NAMES)
+def _with_ompl(names):
+    try:
+        import ompl  # noqa: F401
+    except ImportError:
+        return names
+    return names + ["ompl:RRTConnect", "ompl:RRTstar"]
+
+
+@pytest.mark.parametrize("name", _with_ompl(NAMES))
 def test_every_query_is_counted_the_same_way(name, paper_2d):
     # collision_checks = every state and segment asked; clearance_queries = every
     # distance query plus the motions certified without a check.
@@ -325,7 +333,8 @@ def test_every_query_is_counted_the_same_way(name, paper_2d):
     space = RealVectorSpace(paper_2d.lower, paper_2d.upper)
     validity, motion = _CountingValidity(space, obstacles), _CountingMotion(space, obstacles)
     problem = Problem(space, validity, motion, paper_2d.start, paper_2d.goal, paper_2d.goal_tolerance)
-    result = make_planner(name, rng=np.random.default_rng(4)).solve(problem, IterationLimit(3000) | TimeLimit(20.0))
+    termination = IterationLimit(3000) | TimeLimit(20.0) | ExactSolution()
+    result = make_planner(name, rng=np.random.default_rng(4)).solve(problem, termination)
     assert result.success
     assert result.collision_checks == validity.seen_states + motion.seen_segments > 0
     certified = result.clearance_queries - validity.seen_clearances
