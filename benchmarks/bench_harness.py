@@ -6,11 +6,11 @@
 1. Overhead: ``execute_run`` in process for runs of about 20 ms (rrt_connect
    on paper-2d at a 2.0 step), its wall time against the run's
    ``planning_time_s`` (problem set-up, the common simplifier, the record);
-   then end to end through ``run_experiment`` with one worker: the time per
-   run over the steady state (a sweep of 2N runs minus one of N) against the
-   mean planning time.
-2. Scaling: the same experiment with ``--jobs 1`` and ``--jobs 2``, runs per
-   second over the steady state, side by side in one run.
+   then through the local worker pool with one worker: the median time
+   between consecutive records in the steady state against a run's planning
+   and simplifier time (what is left is set-up, record, transfer and write).
+2. Scaling: the same 2N runs with one worker and with two, alternated three
+   times, records per second in the steady state, side by side in one run.
 3. ``--sweep N``: N runs over the 2D scenes of the bundled suite (short
    iteration limits, so a run takes milliseconds) in a ``ptm-drake bench``
    process killed with SIGKILL part-way, then resumed: runs lost and
@@ -33,7 +33,7 @@ import yaml
 
 from ptm_drake.bench.experiment import load_experiment
 from ptm_drake.bench.runner import execute_run
-from ptm_drake.bench.sweep import plan_runs, read_records, run_experiment
+from ptm_drake.bench.sweep import _execute_local, plan_runs, read_records
 
 
 def _experiment(directory: Path, runs: int, name: str = "overhead") -> Path:
@@ -44,16 +44,10 @@ def _experiment(directory: Path, runs: int, name: str = "overhead") -> Path:
     return path
 
 
-def _sweep_time(path: Path, out: Path, jobs: int) -> tuple[float, list[dict]]:
-    t0 = time.perf_counter()
-    records = run_experiment(load_experiment(path), out, jobs=jobs, progress=False)
-    return time.perf_counter() - t0, records
-
-
 def overhead_and_scaling(n: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        small, large = _experiment(tmp, n), _experiment(tmp, 2 * n)
+        small, large = _experiment(tmp, n), _experiment(tmp, 2 * n)  # large: the scaling runs
         specs = plan_runs(load_experiment(small))
         in_process = []
         for spec in specs[: min(n, 100)]:
@@ -67,23 +61,29 @@ def overhead_and_scaling(n: int) -> None:
         print(f"in process, {len(in_process)} runs (medians): wall {1e3 * wall:.2f} ms, planning {1e3 * plan:.2f} ms; "
               f"the common simplifier {1e3 * simp:.2f} ms ({100 * simp / plan:.1f} % of planning), the rest of the "
               f"harness (problem, record) {1e3 * rest:.2f} ms ({100 * rest / plan:.1f} %)")
-        # Alternate the job counts, three times each: the machine is shared and its load drifts.
-        per_run: dict[int, list[float]] = {1: [], 2: []}
-        planning: dict[int, list[float]] = {1: [], 2: []}
-        for rep in range(3):
+        # Steady state: the median time between consecutive records once the workers run
+        # (start-up excluded), job counts alternated three times: the machine is shared.
+        gaps: dict[int, list[float]] = {1: [], 2: []}
+        work: dict[int, list[float]] = {1: [], 2: []}
+        specs_large = plan_runs(load_experiment(large))
+        for _ in range(3):
             for jobs in (1, 2):
-                t_small, _ = _sweep_time(small, tmp / f"s{jobs}-{rep}", jobs)
-                t_large, recs = _sweep_time(large, tmp / f"l{jobs}-{rep}", jobs)
-                per_run[jobs].append((t_large - t_small) / n)
-                planning[jobs].append(statistics.fmean(r["planning_time_s"] + r["simplifier_time_s"] for r in recs))
+                t0, stamps = time.perf_counter(), []
+                for rec in _execute_local(specs_large, jobs):
+                    stamps.append(time.perf_counter() - t0)
+                    work[jobs].append(rec["planning_time_s"] + rec["simplifier_time_s"])
+                tail = stamps[len(stamps) // 4:]
+                gaps[jobs].append(statistics.median(b - a for a, b in zip(tail, tail[1:])))
         for jobs in (1, 2):
-            pr = statistics.median(per_run[jobs])
-            pl = statistics.median(planning[jobs])
-            print(f"--jobs {jobs}: steady state {1e3 * pr:.2f} ms per run ({1 / pr:.1f} runs/s; the 3 repetitions "
-                  f"{', '.join(f'{1e3 * x:.1f}' for x in per_run[jobs])} ms), planning + simplifier {1e3 * pl:.2f} ms"
-                  + (f"; end-to-end harness overhead beyond those {100 * (pr - pl) / pl:.1f} %" if jobs == 1 else ""))
-        ratios = [a / b for a, b in zip(per_run[1], per_run[2])]
-        print(f"throughput --jobs 2 / --jobs 1: median {statistics.median(ratios):.2f}x over the 3 alternating pairs "
+            g = statistics.median(gaps[jobs])
+            w = statistics.median(work[jobs])
+            print(f"--jobs {jobs}: a record every {1e3 * g:.2f} ms in the steady state ({1 / g:.1f} runs/s; "
+                  f"repetitions {', '.join(f'{1e3 * x:.1f}' for x in gaps[jobs])} ms); a run's planning + "
+                  f"simplifier {1e3 * w:.2f} ms (median)"
+                  + (f"; everything else the harness adds per run (set-up, record, transfer, write) "
+                     f"{1e3 * (g - w):.2f} ms = {100 * (g - w) / w:.1f} %" if jobs == 1 else ""))
+        ratios = [a / b for a, b in zip(gaps[1], gaps[2])]
+        print(f"throughput --jobs 2 / --jobs 1: median {statistics.median(ratios):.2f}x over 3 alternating pairs "
               f"({', '.join(f'{r:.2f}' for r in ratios)}; target >= 1.8x)")
 
 

@@ -141,6 +141,16 @@ class _BestLengthRecorder:
         return [[t, v] for t, v in zip(self.times, self.values)]
 
 
+def _single_threaded() -> None:
+    """One run, one core: BLAS thread pools limited to one thread in the process that runs
+    benchmarks (OpenBLAS starts one thread per core, so N workers would oversubscribe N cores)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(limits=1)
+
+
 def execute_run(spec: RunSpec) -> dict:
     """Plan once under the protocol and return the run's record (see docs/benchmarking.md)."""
     global _VERSIONS, _HOST
@@ -149,6 +159,7 @@ def execute_run(spec: RunSpec) -> dict:
 
     if _VERSIONS is None:
         _VERSIONS, _HOST = package_versions(), socket.gethostname()
+        _single_threaded()
     problem = problem_for(spec.scene)
     planner, options = _planner(spec)
     observer = _BestLengthRecorder(spec.times) if spec.mode == "anytime" else None

@@ -104,15 +104,19 @@ def _check_out_dir(out: Path, experiment: Experiment, resume: bool) -> list[dict
 
 
 TASKS_PER_WORKER = 200
-"""Local workers are replaced after this many runs: OMPL's BIT* keeps every run's samples
-alive until its process exits (a static set in OMPL), so memory must not grow with the sweep."""
+"""With OMPL's BIT* in the sweep, local workers are replaced after this many runs: BIT* keeps
+every run's samples alive until its process exits (a static set in OMPL), so memory must not
+grow with the sweep. Without it workers live for the whole sweep (a new worker costs a
+second or two of start-up)."""
+
+_LEAKY_PLANNERS = ("ompl:BITstar",)
 
 
 def _execute_local(specs: list[RunSpec], jobs: int) -> Iterator[dict]:
     # spawn: workers start clean (no forked Drake or BLAS threads); each imports the package once.
     # --jobs 1 uses one worker too, so every run executes the same way whatever the job count.
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
-                             max_tasks_per_child=TASKS_PER_WORKER) as pool:
+    recycle = TASKS_PER_WORKER if any(s.planner in _LEAKY_PLANNERS for s in specs) else None
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=recycle) as pool:
         pending, queue = set(), iter(specs)
         for spec in queue:
             pending.add(pool.submit(execute_run, spec))

@@ -6,9 +6,9 @@
 name: suite
 description: paper maps, traps, mazes, narrow passages, clutter, 3D windows, MovingAI maps
 seed: 11
-runs: 10
+runs: 5
 mode: first_solution
-termination: {time_limit: 5.0}
+termination: {time_limit: 3.0}
 scenarios:
   - paper-2d
   - paper-3d
