@@ -103,6 +103,11 @@ def summarise(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _width(scenes, planners) -> float:
+    """Figure width (inches): room for every box, within what a page shows."""
+    return min(20.0, max(6.0, 2.0 + 0.12 * len(scenes) * max(1, len(planners))))
+
+
 def _plots(records: list[dict], directory: Path) -> list[Path]:
     import matplotlib
     from matplotlib.figure import Figure
@@ -111,11 +116,16 @@ def _plots(records: list[dict], directory: Path) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
     scenes = list(dict.fromkeys(r["scenario"] for r in records))
     planners = list(dict.fromkeys(r["planner"] for r in records))
-    colours = [f"C{i % 10}" for i in range(len(planners))]
+    if len(planners) <= 10:
+        colours = [f"C{i}" for i in range(len(planners))]
+    else:  # tab20: distinct colours for up to 20 planners
+        from matplotlib import colormaps
+
+        colours = [colormaps["tab20"](i % 20) for i in range(len(planners))]
     written = []
 
     def boxes(key: str, scale: float, ylabel: str, fname: str, solved_only: bool, log: bool):
-        fig = Figure(figsize=(max(6.0, 1.2 * len(scenes) * max(1, len(planners)) / 2), 4.5))
+        fig = Figure(figsize=(_width(scenes, planners), 4.5))
         ax = fig.add_subplot()
         width = 0.8 / max(1, len(planners))
         for j, (planner, colour) in enumerate(zip(planners, colours)):
@@ -138,7 +148,7 @@ def _plots(records: list[dict], directory: Path) -> list[Path]:
         ax.set_ylabel(ylabel)
         if log:
             ax.set_yscale("log")
-        ax.legend(fontsize="small", ncol=2)
+        ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.005, 1.0), title="planner")
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         path = directory / fname
@@ -147,7 +157,7 @@ def _plots(records: list[dict], directory: Path) -> list[Path]:
 
     boxes("planning_time_s", 1e3, "planning time (ms, log scale)", "time.png", False, True)
     boxes("path_length", 1.0, "path length (scene units; solved runs)", "length.png", True, False)
-    fig = Figure(figsize=(max(6.0, 1.2 * len(scenes) * max(1, len(planners)) / 2), 4.0))
+    fig = Figure(figsize=(_width(scenes, planners), 4.0))
     ax = fig.add_subplot()
     width = 0.8 / max(1, len(planners))
     for j, (planner, colour) in enumerate(zip(planners, colours)):
@@ -161,7 +171,7 @@ def _plots(records: list[dict], directory: Path) -> list[Path]:
     ax.set_xlabel("scene")
     ax.set_ylabel("success (% of runs)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize="small", ncol=2)
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.005, 1.0), title="planner")
     fig.tight_layout()
     path = directory / "success.png"
     fig.savefig(path, dpi=110)
