@@ -21,7 +21,8 @@ from ptm_drake.cli import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "tests" / "data" / "maps"
-TIMING = {"planning_time_s", "search_time_s", "response_cycle_s", "date", "host", "extra", "best_lengths"}
+TIMING = {"planning_time_s", "search_time_s", "response_cycle_s", "simplifier_time_s", "date", "host", "extra",
+          "best_lengths"}
 
 
 def _write(tmp_path: Path, text: str, name: str = "exp.yaml") -> Path:
