@@ -136,6 +136,34 @@ class IRPAOptions:
         check_options(self, step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
 
+@dataclass(frozen=True, slots=True)
+class _Candidate:
+    """An expansion proposed by IRPA's ``propose`` and decided by its ``commit``."""
+
+    i_near: int
+    """Index of the tree node it extends."""
+    x_new: np.ndarray
+    length: float
+    """|x_new - x_near|."""
+    radius_near: float
+    """The safety radius R of x_near (0 when no clearance is known)."""
+    goal_distance: float
+    clearances: np.ndarray | None
+    """Per-obstacle clearances at x_new (None without a clearance oracle)."""
+    potential: float
+    """The gating potential Phi at x_new."""
+    radius_new: float
+    """The safety radius at x_new (<= 0: inside an extended area)."""
+    in_dead_zone: bool
+    known_invalid: bool
+    """x_new lies inside an extended area: rejected without a motion check."""
+    features: np.ndarray | None
+    """Its expansion features (learning and screening only)."""
+    sequence: np.ndarray | None
+    """The branch sequence the Classification LSTM sees (learning and screening only)."""
+    iteration: int
+
+
 class IRPA(Planner):
     name = "irpa"
 
@@ -254,7 +282,7 @@ class IRPA(Planner):
         barrier_r2 = min(o.barrier_radius, 0.5 * (step_min if adaptive else step_fixed)) ** 2
 
         def propose():
-            """One iteration up to the motion decision: a candidate tuple, or None."""
+            """One iteration up to the motion decision: a :class:`_Candidate`, or None."""
             x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
             d2 = tree.sq_distances(x_rand)
             if prune and state["n_dead"]:
@@ -307,13 +335,15 @@ class IRPA(Planner):
                     x_near, x_new, goal, lower, upper, radius_near=radius, clearances_new=c_new,
                     covered=not new_in_dead_zone, step_max=step_max, inhibition_band=o.inhibition_band)
                 seq = branch_sequence(node_features, tree.parents, i_near, f_new, seq_len)
-            return (i_near, x_new, length, radius, d_goal, c_new, phi_new, r_new, new_in_dead_zone,
-                    trivial, f_new, seq, progress.iterations)
+            return _Candidate(i_near=i_near, x_new=x_new, length=length, radius_near=radius, goal_distance=d_goal,
+                              clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
+                              known_invalid=trivial, features=f_new, sequence=seq, iteration=progress.iterations)
 
         def commit(cand):
             """The motion decision for a candidate; a finished outcome, or None."""
-            (i_near, x_new, length, radius, d_goal, c_new, phi_new, r_new, new_in_dead_zone,
-             trivial, f_new, seq, iteration) = cand
+            i_near, x_new, length, radius = cand.i_near, cand.x_new, cand.length, cand.radius_near
+            d_goal, phi_new, r_new, new_in_dead_zone = cand.goal_distance, cand.potential, cand.radius_new, cand.in_dead_zone
+            trivial, f_new, seq, iteration = cand.known_invalid, cand.features, cand.sequence, cand.iteration
             x_near = tree.nodes[i_near]
             # The safety circles of x_near and x_new are obstacle-free; when
             # together they cover the segment it needs no collision check.
@@ -378,10 +408,10 @@ class IRPA(Planner):
                     batch.append(cand)
             if not batch:
                 continue
-            real = [k for k, c in enumerate(batch) if c[11] is not None]
+            real = [k for k, c in enumerate(batch) if c.sequence is not None]
             verdict = np.full(len(batch), -1)
             if real:
-                verdict[real] = screener.predict(np.stack([batch[k][11] for k in real]), theta=o.screen_theta)
+                verdict[real] = screener.predict(np.stack([batch[k].sequence for k in real]), theta=o.screen_theta)
             extra["screened"] = extra.get("screened", 0) + len(real)
             for cand, v in zip(batch, verdict):
                 if v in drop_classes and state["screen_rejections"] < o.screen_max_rejections:
