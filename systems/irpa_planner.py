@@ -55,7 +55,7 @@ from ptm_drake.occupancy import (
     make_grid_problem,
 )
 from ptm_drake.planners import make_planner, parse_options
-from ptm_drake.problem import TimeLimit
+from ptm_drake.problem import IterationLimit, TimeLimit
 from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
@@ -92,8 +92,12 @@ class IrpaPlannerConfig:
     planner: str = "irpa"
     planner_options: tuple[tuple[str, object], ...] = ()
     """Options of the planner as (name, value) pairs (see ``ptm-drake plan --option``)."""
-    time_limit: float = 2.0
-    """Wall-clock limit of one planning call (s)."""
+    max_iterations: int = 20000
+    """Iterations of one planning call. Replans are bounded by work, not by the clock, so the
+    same seed gives the same run on an idle or a loaded machine."""
+    time_limit: float | None = None
+    """Optional wall-clock cap of one planning call (s). Off by default: with it, what the
+    robot does depends on the machine's speed and load."""
     robot_radius: float = 0.45
     safe_distance: float = 0.2
     min_inflation: float = 0.25
@@ -122,9 +126,13 @@ class IrpaPlannerConfig:
     """Replan k draws its random numbers from ``numpy.random.default_rng([seed, k])``."""
 
     def __post_init__(self):
-        for name in ("period", "time_limit", "robot_radius", "min_inflation"):
+        for name in ("period", "robot_radius", "min_inflation"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"IrpaPlannerConfig.{name} must be > 0")
+        if self.time_limit is not None and not (math.isfinite(self.time_limit) and self.time_limit > 0):
+            raise ValueError("IrpaPlannerConfig.time_limit must be a finite number of seconds > 0, or None")
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) or self.max_iterations < 1:
+            raise ValueError("IrpaPlannerConfig.max_iterations must be an integer >= 1")
         if self.safe_distance < 0 or self.check_slack < 0 or self.plan_margin < 0 or self.deviation_limit <= 0:
             raise ValueError("IrpaPlannerConfig: safe_distance, check_slack must be >= 0, deviation_limit > 0")
         parse_options(self.planner, dict(self.planner_options))  # fails early on a bad name or option
@@ -324,7 +332,7 @@ class IrpaPlannerSystem(LeafSystem):
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
             result = make_planner(cfg.planner, rng=rng, options=self._options).solve(
-                problem, TimeLimit(cfg.time_limit))
+                problem, self._termination())
             status = result.status.value
             if result.success:
                 path = np.asarray(result.path, dtype=float)
@@ -338,6 +346,11 @@ class IrpaPlannerSystem(LeafSystem):
                                        events=s.events + (event,))
         return dataclasses.replace(s, trajectory=trajectory, t0=now, hold=None, inflation=inflation,
                                    replans=s.replans + 1, events=s.events + (event,))
+
+    def _termination(self):
+        cfg = self._config
+        limit = IterationLimit(cfg.max_iterations)
+        return limit if cfg.time_limit is None else limit | TimeLimit(cfg.time_limit)
 
     def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper):
         """The timed trajectory along ``path`` (planned with ``inflation``), the inflation it

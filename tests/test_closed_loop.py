@@ -90,7 +90,7 @@ def test_planner_system_plans_then_replans_when_the_map_blocks_its_path():
 
 
 def test_planner_system_holds_when_the_goal_is_walled_off():
-    dut, grid = _planner(time_limit=0.3)
+    dut, grid = _planner(max_iterations=400)
     simulator = Simulator(dut)
     context = simulator.get_mutable_context()
     walled = np.full(grid.shape, FREE, dtype=np.int8)
@@ -108,6 +108,10 @@ def test_planner_system_holds_when_the_goal_is_walled_off():
 def test_bad_config_is_rejected_with_the_field_named():
     with pytest.raises(ValueError, match="period"):
         IrpaPlannerConfig(period=0.0)
+    with pytest.raises(ValueError, match="max_iterations"):
+        IrpaPlannerConfig(max_iterations=0)
+    with pytest.raises(ValueError, match="time_limit"):
+        IrpaPlannerConfig(time_limit=float("inf"))
     with pytest.raises(ValueError, match="no option"):
         IrpaPlannerConfig(planner_options=(("stepp", 0.2),))
     with pytest.raises(ValueError, match="map_resolution"):
@@ -190,3 +194,24 @@ def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
 
     filleted = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0, max_deviation=0.01)
     assert field.distance(filleted.sample(0.002)[1]).min() < keep
+
+
+def test_same_seed_same_run_on_a_busy_machine():
+    # Replans are bounded by iterations, not by the clock: two processes burning both
+    # cores change the wall-clock time of the second run, and nothing else.
+    import subprocess
+    import sys
+
+    scenario = parse_scenario(ROOM, "room")
+    idle = simulate(build_closed_loop(scenario, config=_config(duration=4.0, seed=5)), progress=False)
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        busy = simulate(build_closed_loop(scenario, config=_config(duration=4.0, seed=5)), progress=False)
+    finally:
+        for p in burners:
+            p.kill()
+            p.wait()
+    assert idle.replans >= 1
+    assert np.array_equal(idle.base_log, busy.base_log)
+    assert [(e.reason, e.status, e.path_length, e.refined_length) for e in idle.events] == \
+        [(e.reason, e.status, e.path_length, e.refined_length) for e in busy.events]
