@@ -224,8 +224,9 @@ def cmd_plan(args) -> int:
     if plot_path is not None:
         os.replace(tmp_png, plot_path)
     optimum = f" (.scen optimum {map_info['optimal_length']:.3f})" if map_info and "query" in map_info else ""
+    length = f"length {result.path_length:.3f}" if result.success else "no path"
     print(f"{name} {args.planner} seed={args.seed}: {result.status.value}, "
-          f"length {result.path_length:.3f}{optimum}, {result.expanded_nodes} nodes, "
+          f"{length}{optimum}, {result.expanded_nodes} nodes, "
           f"{result.planning_time_s:.3f} s -> {json_path}")
     return 0
 

@@ -136,3 +136,16 @@ def test_result_files_are_readable_by_others(tmp_path):
     assert cli_main(["plan", "paper-2d", "--planner", "rrt_connect", "--seed", "0", "--time-limit", "5",
                      "--json", str(out)]) == 0
     assert stat.S_IMODE(out.stat().st_mode) == 0o644
+
+
+def test_a_failed_plan_prints_no_path(tmp_path, capsys):
+    from ptm_drake.cli import main
+
+    walled = tmp_path / "walled.yaml"
+    walled.write_text("name: w\ndim: 2\nbounds: [[0, 10], [0, 10]]\nstart: [1, 1]\ngoal: [7, 7]\nobstacles:\n"
+                      "  - {type: box, min: [5, 5], max: [9, 5.5]}\n  - {type: box, min: [5, 8.5], max: [9, 9]}\n"
+                      "  - {type: box, min: [5, 5], max: [5.5, 9]}\n  - {type: box, min: [8.5, 5], max: [9, 9]}\n")
+    assert main(["plan", str(walled), "--planner", "rrt_connect", "--max-iterations", "200",
+                 "--json", str(tmp_path / "w.json")]) == 0
+    out = capsys.readouterr().out
+    assert "timeout, no path" in out and "length" not in out
