@@ -32,6 +32,8 @@ try:
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
+
+    from ptm_drake.planners.ompl_planner import ExactMotionValidator, seed_ompl
 except ImportError:
     ob = og = ou = None
 
@@ -78,31 +80,11 @@ def run_ours(scenario: Scenario, name: str, seed: int, time_limit: float) -> Run
                result.planning_time_s, int(result.expanded_nodes), result.path_length)
 
 
-if ob is not None:
-    class ExactMotionValidator(ob.MotionValidator):
-        """OMPL motion validator that calls the problem's exact segment check."""
-
-        def __init__(self, si, problem: Problem):
-            super().__init__(si)
-            self._dim = problem.space.dim
-            self._check_motion = problem.motion.check_motion
-
-        def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
-            d = self._dim
-            return self._check_motion([a[i] for i in range(d)], [b[i] for i in range(d)])
-
-
 def run_ompl(scenario: Scenario, label: str, seed: int, time_limit: float) -> Run:
     """One OMPL run; every OMPL object is built after seeding OMPL's RNG."""
     problem = build_problem(scenario)
     dim = problem.space.dim
-    # OMPL refuses seed 0, so run k uses OMPL seed k + 1. setSeed re-seeds the
-    # process-wide seed generator (so every run is reproducible) but logs an
-    # error after the first run says it "already started"; silence just that.
-    level = ou.getLogLevel()
-    ou.setLogLevel(ou.LOG_NONE)
-    ou.RNG.setSeed(seed + 1)
-    ou.setLogLevel(level)
+    seed_ompl(seed + 1)  # OMPL refuses seed 0, so run k uses OMPL seed k + 1
 
     space = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ptm_drake.config import ConfigError
 from ptm_drake.occupancy import make_grid_problem
 from ptm_drake.problem import Problem
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
@@ -70,15 +71,8 @@ _ROS_KEYS = _ROS_REQUIRED + ("mode",)
 _SCEN_FIELDS = ("bucket", "map", "width", "height", "start x", "start y", "goal x", "goal y", "optimal length")
 
 
-class MapError(ValueError):
+class MapError(ConfigError):
     """A map file is malformed; the message says file, key (or line) and reason."""
-
-    def __init__(self, source: str, key: str, reason: str):
-        self.source = source
-        self.key = key
-        self.reason = reason
-        where = f"{source}: {key}" if key else source
-        super().__init__(f"{where}: {reason}")
 
 
 @dataclass(frozen=True, eq=False)

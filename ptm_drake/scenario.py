@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ptm_drake.config import ConfigError
 from ptm_drake.environment import DynamicObstacle, Environment, LinearMotion, WaypointMotion
 from ptm_drake.geometry import Box, ObstacleSet, Sphere, point_box_distance, point_sphere_distance
 
@@ -41,15 +42,8 @@ _REQUIRED = ("dim", "bounds", "start", "goal")
 _SPHERE_WORDS = ("circle", "sphere")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario file is malformed; the message says file, key and reason."""
-
-    def __init__(self, source: str, key: str, reason: str):
-        self.source = source
-        self.key = key
-        self.reason = reason
-        where = f"{source}: {key}" if key else source
-        super().__init__(f"{where}: {reason}")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from ptm_drake.bench.scenes import SceneSpec, resolve_scenes
+from ptm_drake.config import ConfigError
 from ptm_drake.planners import parse_options
 
 __all__ = ["ExperimentError", "PlannerSpec", "Experiment", "load_experiment", "parse_experiment", "MODES",
@@ -30,12 +31,8 @@ _MAX_FILE_BYTES = 1 << 20
 _MAX_RUNS = 1_000_000
 
 
-class ExperimentError(ValueError):
+class ExperimentError(ConfigError):
     """An experiment file is malformed; the message says file, key and reason."""
-
-    def __init__(self, source: str, key: str, reason: str):
-        self.source, self.key, self.reason = source, key, reason
-        super().__init__(f"{source}: {key}: {reason}" if key else f"{source}: {reason}")
 
 
 @dataclass(frozen=True)

@@ -230,16 +230,9 @@ class ExactMotionValidator(ob.MotionValidator):
         self._on_error = on_error
 
     def checkMotion(self, a, b):  # noqa: N802 (OMPL's name)
-        try:
-            if self._on_query is not None:
-                self._on_query()
-            d = self._dim
-            return self._check_motion([a[i] for i in range(d)], [b[i] for i in range(d)])
-        except Exception as exc:
-            if self._on_error is None:
-                raise
-            self._on_error(exc)
-            return False
+        d = self._dim
+        return _guarded(lambda: self._check_motion([a[i] for i in range(d)], [b[i] for i in range(d)]),
+                        self._on_query, self._on_error)
 
     def detach(self) -> None:
         """Drop the references to the problem: OMPL may keep this object alive after the run."""
@@ -258,20 +251,28 @@ class StateValidity:
         self._on_error = on_error
 
     def __call__(self, state) -> bool:
-        try:
-            if self._on_query is not None:
-                self._on_query()
-            return bool(self._is_valid([state[i] for i in range(self._dim)])[0])
-        except Exception as exc:
-            if self._on_error is None:
-                raise
-            self._on_error(exc)
-            return False
+        return _guarded(lambda: bool(self._is_valid([state[i] for i in range(self._dim)])[0]),
+                        self._on_query, self._on_error)
 
     def detach(self) -> None:
         """Drop the references to the problem: OMPL may keep this object alive after the run."""
         self._is_valid = _no_state
         self._on_query = self._on_error = None
+
+
+def _guarded(query, on_query, on_error) -> bool:
+    """Run a checker query called back from OMPL's C++. An exception cannot unwind through
+    OMPL, so with ``on_error`` it is handed over (the solve stops and ``OmplPlanner`` re-raises
+    it after OMPL returns: nothing is swallowed) and the query answers "invalid"."""
+    try:
+        if on_query is not None:
+            on_query()
+        return query()
+    except Exception as exc:  # re-raised after the solve, see the docstring
+        if on_error is None:
+            raise
+        on_error(exc)
+        return False
 
 
 def _no_motion(_a, _b) -> bool:
@@ -480,7 +481,7 @@ class OmplPlanner(Planner):
             try:
                 poll()
                 return run.evaluate()
-            except Exception as exc:
+            except Exception as exc:  # cannot unwind through OMPL: stop, re-raised after the solve
                 run.fail(exc)
                 return True
 
