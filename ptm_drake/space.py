@@ -9,6 +9,7 @@ one state check per state, one motion check per segment.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from ptm_drake.environment import Environment
 from ptm_drake.geometry import ObstacleSet
 
 __all__ = [
+    "CheckerError",
     "RealVectorSpace",
     "StateValidityChecker",
     "MotionValidator",
@@ -25,6 +27,23 @@ __all__ = [
     "DiscreteMotionValidator",
     "TimeIndexedValidityChecker",
 ]
+
+
+class CheckerError(RuntimeError):
+    """A validity checker, motion validator or clearance oracle failed to answer (a sensor
+    offline, a collision library error). Planners report it as status ``error``; any other
+    exception raised while planning is a bug and propagates."""
+
+
+@contextmanager
+def _checker_failure(checker):
+    """Re-raise what a checker's implementation raises as a :class:`CheckerError` naming it."""
+    try:
+        yield
+    except CheckerError:
+        raise
+    except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
+        raise CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}") from exc
 
 
 class RealVectorSpace:
@@ -68,7 +87,8 @@ class StateValidityChecker(ABC):
     def is_valid(self, states) -> np.ndarray:
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.state_checks += s.shape[0]
-        return self._is_valid(s)
+        with _checker_failure(self):
+            return self._is_valid(s)
 
     @abstractmethod
     def _is_valid(self, states: np.ndarray) -> np.ndarray:
@@ -85,7 +105,8 @@ class MotionValidator(ABC):
         a = np.atleast_2d(np.asarray(a, dtype=float))
         b = np.atleast_2d(np.asarray(b, dtype=float))
         self.motion_checks += a.shape[0]
-        return self._check_motions(a, b)
+        with _checker_failure(self):
+            return self._check_motions(a, b)
 
     def check_motion(self, a, b) -> bool:
         return bool(self.check_motions(a, b)[0])
@@ -110,13 +131,15 @@ class ClearanceOracle(ABC):
         """Distance to the nearest inflated obstacle, (N,); > 0 means valid."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        return self._clearance(s)
+        with _checker_failure(self):
+            return self._clearance(s)
 
     def obstacle_clearances(self, states) -> np.ndarray:
         """Distance to each inflated obstacle's surface, (N, M)."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        return self._obstacle_clearances(s)
+        with _checker_failure(self):
+            return self._obstacle_clearances(s)
 
     @abstractmethod
     def _clearance(self, states: np.ndarray) -> np.ndarray:

@@ -366,3 +366,15 @@ def test_irpa_with_every_component_off_is_goal_bias_rrt(paper_2d):
         assert (irpa.iterations, irpa.collision_checks, irpa.clearance_queries) == \
             (rrt.iterations, rrt.collision_checks, rrt.clearance_queries)
         assert irpa.clearance_queries == 0
+
+
+def test_a_planner_bug_propagates_instead_of_becoming_a_status():
+    problem = _empty_problem()
+    dut = make_planner("rrt", rng=np.random.default_rng(0))
+
+    def broken(*_args):
+        raise ZeroDivisionError("a bug in the planner")
+
+    dut._search = broken
+    with pytest.raises(ZeroDivisionError):
+        dut.solve(problem, TimeLimit(1.0))

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition, path_length
+from ptm_drake.space import CheckerError
 from ptm_drake.validation import segments_valid
 
 __all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
@@ -269,9 +270,7 @@ class Planner(ABC):
                               problem.checks - checks0, scenario=problem.name)
         try:
             out = self._search(problem, termination, progress)
-        except (KeyboardInterrupt, MemoryError):
-            raise
-        except Exception as exc:  # a failing checker or planner bug: report, don't crash the caller
+        except CheckerError as exc:  # a checker failed: reported; a planner bug propagates
             return PlanResult(self.name, Status.ERROR, empty, time.perf_counter() - t0, 0, progress.iterations,
                               problem.checks - checks0, scenario=problem.name,
                               extra={"error": f"{type(exc).__name__}: {exc}"})
