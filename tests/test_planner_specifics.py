@@ -1,6 +1,7 @@
 """Behaviour particular to single planners (the shared suite covers the rest)."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from ptm_drake.planners.base import resolve_range
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import TimeIndexedValidityChecker
+
+SUITE = Path(__file__).resolve().parents[1] / "ptm_drake" / "bench" / "suite"
 
 
 def test_extended_rrt_keeps_its_waypoint_cache_across_replans(paper_2d):
@@ -98,9 +101,38 @@ def test_irpa_adaptive_step_stays_within_its_limits():
     assert steps.max() > 4 * o.step_min  # it does take long steps in open space
 
 
-def test_irpa_rejects_an_unknown_potential():
-    with pytest.raises(ValueError, match="potential"):
-        IRPA(rng=np.random.default_rng(0), options=IRPAOptions(potential="magic"))
+def test_irpa_rejects_an_unknown_potential_or_escape_at_construction():
+    with pytest.raises(ValueError, match="IRPAOptions.potential"):
+        IRPAOptions(potential="magic")
+    with pytest.raises(ValueError, match="IRPAOptions.escape"):
+        IRPAOptions(escape="jump")
+    with pytest.raises(ValueError, match="IRPAOptions.stall_iterations"):
+        IRPAOptions(stall_iterations=0)
+
+
+def test_irpa_escapes_a_nested_bug_trap_its_gated_tree_stays_in():
+    from ptm_drake.validation import check_path
+
+    scenario = load_scenario(str(SUITE / "bugtrap-nested.yaml"))
+    for seed in range(2):
+        stuck = IRPA(rng=np.random.default_rng(seed), options=IRPAOptions(escape="off")).solve(
+            build_problem(scenario), IterationLimit(6000))
+        assert not stuck.success
+        problem = build_problem(scenario)
+        free = IRPA(rng=np.random.default_rng(seed)).solve(problem, IterationLimit(6000))
+        assert free.success and 0 < free.extra["escape_iteration"] < free.iterations
+        assert free.tree_nodes[free.tree_parents == -1].shape[0] == 2  # a start and a goal root
+        assert check_path(free.path, problem.validity, problem.motion).valid
+
+
+def test_irpa_escape_waits_for_a_stall():
+    # On an easy map the gated tree keeps approaching the goal: the escape does not start,
+    # and the run is the paper's single gated tree, seed for seed.
+    for seed in range(3):
+        runs = [IRPA(rng=np.random.default_rng(seed), options=IRPAOptions(escape=escape)).solve(
+            build_problem(load_scenario("paper-2d")), IterationLimit(6000)) for escape in ("connect", "off")]
+        assert "escape_iteration" not in runs[0].extra
+        assert np.array_equal(runs[0].path, runs[1].path) and runs[0].iterations == runs[1].iterations
 
 
 def test_planner_options_parse_with_clear_errors():

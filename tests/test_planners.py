@@ -351,7 +351,8 @@ def test_irpa_with_every_component_off_is_goal_bias_rrt(paper_2d):
     from ptm_drake.planners import GoalBiasRRTOptions, IRPAOptions
 
     off = IRPAOptions(adaptive_step=False, gating=False, barrier_marks=False, goal_connect=False, certify=False,
-                      use_sensors=False, backtracking=False, dead_zone_simplification=False, goal_bias=0.05)
+                      use_sensors=False, backtracking=False, dead_zone_simplification=False, escape="off",
+                      goal_bias=0.05)
     assert GoalBiasRRTOptions().goal_bias == 0.05 and off.step is None and GoalBiasRRTOptions().step is None
     for seed in range(5):
         runs = []

@@ -39,6 +39,13 @@ Each component can be switched off in :class:`IRPAOptions` for ablation:
   ``dead_end_failures`` times (closed dead zones) from later nearest-node
   selection.
 
+* ``escape`` - when the gated tree stops approaching the goal for
+  ``stall_iterations`` iterations (a trap, a maze, a window the potential
+  leads away from), a goal-rooted tree joins the search and the two trees
+  grow towards each other RRT-Connect style with the same safety-circle
+  steps (docs/irpa.md, "Escaping local minima"). RRT-Connect is
+  probabilistically complete, so IRPA is too, whatever its gating does.
+
 Both sensor strategies run on the path resampled every ``backtrack_step``
 and repeat until the path length changes by less than ``refine_tolerance``
 (the paper's Path_er and its 0.01 threshold).
@@ -132,13 +139,25 @@ class IRPAOptions:
     """After this many screened-out candidates in a row one is decided anyway
     (the learned screen may be wrong; completeness must not depend on it)."""
 
+    escape: str = "connect"
+    """What IRPA does when its gated search stalls: "connect" (a goal-rooted tree joins and
+    the trees grow towards each other, RRT-Connect style) or "off" (the paper's single gated
+    tree only)."""
+    stall_iterations: int = 100
+    """Iterations in a row without a new closest approach to the goal after which the escape
+    starts."""
+
     def __post_init__(self):
-        check_options(self, step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+        for name, allowed in (("potential", ("length", "ratio")), ("escape", ("connect", "off"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"IRPAOptions.{name} must be one of {', '.join(map(repr, allowed))}, "
+                                 f"got {getattr(self, name)!r}")
+        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
 
 @dataclass(frozen=True, slots=True)
 class _Candidate:
-    """An expansion proposed by IRPA's ``propose`` and decided by its ``commit``."""
+    """An expansion of the start tree: made by ``propose``, decided by ``decide``."""
 
     i_near: int
     """Index of the tree node it extends."""
@@ -176,15 +195,13 @@ class IRPA(Planner):
         super().__init__(rng=rng, options=options)
         self.recorder = recorder
         self.screener = None
+        unknown = [c for c in self.options.screen_classes.split(",") if c.strip() and c.strip() not in LABELS]
+        if unknown:
+            raise ValueError(f"IRPAOptions.screen_classes: unknown class {unknown[0]!r} (classes: {', '.join(LABELS)})")
         if self.options.screening:
             from ptm_drake.learning.screening import load_screener
 
             self.screener = load_screener(self.options.screening)
-            unknown = [c for c in self.options.screen_classes.split(",") if c.strip() and c.strip() not in LABELS]
-            if unknown:
-                raise ValueError(f"IRPAOptions.screen_classes: unknown class {unknown[0]!r} (classes: {', '.join(LABELS)})")
-        if self.options.potential not in ("length", "ratio"):
-            raise ValueError(f"IRPAOptions.potential must be 'length' or 'ratio', got {self.options.potential!r}")
 
     def _sensors(self, problem: Problem) -> SensorField | None:
         o = self.options
@@ -199,233 +216,18 @@ class IRPA(Planner):
         return deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius)
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
-        o = self.options
-        dim = problem.space.dim
-        goal = problem.goal
-        motion = problem.motion
-        space = problem.space
-        recorder = self.recorder
-        track = recorder is not None
-        # Clearances are asked for only by the components that use them: with every
-        # component off, IRPA asks exactly what Goal-bias RRT asks.
-        wants_clearance = o.adaptive_step or o.gating or o.certify or track or self.screener is not None
-        oracle = problem.validity if wants_clearance and isinstance(problem.validity, ClearanceOracle) else None
-        sensors = self._sensors(problem)
-        adaptive = o.adaptive_step and oracle is not None
-        gating = o.gating and oracle is not None
-        certify = o.certify and oracle is not None
-        prune = o.dead_zone_simplification and sensors is not None
-        step_max = resolve_range(o.step_max, space)
-        step_min = min(o.step_min, step_max)
-        step_fixed = resolve_range(o.step, space)
-        # Nodes other than the closest so far try the goal within one (shortest) step.
-        connect_radius = step_min if adaptive else step_fixed
-
-        tree = Tree(dim)
-        tree.add(problem.start, -1, 0.0)
-        c_start = self._clearances(oracle, problem.start)
-        r_goal = self._radius(self._clearances(oracle, goal))
-        radii = [self._radius(c_start)]  # per node: clearance R of the safety circle
-        goal_dist = [float(np.linalg.norm(goal - problem.start))]
-        phi = [self._phi(goal_dist[0], c_start)]
-        failures = [0]
-        dead_pen = np.zeros(1024)  # +inf once a node is pruned
-        in_dead_zone = [bool(sensors is not None and sensors.dead_zone(problem.start)[0])]
-        if track:
-            recorder.begin(problem)
-        node_features = []
-        if track or self.screener is not None:
-            node_features = [expansion_features(
-                problem.start, problem.start, goal, space.lower, space.upper, radius_near=radii[0],
-                clearances_new=c_start, covered=not in_dead_zone[0], step_max=step_max,
-                inhibition_band=o.inhibition_band)]
-        best_goal_dist = float(np.linalg.norm(goal - problem.start))
-        sampler = UniformBatchSampler(self.rng, space.lower, space.upper)
-        extra = {"gated_rejections": 0, "barrier_rejections": 0, "certified_motions": 0, "pruned_nodes": 0}
-
-        def finish(i_last: int, with_goal: bool) -> SearchOutcome:
-            if track:
-                recorder.end(tree.parents.copy(), i_last)
-            if with_goal:  # the goal joins the tree, as in every RRT of the project
-                i_last = tree.add(goal, i_last, tree.costs[i_last] + float(np.linalg.norm(goal - tree.nodes[i_last])))
-            raw = tree.path_to(i_last)
-            search_time = progress.elapsed
-            progress.solved = True
-            path = raw
-            if sensors is not None and (o.backtracking or o.dead_zone_simplification):
-                path, lengths = refine(
-                    raw, motion, covered=sensors.covered, backtracking=o.backtracking,
-                    dead_zone_simplification=o.dead_zone_simplification,
-                    backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
-                    max_rounds=o.max_refine_rounds,
-                )
-                extra["refine_lengths"] = lengths
-            extra["sensors"] = 0 if sensors is None else len(sensors)
-            return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], search_time, raw_path=raw, extra=extra,
-                                 certified_motions=extra["certified_motions"])
-
-        if o.goal_connect and motion.check_motion(problem.start, goal):
-            return finish(0, True)
-
-        lower, upper = space.lower, space.upper
-        length_potential = o.potential == "length"
-        screener = self.screener
-        drop_classes = {LABELS.index(c.strip()) for c in o.screen_classes.split(",") if c.strip()}
-        need_seq = track or screener is not None
-        seq_len = recorder.seq_len if track else (screener.seq_len if screener is not None else 0)
-        state = {"rejections": 0, "screen_rejections": 0, "n_dead": 0, "dead_pen": dead_pen,
-                 "best_goal_dist": best_goal_dist}
-
-        # The marks may not cover the shortest step: a move of step_min from x_near
-        # would land in x_near's own mark, and near obstacles (where the adaptive
-        # step is step_min) the tree could never grow.
-        barrier_r2 = min(o.barrier_radius, 0.5 * (step_min if adaptive else step_fixed)) ** 2
-
-        def propose():
-            """One iteration up to the motion decision: a :class:`_Candidate`, or None."""
-            x_rand = goal if (o.goal_bias > 0 and sampler.coin() < o.goal_bias) else sampler.uniform()
-            d2 = tree.sq_distances(x_rand)
-            if prune and state["n_dead"]:
-                d2 = d2 + state["dead_pen"][: tree.size]
-            i_near = int(np.argmin(d2))
-            if d2[i_near] == np.inf:  # every node pruned: fall back to all of them
-                i_near = int(np.argmin(tree.sq_distances(x_rand)))
-            x_near = tree.nodes[i_near]
-            direction = x_rand - x_near
-            dist = math.sqrt(float(direction @ direction))
-            if dist == 0.0:
-                return None
-            direction = direction / dist
-            # R: the real-time safety radius (0 when no clearance is known).
-            radius = radii[i_near]
-            if adaptive:
-                ng = goal_dist[i_near]
-                cos_goal = float(direction @ (goal - x_near)) / ng if ng > 0 else 0.0
-                step = min(max(radius + o.equilibrium_gain * step_min * cos_goal, step_min), step_max)
+        search = _Search(self, problem, progress, self._sensors(problem))
+        outcome = search.direct()
+        while outcome is None and not termination(progress):
+            if progress.iterations:
+                self._notify(progress, search.trees)
+            if search.escaping:
+                outcome = search.escape_round()
+            elif self.screener is None:
+                outcome = search.gated_iteration()
             else:
-                step = step_fixed
-            if dist <= step:
-                x_new, length = x_rand.copy(), dist
-            else:
-                x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
-            d_goal = math.dist(x_new, goal)
-            gate_open = state["rejections"] >= o.max_rejections
-            # Phi >= goal distance, so this cheap test rejects most bad moves early.
-            if gating and not gate_open and length_potential and d_goal >= phi[i_near]:
-                state["rejections"] += 1
-                extra["gated_rejections"] += 1
-                return None
-            if o.barrier_marks and tree.size > 1:
-                if float(tree.sq_distances(x_new).min()) < barrier_r2:
-                    extra["barrier_rejections"] += 1
-                    return None
-            c_new = self._clearances(oracle, x_new)
-            phi_new = self._phi(d_goal, c_new)
-            if gating and not gate_open and phi_new >= phi[i_near]:
-                state["rejections"] += 1
-                extra["gated_rejections"] += 1
-                return None
-            r_new = self._radius(c_new)
-            new_in_dead_zone = bool(sensors is not None and sensors.dead_zone(x_new)[0])
-            f_new = seq = None
-            # x_new inside an extended area is known invalid: no decision to learn or screen.
-            trivial = oracle is not None and r_new <= 0.0
-            if need_seq and not trivial:
-                f_new = expansion_features(
-                    x_near, x_new, goal, lower, upper, radius_near=radius, clearances_new=c_new,
-                    covered=not new_in_dead_zone, step_max=step_max, inhibition_band=o.inhibition_band)
-                seq = branch_sequence(node_features, tree.parents, i_near, f_new, seq_len)
-            return _Candidate(i_near=i_near, x_new=x_new, length=length, radius_near=radius, goal_distance=d_goal,
-                              clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
-                              known_invalid=trivial, features=f_new, sequence=seq, iteration=progress.iterations)
-
-        def commit(cand):
-            """The motion decision for a candidate; a finished outcome, or None."""
-            i_near, x_new, length, radius = cand.i_near, cand.x_new, cand.length, cand.radius_near
-            d_goal, phi_new, r_new, new_in_dead_zone = cand.goal_distance, cand.potential, cand.radius_new, cand.in_dead_zone
-            trivial, f_new, seq, iteration = cand.known_invalid, cand.features, cand.sequence, cand.iteration
-            x_near = tree.nodes[i_near]
-            # The safety circles of x_near and x_new are obstacle-free; when
-            # together they cover the segment it needs no collision check.
-            in_bounds = bool(np.all((x_new >= lower) & (x_new <= upper)))
-            if certify and in_bounds and length < radius + r_new:
-                extra["certified_motions"] += 1
-            elif trivial or not motion.check_motion(x_near, x_new):
-                if track and not trivial:
-                    recorder.candidate(seq, i_near, -1, iteration)
-                failures[i_near] += 1
-                if prune and in_dead_zone[i_near] and failures[i_near] >= o.dead_end_failures and i_near != 0:
-                    if state["dead_pen"][i_near] == 0.0:
-                        extra["pruned_nodes"] += 1
-                        state["n_dead"] += 1
-                    state["dead_pen"][i_near] = np.inf
-                return None
-            state["rejections"] = 0
-            i_new = tree.add(x_new, i_near, tree.costs[i_near] + length)
-            radii.append(r_new)
-            goal_dist.append(d_goal)
-            phi.append(phi_new)
-            failures.append(0)
-            if i_new >= len(state["dead_pen"]):
-                state["dead_pen"] = np.concatenate([state["dead_pen"], np.zeros(len(state["dead_pen"]))])
-            in_dead_zone.append(new_in_dead_zone)
-            if need_seq:
-                node_features.append(f_new)
-            if track:
-                recorder.candidate(seq, i_near, i_new, iteration)
-            if d_goal <= problem.goal_tolerance:
-                return finish(i_new, False)
-            if o.goal_connect and d_goal < state["best_goal_dist"]:
-                state["best_goal_dist"] = d_goal
-                certified_goal = certify and d_goal < r_new + r_goal
-                if certified_goal or motion.check_motion(x_new, goal):
-                    extra["certified_motions"] += int(certified_goal)
-                    return finish(i_new, True)
-            elif d_goal <= connect_radius and motion.check_motion(x_new, goal):
-                return finish(i_new, True)
-            return None
-
-        while not termination(progress):
-            if screener is None:
-                if progress.iterations:
-                    self._notify(progress, [tree])
-                progress.iterations += 1
-                cand = propose()
-                if cand is not None:
-                    done = commit(cand)
-                    if done is not None:
-                        return done
-                continue
-            # Learned screening: propose a batch against the current tree, ask
-            # the Classification LSTM once, then decide the survivors in order.
-            batch = []
-            while len(batch) < o.screen_batch and not termination(progress):
-                if progress.iterations:
-                    self._notify(progress, [tree])
-                progress.iterations += 1
-                cand = propose()
-                if cand is not None:
-                    batch.append(cand)
-            if not batch:
-                continue
-            real = [k for k, c in enumerate(batch) if c.sequence is not None]
-            verdict = np.full(len(batch), -1)
-            if real:
-                verdict[real] = screener.predict(np.stack([batch[k].sequence for k in real]), theta=o.screen_theta)
-            extra["screened"] = extra.get("screened", 0) + len(real)
-            for cand, v in zip(batch, verdict):
-                if v in drop_classes and state["screen_rejections"] < o.screen_max_rejections:
-                    state["screen_rejections"] += 1
-                    extra["screen_rejections"] = extra.get("screen_rejections", 0) + 1
-                    continue
-                state["screen_rejections"] = 0
-                done = commit(cand)
-                if done is not None:
-                    return done
-        if track:
-            recorder.end(tree.parents.copy(), None)
-        return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra,
-                             certified_motions=extra["certified_motions"])
+                outcome = search.screened_batch(termination)
+        return outcome if outcome is not None else search.timeout()
 
     @staticmethod
     def _clearances(oracle, x):
@@ -449,3 +251,411 @@ class IRPA(Planner):
         if clearances is None or clearances.size == 0:
             return goal_distance
         return goal_distance + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())
+
+
+class _Search:
+    """One IRPA solve: the start tree with its per-node records, the goal tree of the
+    escape, the counters, and the steps of an iteration (propose, gate, decide, commit,
+    finish)."""
+
+    def __init__(self, planner: IRPA, problem: Problem, progress: Progress, sensors: SensorField | None):
+        o = self.o = planner.options
+        self.planner, self.problem, self.progress, self.sensors = planner, problem, progress, sensors
+        space = problem.space
+        self.goal, self.motion = problem.goal, problem.motion
+        self.lower, self.upper = space.lower, space.upper
+        self.recorder = planner.recorder
+        self.screener = planner.screener
+        self.track = self.recorder is not None
+        # Clearances are asked for only by the components that use them: with every
+        # component off, IRPA asks exactly what Goal-bias RRT asks.
+        wants_clearance = o.adaptive_step or o.gating or o.certify or self.track or self.screener is not None
+        oracle = problem.validity if wants_clearance and isinstance(problem.validity, ClearanceOracle) else None
+        self.oracle = oracle
+        self.adaptive = o.adaptive_step and oracle is not None
+        self.gating = o.gating and oracle is not None
+        self.certify = o.certify and oracle is not None
+        self.prune = o.dead_zone_simplification and sensors is not None
+        self.length_potential = o.potential == "length"
+        self.step_max = resolve_range(o.step_max, space)
+        self.step_min = min(o.step_min, self.step_max)
+        self.step_fixed = resolve_range(o.step, space)
+        # Nodes other than the closest so far try the goal within one (shortest) step.
+        self.connect_radius = self.step_min if self.adaptive else self.step_fixed
+        # The marks may not cover the shortest step: a move of step_min from x_near
+        # would land in x_near's own mark, and near obstacles (where the adaptive
+        # step is step_min) the tree could never grow.
+        self.barrier_r2 = min(o.barrier_radius, 0.5 * (self.step_min if self.adaptive else self.step_fixed)) ** 2
+        self.need_seq = self.track or self.screener is not None
+        self.seq_len = self.recorder.seq_len if self.track else (self.screener.seq_len if self.screener else 0)
+        self.drop_classes = {LABELS.index(c.strip()) for c in o.screen_classes.split(",") if c.strip()}
+        self.sampler = UniformBatchSampler(planner.rng, self.lower, self.upper)
+        self.extra = {"gated_rejections": 0, "barrier_rejections": 0, "certified_motions": 0, "pruned_nodes": 0}
+        self.rejections = 0
+        self.screen_rejections = 0
+        self.n_dead = 0
+        self._init_start_tree()
+        self.best_goal_dist = self.goal_dist[0]
+        self.r_goal = planner._radius(planner._clearances(oracle, self.goal))
+        # The escape (docs/irpa.md): a goal-rooted tree, created when the gated search stalls.
+        self.closest = self.goal_dist[0]  # the tree's closest approach to the goal
+        self.approached = False  # a new closest approach in this iteration
+        self.stalled = 0
+        self.escaping = False
+        self.goal_tree: Tree | None = None
+        self.goal_radii: list[float] = []
+        self.extend_start_next = True
+
+    def _init_start_tree(self) -> None:
+        start, o = self.problem.start, self.o
+        self.tree = Tree(self.problem.space.dim)
+        self.tree.add(start, -1, 0.0)
+        c_start = self.planner._clearances(self.oracle, start)
+        self.radii = [self.planner._radius(c_start)]  # per node: clearance R of the safety circle
+        self.goal_dist = [float(np.linalg.norm(self.goal - start))]
+        self.phi = [self.planner._phi(self.goal_dist[0], c_start)]
+        self.failures = [0]
+        self.dead_pen = np.zeros(1024)  # +inf once a node is pruned
+        self.in_dead_zone = [self._dead_zone(start)]
+        if self.track:
+            self.recorder.begin(self.problem)
+        self.node_features = []
+        if self.need_seq:
+            self.node_features = [self._features(start, start, self.radii[0], c_start, self.in_dead_zone[0])]
+
+    @property
+    def trees(self) -> list[Tree]:
+        return [self.tree] if self.goal_tree is None else [self.tree, self.goal_tree]
+
+    # -- small queries ------------------------------------------------------------------
+
+    def _dead_zone(self, x) -> bool:
+        return bool(self.sensors is not None and self.sensors.dead_zone(x)[0])
+
+    def _features(self, x_near, x_new, radius_near, clearances_new, in_dead_zone):
+        return expansion_features(
+            x_near, x_new, self.goal, self.lower, self.upper, radius_near=radius_near,
+            clearances_new=clearances_new, covered=not in_dead_zone, step_max=self.step_max,
+            inhibition_band=self.o.inhibition_band)
+
+    def _in_bounds(self, x) -> bool:
+        return bool(np.all((x >= self.lower) & (x <= self.upper)))
+
+    def _adaptive_step(self, radius: float, cos_goal: float) -> float:
+        """clip(R + k_t, step_min, step_max): the step within the safety limit curve."""
+        if not self.adaptive:
+            return self.step_fixed
+        step = radius + self.o.equilibrium_gain * self.step_min * cos_goal
+        return min(max(step, self.step_min), self.step_max)
+
+    def _motion_free(self, a, b, length: float, radius_a: float, radius_b: float) -> bool:
+        """The motion a -> b: certified by the two safety circles, or checked."""
+        if self.certify and length < radius_a + radius_b and self._in_bounds(b):
+            self.extra["certified_motions"] += 1
+            return True
+        return self.motion.check_motion(a, b)
+
+    # -- the paper's gated iteration: propose, gate, decide, commit ------------------------
+
+    def direct(self) -> SearchOutcome | None:
+        """The straight start-goal segment, when goal connection is on."""
+        if self.o.goal_connect and self.motion.check_motion(self.problem.start, self.goal):
+            return self.finish_at(0, with_goal=True)
+        return None
+
+    def gated_iteration(self) -> SearchOutcome | None:
+        self.progress.iterations += 1
+        cand = self.propose()
+        outcome = self.decide(cand) if cand is not None else None
+        self._count_stall()
+        return outcome
+
+    def screened_batch(self, termination) -> SearchOutcome | None:
+        """Learned screening: propose a batch against the current tree, ask the
+        Classification LSTM once, then decide the survivors in order."""
+        o = self.o
+        batch = []
+        proposed = 0
+        while len(batch) < o.screen_batch and not termination(self.progress):
+            if proposed:  # the search loop notified before the first proposal
+                self.planner._notify(self.progress, self.trees)
+            proposed += 1
+            self.progress.iterations += 1
+            cand = self.propose()
+            if cand is not None:
+                batch.append(cand)
+            else:
+                self._count_stall()
+        real = [k for k, c in enumerate(batch) if c.sequence is not None]
+        verdict = np.full(len(batch), -1)
+        if real:
+            verdict[real] = self.screener.predict(np.stack([batch[k].sequence for k in real]), theta=o.screen_theta)
+        self.extra["screened"] = self.extra.get("screened", 0) + len(real)
+        for cand, v in zip(batch, verdict):
+            if v in self.drop_classes and self.screen_rejections < o.screen_max_rejections:
+                self.screen_rejections += 1
+                self.extra["screen_rejections"] = self.extra.get("screen_rejections", 0) + 1
+                self._count_stall()
+                continue
+            self.screen_rejections = 0
+            outcome = self.decide(cand)
+            self._count_stall()
+            if outcome is not None:
+                return outcome
+        return None
+
+    def _count_stall(self) -> None:
+        """Iterations without a new closest approach to the goal; enough of them start the escape."""
+        if self.approached:
+            self.approached = False
+            self.stalled = 0
+            return
+        self.stalled += 1
+        if self.o.escape == "connect" and self.stalled >= self.o.stall_iterations:
+            self.start_escape()
+
+    def propose(self, gate_open: bool = False) -> _Candidate | None:
+        """Sample, pick x_near, take the adaptive step, and gate: a candidate, or None."""
+        o, goal, tree = self.o, self.goal, self.tree
+        x_rand = goal if (o.goal_bias > 0 and self.sampler.coin() < o.goal_bias) else self.sampler.uniform()
+        i_near = self._nearest(x_rand)
+        x_near = tree.nodes[i_near]
+        direction = x_rand - x_near
+        dist = math.sqrt(float(direction @ direction))
+        if dist == 0.0:
+            return None
+        radius = self.radii[i_near]  # R: the real-time safety radius (0 when unknown)
+        cos_goal = 0.0
+        if self.adaptive and self.goal_dist[i_near] > 0:
+            cos_goal = float((direction / dist) @ (goal - x_near)) / self.goal_dist[i_near]
+        step = self._adaptive_step(radius, cos_goal)
+        if dist <= step:
+            x_new, length = x_rand.copy(), dist
+        else:
+            x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
+        d_goal = math.dist(x_new, goal)
+        gate_open = gate_open or self.rejections >= o.max_rejections
+        # Phi >= goal distance, so this cheap test rejects most bad moves early.
+        if self.gating and not gate_open and self.length_potential and d_goal >= self.phi[i_near]:
+            return self._gated()
+        if o.barrier_marks and tree.size > 1 and float(tree.sq_distances(x_new).min()) < self.barrier_r2:
+            self.extra["barrier_rejections"] += 1
+            return None
+        c_new = self.planner._clearances(self.oracle, x_new)
+        phi_new = self.planner._phi(d_goal, c_new)
+        if self.gating and not gate_open and phi_new >= self.phi[i_near]:
+            return self._gated()
+        r_new = self.planner._radius(c_new)
+        new_in_dead_zone = self._dead_zone(x_new)
+        # x_new inside an extended area is known invalid: no decision to learn or screen.
+        trivial = self.oracle is not None and r_new <= 0.0
+        f_new = seq = None
+        if self.need_seq and not trivial:
+            f_new = self._features(x_near, x_new, radius, c_new, new_in_dead_zone)
+            seq = branch_sequence(self.node_features, tree.parents, i_near, f_new, self.seq_len)
+        return _Candidate(i_near=i_near, x_new=x_new, length=length, radius_near=radius, goal_distance=d_goal,
+                          clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
+                          known_invalid=trivial, features=f_new, sequence=seq, iteration=self.progress.iterations)
+
+    def _nearest(self, x) -> int:
+        d2 = self.tree.sq_distances(x)
+        if self.prune and self.n_dead:
+            d2 = d2 + self.dead_pen[: self.tree.size]
+        i_near = int(np.argmin(d2))
+        if d2[i_near] == np.inf:  # every node pruned: fall back to all of them
+            i_near = int(np.argmin(self.tree.sq_distances(x)))
+        return i_near
+
+    def _gated(self) -> None:
+        """A gated rejection (the potential does not decrease)."""
+        self.rejections += 1
+        self.extra["gated_rejections"] += 1
+        return None
+
+    def decide(self, cand: _Candidate) -> SearchOutcome | None:
+        """The motion decision for a candidate, then commit and the goal tests."""
+        x_near = self.tree.nodes[cand.i_near]
+        # The safety circles of x_near and x_new are obstacle-free; when together they
+        # cover the segment it needs no collision check.
+        if cand.known_invalid or not self._motion_free(x_near, cand.x_new, cand.length, cand.radius_near,
+                                                       cand.radius_new):
+            self._failed(cand)
+            return None
+        self.rejections = 0
+        i_new = self.commit(cand)
+        return self._goal_tests(i_new, cand.goal_distance, cand.radius_new)
+
+    def _failed(self, cand: _Candidate) -> None:
+        i_near = cand.i_near
+        if self.track and not cand.known_invalid:
+            self.recorder.candidate(cand.sequence, i_near, -1, cand.iteration)
+        self.failures[i_near] += 1
+        if (self.prune and self.in_dead_zone[i_near] and self.failures[i_near] >= self.o.dead_end_failures
+                and i_near != 0):
+            if self.dead_pen[i_near] == 0.0:
+                self.extra["pruned_nodes"] += 1
+                self.n_dead += 1
+            self.dead_pen[i_near] = np.inf
+
+    def commit(self, cand: _Candidate) -> int:
+        """Add the candidate to the start tree with its records."""
+        i_new = self._add_start_node(cand.x_new, cand.i_near, cand.length, cand.radius_new, cand.goal_distance,
+                                     cand.potential, cand.in_dead_zone, cand.features)
+        if cand.goal_distance < self.closest:
+            self.closest, self.approached = cand.goal_distance, True
+        if self.track:
+            self.recorder.candidate(cand.sequence, cand.i_near, i_new, cand.iteration)
+        return i_new
+
+    def _add_start_node(self, x, parent, length, radius, goal_distance, potential, in_dead_zone, features) -> int:
+        tree = self.tree
+        i_new = tree.add(x, parent, tree.costs[parent] + length)
+        self.radii.append(radius)
+        self.goal_dist.append(goal_distance)
+        self.phi.append(potential)
+        self.failures.append(0)
+        if i_new >= len(self.dead_pen):
+            self.dead_pen = np.concatenate([self.dead_pen, np.zeros(len(self.dead_pen))])
+        self.in_dead_zone.append(in_dead_zone)
+        if self.need_seq:
+            self.node_features.append(features)
+        return i_new
+
+    def _goal_tests(self, i_new: int, d_goal: float, r_new: float) -> SearchOutcome | None:
+        """In the goal region, or a valid straight line to the goal: finished."""
+        if d_goal <= self.problem.goal_tolerance:
+            return self.finish_at(i_new, with_goal=False)
+        x_new = self.tree.nodes[i_new]
+        if self.o.goal_connect and d_goal < self.best_goal_dist:
+            self.best_goal_dist = d_goal
+            if self._motion_free(x_new, self.goal, d_goal, r_new, self.r_goal):
+                return self.finish_at(i_new, with_goal=True)
+        elif d_goal <= self.connect_radius and self.motion.check_motion(x_new, self.goal):
+            return self.finish_at(i_new, with_goal=True)
+        return None
+
+    # -- the escape: a goal-rooted tree and RRT-Connect rounds ---------------------------
+
+    def start_escape(self) -> None:
+        self.escaping = True
+        self.extra["escape_iteration"] = self.progress.iterations
+        self.goal_tree = Tree(self.problem.space.dim)
+        self.goal_tree.add(self.goal, -1, 0.0)
+        self.goal_radii = [self.r_goal]
+
+    def escape_round(self) -> SearchOutcome | None:
+        """One tree extends (the start tree with IRPA's ungated step, the goal tree
+        towards a uniform sample), then the other connects to the new node."""
+        self.progress.iterations += 1
+        from_start = self.extend_start_next
+        self.extend_start_next = not from_start
+        if from_start:
+            cand = self.propose(gate_open=True)
+            if cand is None:
+                return None
+            if cand.known_invalid or not self._motion_free(self.tree.nodes[cand.i_near], cand.x_new, cand.length,
+                                                           cand.radius_near, cand.radius_new):
+                self._failed(cand)
+                return None
+            i_new = self.commit(cand)
+            outcome = self._goal_tests(i_new, cand.goal_distance, cand.radius_new)
+            if outcome is not None:
+                return outcome
+            j = self._connect_goal_tree(self.tree.nodes[i_new])
+            return None if j is None else self.finish_joined(i_new, j)
+        j_new = self._extend_goal_tree(self.sampler.uniform())
+        if j_new is None:
+            return None
+        i = self._connect_start_tree(self.goal_tree.nodes[j_new])
+        return None if i is None else self.finish_joined(i, j_new)
+
+    def _safety_step(self, x_from, target, radius: float):
+        """A step towards ``target`` within the safety circle: (x_next, length, its clearances, radius)."""
+        d = target - x_from
+        dist = math.sqrt(float(d @ d))
+        step = self._adaptive_step(radius, 0.0)
+        x_next, length = (target.copy(), dist) if dist <= step else (x_from + d * (step / dist), step)
+        c_next = self.planner._clearances(self.oracle, x_next)
+        return x_next, length, c_next, self.planner._radius(c_next)
+
+    def _goal_tree_step(self, j: int, target):
+        """One goal-tree step from node j towards target: the new node's index, or None."""
+        x = self.goal_tree.nodes[j]
+        x_next, length, _, r_next = self._safety_step(x, target, self.goal_radii[j])
+        if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
+            return None
+        if not self._motion_free(x, x_next, length, self.goal_radii[j], r_next):
+            return None
+        self.goal_radii.append(r_next)
+        return self.goal_tree.add(x_next, j, self.goal_tree.costs[j] + length)
+
+    def _extend_goal_tree(self, target) -> int | None:
+        return self._goal_tree_step(self.goal_tree.nearest(target), target)
+
+    def _connect_goal_tree(self, target) -> int | None:
+        """Greedy CONNECT of the goal tree to ``target``: the node that reached it, or None."""
+        j = self.goal_tree.nearest(target)
+        while not np.array_equal(self.goal_tree.nodes[j], target):
+            j = self._goal_tree_step(j, target)
+            if j is None:
+                return None
+        return j
+
+    def _connect_start_tree(self, target) -> int | None:
+        """Greedy CONNECT of the start tree to ``target`` (nodes keep IRPA's records)."""
+        i = self.tree.nearest(target)
+        while not np.array_equal(self.tree.nodes[i], target):
+            x = self.tree.nodes[i]
+            x_next, length, c_next, r_next = self._safety_step(x, target, self.radii[i])
+            if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
+                return None
+            if not self._motion_free(x, x_next, length, self.radii[i], r_next):
+                return None
+            d_goal = math.dist(x_next, self.goal)
+            dead = self._dead_zone(x_next)
+            features = self._features(x, x_next, self.radii[i], c_next, dead) if self.need_seq else None
+            i = self._add_start_node(x_next, i, length, r_next, d_goal, self.planner._phi(d_goal, c_next), dead,
+                                     features)
+        return i
+
+    # -- finishing --------------------------------------------------------------------------
+
+    def finish_at(self, i_last: int, *, with_goal: bool) -> SearchOutcome:
+        """The start tree's path to node ``i_last`` (then the goal, ``with_goal``)."""
+        if self.track:
+            self.recorder.end(self.tree.parents.copy(), i_last)
+        if with_goal:  # the goal joins the tree, as in every RRT of the project
+            x_last = self.tree.nodes[i_last]
+            i_last = self.tree.add(self.goal, i_last, self.tree.costs[i_last] + float(np.linalg.norm(self.goal - x_last)))
+        return self._finish(self.tree.path_to(i_last))
+
+    def finish_joined(self, i: int, j: int) -> SearchOutcome:
+        """Start-tree node i and goal-tree node j are the same point: join their paths."""
+        if self.track:
+            self.recorder.end(self.tree.parents.copy(), i)
+        raw = np.vstack([self.tree.path_to(i), self.goal_tree.path_to(j)[::-1][1:]])
+        return self._finish(raw)
+
+    def _finish(self, raw: np.ndarray) -> SearchOutcome:
+        o, sensors, progress = self.o, self.sensors, self.progress
+        search_time = progress.elapsed
+        progress.solved = True
+        path = raw
+        if sensors is not None and (o.backtracking or o.dead_zone_simplification):
+            path, lengths = refine(
+                raw, self.motion, covered=sensors.covered, backtracking=o.backtracking,
+                dead_zone_simplification=o.dead_zone_simplification,
+                backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
+                max_rounds=o.max_refine_rounds,
+            )
+            self.extra["refine_lengths"] = lengths
+        self.extra["sensors"] = 0 if sensors is None else len(sensors)
+        return SearchOutcome(Status.EXACT_SOLUTION, path, self.trees, search_time, raw_path=raw, extra=self.extra,
+                             certified_motions=self.extra["certified_motions"])
+
+    def timeout(self) -> SearchOutcome:
+        if self.track:
+            self.recorder.end(self.tree.parents.copy(), None)
+        return SearchOutcome(Status.TIMEOUT, np.zeros((0, self.problem.space.dim)), self.trees,
+                             self.progress.elapsed, extra=self.extra,
+                             certified_motions=self.extra["certified_motions"])
