@@ -13,13 +13,38 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
 from systems.collision import bounding_radius
 from systems.robot import ARM_ACTUATORS, ARM_JOINTS
 
 __all__ = ["BarrierPenaltyTorque"]
+
+
+class _Scratch:
+    """Per-Context scratch of :class:`BarrierPenaltyTorque` (a cache entry with no prerequisites).
+
+    ``plant_context``: the plant context the Jacobians are computed in (its
+    positions are overwritten from ``plant_state`` on every evaluation);
+    ``rows``: GeometryId -> -1 (obstacle), -2 (robot geometry the penalty
+    ignores) or the row of a counted arm geometry in ``bodies`` (its body),
+    ``R_BG`` and ``p_BG`` (its pose in the body frame), filled on first sight
+    from the Context's SceneGraph inspector; ``radius``: GeometryId ->
+    bounding radius. Nothing in it is state: every entry is a pure function
+    of the geometry, fixed once SceneGraph has it.
+    """
+
+    __slots__ = ("plant_context", "rows", "bodies", "R_BG", "p_BG", "radius")
+
+    def __init__(self, plant_context):
+        self.plant_context = plant_context
+        self.rows: dict = {}
+        self.bodies: list = []
+        self.R_BG = np.zeros((0, 3, 3))
+        self.p_BG = np.zeros((0, 3))
+        self.radius: dict = {}
 
 
 class BarrierPenaltyTorque(LeafSystem):
@@ -93,11 +118,12 @@ class BarrierPenaltyTorque(LeafSystem):
     (zero-order hold, no feedthrough); cheaper, but the delay feeds energy
     into the arm when the penalty is stiff (docs/barrier.md has figures).
 
-    Caches (no state lives in them): one scratch plant context for the
-    Jacobians, whose positions are overwritten from ``plant_state`` on every
-    evaluation, and a memo of each geometry's body and pose in the body frame
-    (fixed once SceneGraph has the geometry). They make an instance unsafe to
-    evaluate from several threads at once.
+    Caches (no state lives in them), per Context in a scratch cache entry
+    (no prerequisites): a plant context for the Jacobians, whose positions
+    are overwritten from ``plant_state`` on every evaluation, and a memo of
+    each geometry's body and pose in the body frame (fixed once SceneGraph
+    has the geometry). So one instance serves several Contexts at once;
+    one Context is not to be evaluated from several threads at once.
 
     Args:
         plant: the finalized MultibodyPlant, registered with the SceneGraph
@@ -195,30 +221,29 @@ class BarrierPenaltyTorque(LeafSystem):
         self._filtered = tuple(filtered_obstacle_ids)
         self._arm_ids = tuple(g for body in robot_bodies if int(body.index()) in counted
                               for g in plant.GetCollisionGeometriesForBody(body))
-        self._radius = {}  # GeometryId -> bounding radius (memo)
-        self._scratch = plant.CreateDefaultContext()  # cache only, see the class docstring
-        # Memo (see _geometry): GeometryId -> row; per counted arm geometry its body and X_BG.
-        self._geometries = {}
-        self._geometry_bodies = []
-        self._R_BG = np.zeros((0, 3, 3))
-        self._p_BG = np.zeros((0, 3))
         self._nq = plant.num_positions()
         self._world = plant.world_frame()
 
         nx = plant.num_positions() + plant.num_velocities()
         self._state = self.DeclareVectorInputPort("plant_state", nx)
         self._query = self.DeclareAbstractInputPort("geometry_query", plant.get_geometry_query_input_port().Allocate())
+        self._scratch = self.DeclareCacheEntry(
+            "scratch: plant context for the Jacobians, geometry memo",
+            ValueProducer(allocate=lambda: AbstractValue.Make(_Scratch(plant.CreateDefaultContext())),
+                          calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
         self._period = float(period)
         if self._period > 0:
             self._held = self.DeclareDiscreteState(len(self._arm_v))
             self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0, update=self._sample)
             self.DeclareInitializationDiscreteUpdateEvent(update=self._sample)
-            self.DeclareVectorOutputPort(
-                "arm_torque", len(self._arm_v), self._calc_held, prerequisites_of_calc={self.xd_ticket()}
-            )
+            self.DeclareStateOutputPort("arm_torque", self._held)
         else:
             self._held = None
-            self.DeclareVectorOutputPort("arm_torque", len(self._arm_v), self._calc_direct)
+            inputs = {self.input_port_ticket(self._state.get_index()), self.input_port_ticket(self._query.get_index())}
+            self.DeclareVectorOutputPort("arm_torque", len(self._arm_v), self._calc_direct,
+                                         prerequisites_of_calc=inputs)
 
     @property
     def counted_bodies(self) -> tuple[str, ...]:
@@ -229,12 +254,12 @@ class BarrierPenaltyTorque(LeafSystem):
         """The penalty torque (6,) for the current inputs (not the held value)."""
         x = np.asarray(self._state.Eval(context))
         query = self._query.Eval(context)
-        return self._arm_torque(x, query)
+        return self._arm_torque(x, query, self._scratch.Eval(context))
 
-    def _geometry(self, inspector, geometry_id):
+    def _geometry(self, scratch: _Scratch, inspector, geometry_id):
         """-1 for an obstacle, -2 for a robot geometry the penalty ignores, else the row of a
-        counted arm geometry in the memo arrays; memoized per id."""
-        row = self._geometries.get(geometry_id)
+        counted arm geometry in the scratch's memo arrays; memoized per id."""
+        row = scratch.rows.get(geometry_id)
         if row is None:
             frame_id = inspector.GetFrameId(geometry_id)
             if frame_id not in self._robot_frames:
@@ -243,19 +268,22 @@ class BarrierPenaltyTorque(LeafSystem):
                 row = -2
             else:
                 X_BG = inspector.GetPoseInFrame(geometry_id)
-                row = len(self._geometry_bodies)
-                self._geometry_bodies.append(self._robot_frames[frame_id])
-                self._R_BG = np.concatenate([self._R_BG, X_BG.rotation().matrix()[None]])
-                self._p_BG = np.concatenate([self._p_BG, X_BG.translation()[None]])
-            self._geometries[geometry_id] = row
+                row = len(scratch.bodies)
+                scratch.bodies.append(self._robot_frames[frame_id])
+                scratch.R_BG = np.concatenate([scratch.R_BG, X_BG.rotation().matrix()[None]])
+                scratch.p_BG = np.concatenate([scratch.p_BG, X_BG.translation()[None]])
+            scratch.rows[geometry_id] = row
         return row
 
-    def _arm_torque(self, x: np.ndarray, query) -> np.ndarray:
+    def _arm_torque(self, x: np.ndarray, query, scratch: _Scratch) -> np.ndarray:
         out = np.zeros(len(self._arm_v))
         if self._gain == 0.0:
             return out
         inspector = query.inspector()
-        geometry = self._geometry
+
+        def geometry(inspector, geometry_id):
+            return self._geometry(scratch, inspector, geometry_id)
+
         # Active (arm geometry, obstacle) pairs: the arm geometry's row, the witness point on it
         # (geometry frame), the normal out of the obstacle (world frame) and the signed distance.
         rows, points, normals, phis = [], [], [], []
@@ -267,7 +295,7 @@ class BarrierPenaltyTorque(LeafSystem):
                 f"pair within safe_distance must be a supported shape pair (e.g. a Box floor, not a HalfSpace)"
             ) from error
         if self._filtered:
-            pairs = list(pairs) + self._filtered_pairs(query, inspector)
+            pairs = list(pairs) + self._filtered_pairs(query, inspector, scratch.radius)
         for pair in pairs:
             phi = pair.distance
             if not phi < self._d_safe:
@@ -297,24 +325,25 @@ class BarrierPenaltyTorque(LeafSystem):
             return out
         rows, normals, value = rows[ok], normals[ok], value[ok]
         points = np.asarray(points)[ok]
-        p_BC = np.einsum("kij,kj->ki", self._R_BG[rows], points) + self._p_BG[rows]
+        p_BC = np.einsum("kij,kj->ki", scratch.R_BG[rows], points) + scratch.p_BG[rows]
         forces = (self._gain * value)[:, None] * normals  # (k, 3), world frame
-        self._plant.SetPositions(self._scratch, x[: self._nq])
+        plant_context = scratch.plant_context
+        self._plant.SetPositions(plant_context, x[: self._nq])
         tau = np.zeros(self._plant.num_velocities())
-        bodies = np.array([int(self._geometry_bodies[r].index()) for r in rows])
+        bodies = np.array([int(scratch.bodies[r].index()) for r in rows])
         for body_index in np.unique(bodies):
             mine = bodies == body_index
             body = self._plant.get_body(BodyIndex(int(body_index)))
             J = self._plant.CalcJacobianTranslationalVelocity(
-                self._scratch, JacobianWrtVariable.kV, body.body_frame(), p_BC[mine].T, self._world, self._world
+                plant_context, JacobianWrtVariable.kV, body.body_frame(), p_BC[mine].T, self._world, self._world
             )  # (3k, nv), point-major rows
             tau += J.T @ forces[mine].ravel()
         out[:] = tau[self._arm_v]
         return out
 
-    def _filtered_pairs(self, query, inspector) -> list:
-        """Signed-distance pairs (arm geometry, filtered obstacle) that may be within d_safe."""
-        radius = self._radius
+    def _filtered_pairs(self, query, inspector, radius: dict) -> list:
+        """Signed-distance pairs (arm geometry, filtered obstacle) that may be within d_safe
+        (``radius``: the bounding-radius memo)."""
         for g in (*self._arm_ids, *self._filtered):
             if g not in radius:
                 radius[g] = bounding_radius(inspector.GetShape(g))
@@ -331,9 +360,6 @@ class BarrierPenaltyTorque(LeafSystem):
     def _sample(self, context, discrete_state):
         discrete_state.get_mutable_vector(self._held).SetFromVector(self.ArmTorque(context))
         return EventStatus.Succeeded()
-
-    def _calc_held(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._held).get_value())
 
     def _calc_direct(self, context, output: BasicVector):
         output.SetFromVector(self.ArmTorque(context))

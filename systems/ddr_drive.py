@@ -308,6 +308,10 @@ class DdrTractionForces(LeafSystem):
     It raises ValueError otherwise. With the defaults (2 ms, c_long 300,
     c_lat 4000) the ratios are about 0.7 (the lateral mode) and 1.3 (the
     bare wheel's spin inertia, I / r^2 = 0.5 kg, dominates).
+
+    Stateless: ``generalized_force`` is a function of ``plant_state`` alone
+    (direct feedthrough; no algebraic loop, as a plant's state output does
+    not depend on its inputs).
     """
 
     def __init__(self, *, plant, robot: ModelInstanceIndex, config: DriveConfig = DriveConfig()):
@@ -339,7 +343,8 @@ class DdrTractionForces(LeafSystem):
                 "(must be < 2) without; lower c_long / c_lat or the time step"
             )
         self._state = self.DeclareVectorInputPort("plant_state", self._nq + self._nv)
-        self.DeclareVectorOutputPort("generalized_force", self._nv, self._calc_force)
+        self.DeclareVectorOutputPort("generalized_force", self._nv, self._calc_force,
+                                     prerequisites_of_calc={self.input_port_ticket(self._state.get_index())})
 
     def _slip_jacobian(self, theta: float) -> np.ndarray:
         """J (4, nv): (slip_long_l, slip_lat_l, slip_long_r, slip_lat_r) = J v."""

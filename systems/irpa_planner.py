@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer
 
 from ptm_drake.occupancy import (
     GridValidityChecker,
@@ -176,6 +176,21 @@ class PlannerState:
         return self
 
 
+class _FieldMemo:
+    """The value of the planner's map cache entry: the footprint map, its grid and distance field.
+
+    Recomputed when the ``occupancy_map`` input changes; the distance field is
+    kept when the new footprint has the same contents (its EDT costs ~10 ms,
+    and the sensors' map often does not change between two checks)."""
+
+    __slots__ = ("occupancy", "grid", "field")
+
+    def __init__(self):
+        self.occupancy: np.ndarray | None = None
+        self.grid: OccupancyGrid | None = None
+        self.field: OccupancyDistanceField | None = None
+
+
 class IrpaPlannerSystem(LeafSystem):
     """Replans the base's path on the sensor map and outputs the reference.
 
@@ -199,7 +214,22 @@ class IrpaPlannerSystem(LeafSystem):
     held pose with v = omega = 0 when there is none); ``arm_reference`` (6)
     is ``arm_configuration``; ``replan_count`` (1) counts the plans made;
     ``goal_reached`` (1) is 1 once the base was within ``goal_tolerance`` of
-    the goal; ``planner_state`` is the abstract :class:`PlannerState`.
+    the goal; ``planner_state`` is the abstract :class:`PlannerState` (a
+    state output port).
+
+    Ports and Context. Everything that varies lives in the Context: the
+    :class:`PlannerState` (abstract state), the goal and the arm's
+    configuration (numeric parameters, defaults ``goal`` and
+    ``arm_configuration``) and the footprint map with its distance field (a
+    cache entry that depends on ``occupancy_map`` only), so one system can
+    run several contexts at once. Only the periodic update reads the inputs;
+    the outputs are functions of the state (``base_reference`` also of time,
+    ``arm_reference`` of its parameter): no output has direct feedthrough,
+    except ``base_reference`` from ``base_state`` when the system was built
+    without ``start_pose`` (before the first plan it then holds the base's
+    current pose). With a ``start_pose`` the held pose is always defined (a
+    :class:`PlannerState` set by hand with neither a trajectory nor a held
+    pose holds ``start_pose``).
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
@@ -222,15 +252,26 @@ class IrpaPlannerSystem(LeafSystem):
             "occupancy_map", AbstractValue.Make(np.zeros(grid.shape, dtype=np.int8)))
         self._base = self.DeclareVectorInputPort("base_state", 6)
         hold = None if start_pose is None else tuple(float(v) for v in np.asarray(start_pose, float)[:3])
+        self._start_hold = hold
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlannerState(hold=hold)))
+        self._goal_index = self.DeclareNumericParameter(BasicVector(self._goal))
+        self._arm_index = self.DeclareNumericParameter(BasicVector(self._arm))
+        self._field_cache = self.DeclareCacheEntry(
+            "footprint map and its distance field",
+            ValueProducer(allocate=lambda: AbstractValue.Make(_FieldMemo()), calc=self._calc_field),
+            prerequisites_of_calc={self.input_port_ticket(self._map.get_index())})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=config.period, offset_sec=config.offset,
                                                     update=self._update)
-        self.DeclareVectorOutputPort("base_reference", 5, self._calc_reference)
-        self.DeclareVectorOutputPort("arm_reference", 6, self._calc_arm)
-        self.DeclareVectorOutputPort("replan_count", 1, self._calc_replans)
-        self.DeclareVectorOutputPort("goal_reached", 1, self._calc_reached)
-        self.DeclareAbstractOutputPort("planner_state", lambda: AbstractValue.Make(PlannerState()),
-                                       self._calc_state)
+        state = self.abstract_state_ticket(self._state_index)
+        reference = {state, self.time_ticket()}
+        if hold is None:
+            reference.add(self.input_port_ticket(self._base.get_index()))  # held: the base's pose
+        self.DeclareVectorOutputPort("base_reference", 5, self._calc_reference, prerequisites_of_calc=reference)
+        arm = self.numeric_parameter_ticket(NumericParameterIndex(self._arm_index))
+        self.DeclareVectorOutputPort("arm_reference", 6, self._calc_arm, prerequisites_of_calc={arm})
+        self.DeclareVectorOutputPort("replan_count", 1, self._calc_replans, prerequisites_of_calc={state})
+        self.DeclareVectorOutputPort("goal_reached", 1, self._calc_reached, prerequisites_of_calc={state})
+        self.DeclareStateOutputPort("planner_state", self._state_index)
         # The planner's sensors live in the footprint plane.
         self._planar_sensors = None
         if sensors is not None:
@@ -244,25 +285,41 @@ class IrpaPlannerSystem(LeafSystem):
         z0, z1 = self._config.z_band
         return footprint_map(occupancy, self._grid, z_min=z0, z_max=z1)
 
-    def _field(self, occupancy: np.ndarray, grid2: OccupancyGrid) -> OccupancyDistanceField:
-        """The distance field of the footprint map, memoised on the map's contents.
+    def _calc_field(self, context, value):
+        """The footprint of ``occupancy_map`` and its distance field (the cache entry's calc).
 
-        A cache, not state: the field is a pure function of the map, and the
-        map often does not change between two checks (its EDT costs ~10 ms)."""
-        memo = getattr(self, "_field_memo", None)
-        if memo is not None and memo[0].shape == occupancy.shape and np.array_equal(memo[0], occupancy):
-            return memo[1]
-        field_ = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=self._config.unknown_is_occupied,
-                                        max_distance=max(self._config.field_cap, self._config.inflation + 0.5))
-        self._field_memo = (occupancy.copy(), field_)
-        return field_
+        A cache, not state: the field is a pure function of the map. The
+        entry's previous value is reused when the new footprint has the same
+        contents (the map often does not change between two checks, and its
+        EDT costs ~10 ms)."""
+        memo: _FieldMemo = value.get_mutable_value()
+        occupancy, grid2 = self._footprint(self._map.Eval(context))
+        if memo.occupancy is not None and memo.occupancy.shape == occupancy.shape \
+                and np.array_equal(memo.occupancy, occupancy):
+            return
+        occupancy = np.array(occupancy, copy=True)
+        memo.field = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=self._config.unknown_is_occupied,
+                                            max_distance=max(self._config.field_cap, self._config.inflation + 0.5))
+        memo.occupancy, memo.grid = occupancy, grid2
 
     def _planner_state(self, context) -> PlannerState:
         return context.get_abstract_state(self._state_index).get_value()
 
     @property
     def goal(self) -> np.ndarray:
+        """The default goal (x, y); a Context's is its numeric parameter (:meth:`get_goal`)."""
         return self._goal.copy()
+
+    def get_goal(self, context) -> np.ndarray:
+        """The goal (x, y) of ``context`` (a numeric parameter)."""
+        return np.array(context.get_numeric_parameter(self._goal_index).get_value())
+
+    def set_goal(self, context, goal) -> None:
+        """Set the goal (x, y) of ``context`` (its numeric parameter; the next check uses it)."""
+        goal = np.asarray(goal, dtype=float).reshape(-1)[:2]
+        if goal.shape != (2,):
+            raise ValueError("goal must have at least x and y")
+        context.get_mutable_numeric_parameter(self._goal_index).SetFromVector(goal)
 
     # ------------------------------------------------------------------ update
 
@@ -274,17 +331,18 @@ class IrpaPlannerSystem(LeafSystem):
         pose = base[:3]
         if np.isfinite(s.reached_time):
             return EventStatus.Succeeded()
-        if np.linalg.norm(pose[:2] - self._goal) <= cfg.goal_tolerance:
+        goal = self.get_goal(context)
+        if np.linalg.norm(pose[:2] - goal) <= cfg.goal_tolerance:
             s = dataclasses.replace(s, reached_time=now)
             state.get_mutable_abstract_state(self._state_index).set_value(s)
             return EventStatus.Succeeded()
-        occupancy, grid2 = self._footprint(self._map.Eval(context))
-        field_ = self._field(occupancy, grid2)
+        memo: _FieldMemo = self._field_cache.Eval(context)
+        occupancy, grid2, field_ = memo.occupancy, memo.grid, memo.field
         reason = self._replan_reason(s, now, pose, field_)
         if reason is None:
             return EventStatus.Succeeded()
         speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
-        s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason)
+        s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal)
         state.get_mutable_abstract_state(self._state_index).set_value(s)
         return EventStatus.Succeeded()
 
@@ -310,7 +368,8 @@ class IrpaPlannerSystem(LeafSystem):
             return "restore_inflation"  # the robot got clear: plan again with the full margin
         return None
 
-    def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str) -> PlannerState:
+    def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str,
+              goal) -> PlannerState:
         cfg = self._config
         here = float(field_.distance(pose[None, :2])[0])
         inflation = cfg.inflation + cfg.plan_margin
@@ -326,7 +385,7 @@ class IrpaPlannerSystem(LeafSystem):
         trajectory = None
         if here > inflation:
             problem = make_grid_problem(
-                occupancy, grid2, start=start, goal=np.clip(self._goal, lower, upper), inflation=inflation,
+                occupancy, grid2, start=start, goal=np.clip(goal, lower, upper), inflation=inflation,
                 bounds=np.column_stack([lower, upper]),
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
@@ -406,20 +465,18 @@ class IrpaPlannerSystem(LeafSystem):
         if s.trajectory is not None:
             output.SetFromVector(s.trajectory.at_scalar(context.get_time() - s.t0))
             return
-        if s.hold is not None:
-            output.SetFromVector([s.hold[0], s.hold[1], s.hold[2], 0.0, 0.0])
+        hold = s.hold if s.hold is not None else self._start_hold
+        if hold is not None:
+            output.SetFromVector([hold[0], hold[1], hold[2], 0.0, 0.0])
             return
-        base = np.asarray(self._base.Eval(context))
+        base = np.asarray(self._base.Eval(context))  # declared: base_state feeds base_reference
         output.SetFromVector([base[0], base[1], base[2], 0.0, 0.0])
 
     def _calc_arm(self, context, output: BasicVector):
-        output.SetFromVector(self._arm)
+        output.SetFromVector(context.get_numeric_parameter(self._arm_index).get_value())
 
     def _calc_replans(self, context, output: BasicVector):
         output.SetAtIndex(0, float(self._planner_state(context).replans))
 
     def _calc_reached(self, context, output: BasicVector):
         output.SetAtIndex(0, 1.0 if np.isfinite(self._planner_state(context).reached_time) else 0.0)
-
-    def _calc_state(self, context, output):
-        output.set_value(self._planner_state(context))

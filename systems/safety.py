@@ -9,7 +9,8 @@ in the Context. The monitor also gives the safety boundary curve
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer
 
 from ptm_drake.barrier import barrier_penalty
 from ptm_drake.markov import (MarkovSafetyMonitor, MarkovSafetyParams, SafetyCurveParams, equilibrium_error,
@@ -53,12 +54,15 @@ class MarkovSafetyMonitorSystem(LeafSystem):
     robot's position p and its predicted next position p_pred;
     ``safety_radius`` (size 1) is R(t) = clip(|p_pred - p| + k_t, 0,
     (c - d_safe) / L) and needs ``clearance``, ``position`` and
-    ``predicted_position``; ``equilibrium_error`` (size 1) is k_t (0 when no
-    ``goal`` was given) and needs ``position`` and ``predicted_position``;
-    ``predicted_safe`` (size 1) is 1.0 when L |p_pred - p| < c - d_safe (the
-    clearance at the prediction is certainly above d_safe), else 0.0, and
-    needs all three inputs. Evaluating one of these with a needed input
-    unconnected raises Drake's error naming the port.
+    ``predicted_position``; ``equilibrium_error`` (size 1) is k_t and needs
+    ``position`` and ``predicted_position`` (without a ``goal`` it is the
+    constant 0 and needs nothing); ``predicted_safe`` (size 1) is 1.0 when
+    L |p_pred - p| < c - d_safe (the clearance at the prediction is certainly
+    above d_safe), else 0.0, and needs all three inputs. Evaluating one of
+    these with a needed input unconnected raises Drake's error naming the
+    port. ``safety_radius`` and ``predicted_safe`` share one cached
+    evaluation of the curve; the ``goal`` is a numeric parameter of the
+    Context (default the constructor's).
     """
 
     def __init__(self, *, params: MarkovSafetyParams = MarkovSafetyParams(), period: float = 0.1,
@@ -88,11 +92,21 @@ class MarkovSafetyMonitorSystem(LeafSystem):
         self.DeclareVectorOutputPort("safety_class", 1, self._calc_class, state_only)
         self.DeclareVectorOutputPort("leave_probability", 1, self._calc_leave, state_only)
         self.DeclareVectorOutputPort("transition_matrix", 9, self._calc_matrix, state_only)
-        tickets = {name: self.input_port_ticket(port.get_index())
-                   for name, port in (("c", self._clearance), ("p", self._position), ("q", self._predicted))}
-        self.DeclareVectorOutputPort("safety_radius", 1, self._calc_radius, {tickets["c"], tickets["p"], tickets["q"]})
-        self.DeclareVectorOutputPort("equilibrium_error", 1, self._calc_equilibrium, {tickets["p"], tickets["q"]})
-        self.DeclareVectorOutputPort("predicted_safe", 1, self._calc_safe, {tickets["c"], tickets["p"], tickets["q"]})
+        c, p, q = (self.input_port_ticket(port.get_index())
+                   for port in (self._clearance, self._position, self._predicted))
+        self._goal_index = None
+        goal_ticket = set()
+        if goal is not None:
+            self._goal_index = self.DeclareNumericParameter(BasicVector(goal))
+            goal_ticket = {self.numeric_parameter_ticket(NumericParameterIndex(self._goal_index))}
+        self._curve_cache = self.DeclareCacheEntry(
+            "safety boundary curve",
+            ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_curve),
+            prerequisites_of_calc={c, p, q} | goal_ticket)
+        self.DeclareVectorOutputPort("safety_radius", 1, self._calc_radius, {self._curve_cache.ticket()})
+        self.DeclareVectorOutputPort("equilibrium_error", 1, self._calc_equilibrium,
+                                     {p, q} | goal_ticket if goal is not None else {self.nothing_ticket()})
+        self.DeclareVectorOutputPort("predicted_safe", 1, self._calc_safe, {self._curve_cache.ticket()})
 
     def _monitor(self, context) -> MarkovSafetyMonitor:
         state = context.get_discrete_state(self._state_index).get_value()
@@ -114,21 +128,29 @@ class MarkovSafetyMonitorSystem(LeafSystem):
     def _calc_matrix(self, context, output: BasicVector):
         output.SetFromVector(self._monitor(context).transition_matrix.ravel())
 
-    def _curve(self, context):
-        return safety_curve(self._position.Eval(context), self._predicted.Eval(context),
-                            float(self._clearance.Eval(context)[0]), safe_distance=self._params.safe_distance,
-                            goal=self._goal, params=self._curve_params)
+    def _goal_of(self, context):
+        """The goal of ``context`` (a numeric parameter), or None."""
+        if self._goal_index is None:
+            return None
+        return np.array(context.get_numeric_parameter(self._goal_index).get_value())
+
+    def _calc_curve(self, context, value):
+        value.set_value(safety_curve(self._position.Eval(context), self._predicted.Eval(context),
+                                     float(self._clearance.Eval(context)[0]),
+                                     safe_distance=self._params.safe_distance, goal=self._goal_of(context),
+                                     params=self._curve_params))
 
     def _calc_radius(self, context, output: BasicVector):
-        output.SetAtIndex(0, self._curve(context).safety_radius)
+        output.SetAtIndex(0, self._curve_cache.Eval(context).safety_radius)
 
     def _calc_equilibrium(self, context, output: BasicVector):
-        k = 0.0 if self._goal is None else equilibrium_error(
-            self._position.Eval(context), self._predicted.Eval(context), self._goal, self._curve_params)
+        goal = self._goal_of(context)
+        k = 0.0 if goal is None else equilibrium_error(
+            self._position.Eval(context), self._predicted.Eval(context), goal, self._curve_params)
         output.SetAtIndex(0, k)
 
     def _calc_safe(self, context, output: BasicVector):
-        output.SetAtIndex(0, 1.0 if self._curve(context).predicted_safe else 0.0)
+        output.SetAtIndex(0, 1.0 if self._curve_cache.Eval(context).predicted_safe else 0.0)
 
 
 class BarrierPenaltySystem(LeafSystem):
@@ -146,7 +168,9 @@ class BarrierPenaltySystem(LeafSystem):
 
     ``configuration`` (size n) is q; ``obstacle_points`` (size n m) holds m
     obstacle points q_i in the same coordinates, row-major; ``penalty_force``
-    (size n) is P(q). Stateless: the output is a pure function of the inputs.
+    (size n) is P(q). Stateless: the output is a pure function of the inputs
+    (direct feedthrough from both; with no obstacles, ``num_obstacles`` 0,
+    it is the constant zero and reads neither).
     """
 
     def __init__(self, *, num_positions: int, num_obstacles: int, safe_distance: float, gain: float):
@@ -159,12 +183,14 @@ class BarrierPenaltySystem(LeafSystem):
         self._d, self._gain = float(safe_distance), float(gain)
         self._q = self.DeclareVectorInputPort("configuration", self._n)
         self._points = self.DeclareVectorInputPort("obstacle_points", max(1, self._n * self._m))
-        self.DeclareVectorOutputPort("penalty_force", self._n, self._calc_force)
+        inputs = {self.input_port_ticket(self._q.get_index()), self.input_port_ticket(self._points.get_index())}
+        self.DeclareVectorOutputPort("penalty_force", self._n, self._calc_force,
+                                     inputs if self._m > 0 else {self.nothing_ticket()})
 
     def _calc_force(self, context, output: BasicVector):
-        q = np.asarray(self._q.Eval(context))
         if self._m == 0:
             output.SetFromVector(np.zeros(self._n))
             return
+        q = np.asarray(self._q.Eval(context))
         points = np.asarray(self._points.Eval(context)).reshape(self._m, self._n)
         output.SetFromVector(barrier_penalty(q, points, self._d, self._gain))

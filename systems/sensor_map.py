@@ -4,12 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from ptm_drake.geometry import ObstacleSet
 from ptm_drake.sensors import UNKNOWN, OccupancyGrid, SensorField, disc_cells, rasterize_obstacles, sensed_map_update
 
 __all__ = ["SensorMapSystem"]
+
+
+class _RasterMemo:
+    """The value of the sensor map's raster cache entry: the cells the obstacles cover, and a
+    memo of each obstacle's cells (static obstacles come back unchanged at every update)."""
+
+    __slots__ = ("inside", "cells")
+
+    def __init__(self, shape):
+        self.inside = np.zeros(shape, dtype=bool)
+        self.cells: dict = {}
 
 
 class SensorMapSystem(LeafSystem):
@@ -20,7 +31,7 @@ class SensorMapSystem(LeafSystem):
         name: SensorMapSystem
         input_ports:
         - obstacles
-        - sensor_position (only with onboard_radius > 0)
+        - sensor_position
         output_ports:
         - occupancy_map
 
@@ -32,13 +43,17 @@ class SensorMapSystem(LeafSystem):
     the occupied cells cover every seen obstacle), FREE otherwise; dead-zone
     cells keep their last state, UNKNOWN (-1) until first seen. The map (an
     int8 numpy array of the grid's shape) is abstract state in the Context;
-    ``occupancy_map`` outputs a copy of it.
+    ``occupancy_map`` is its state output port (a copy of it, no direct
+    feedthrough: only the update reads the inputs). The obstacles' cells are
+    a cache entry on ``obstacles`` (with a per-Context memo of each
+    obstacle's cells).
 
     ``onboard_radius`` > 0 adds a sensor carried by the robot (our addition to
     the paper's fixed deployment: a robot that only trusted fixed sensors
     would drive blind through the dead zones); its position is the
     ``sensor_position`` input (the map's dimension; a ground robot in a 3D map
-    passes its position at sensor height).
+    passes its position at sensor height); without it (``onboard_radius`` 0)
+    the system has no ``sensor_position`` port.
     """
 
     def __init__(self, *, sensors: SensorField, grid: OccupancyGrid, period: float = 0.1,
@@ -57,9 +72,12 @@ class SensorMapSystem(LeafSystem):
         self._position = (self.DeclareVectorInputPort("sensor_position", dim)
                           if self._onboard_radius > 0 else None)
         self._map_index = self.DeclareAbstractState(AbstractValue.Make(np.full(grid.shape, UNKNOWN, dtype=np.int8)))
+        self._raster = self.DeclareCacheEntry(
+            "cells covered by the obstacles",
+            ValueProducer(allocate=lambda: AbstractValue.Make(_RasterMemo(grid.shape)), calc=self._calc_raster),
+            prerequisites_of_calc={self.input_port_ticket(self._obstacles.get_index())})
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
-        self.DeclareAbstractOutputPort(
-            "occupancy_map", lambda: AbstractValue.Make(np.full(grid.shape, UNKNOWN, dtype=np.int8)), self._calc_map)
+        self.DeclareStateOutputPort("occupancy_map", self._map_index)
 
     @property
     def grid(self) -> OccupancyGrid:
@@ -71,21 +89,23 @@ class SensorMapSystem(LeafSystem):
         return self._covered.copy()
 
     def _update(self, context, state):
-        obstacles: ObstacleSet = self._obstacles.Eval(context)
         previous = context.get_abstract_state(self._map_index).get_value()
         covered = self._covered
         if self._position is not None:
             covered = covered | disc_cells(self._grid, np.asarray(self._position.Eval(context)), self._onboard_radius)
-        inside = self._rasterize(obstacles)
+        inside = self._raster.Eval(context).inside
         state.get_mutable_abstract_state(self._map_index).set_value(sensed_map_update(previous, covered, inside))
         return EventStatus.Succeeded()
 
-    def _rasterize(self, obstacles: ObstacleSet) -> np.ndarray:
-        """:func:`rasterize_obstacles`, one obstacle at a time, memoised per obstacle.
+    def _calc_raster(self, context, value):
+        memo: _RasterMemo = value.get_mutable_value()
+        memo.inside = self._rasterize(self._obstacles.Eval(context), memo.cells)
+
+    def _rasterize(self, obstacles: ObstacleSet, cache: dict) -> np.ndarray:
+        """:func:`rasterize_obstacles`, one obstacle at a time, memoised per obstacle in ``cache``.
 
         Static obstacles come back unchanged at every update: their cells are
         computed once (a cache of pure results, not state; bounded)."""
-        cache = self.__dict__.setdefault("_raster_cache", {})
         out = np.zeros(self._grid.shape, dtype=bool)
         for shape in (*obstacles.spheres, *obstacles.boxes):
             cells = cache.get(shape)
@@ -98,6 +118,3 @@ class SensorMapSystem(LeafSystem):
                 cache[shape] = cells
             out.ravel()[cells] = True
         return out
-
-    def _calc_map(self, context, output):
-        output.set_value(context.get_abstract_state(self._map_index).get_value().copy())
