@@ -48,12 +48,36 @@ def densify(path: np.ndarray, spacing: float) -> np.ndarray:
     return np.vstack(out)
 
 
+def _farthest_valid(origin: np.ndarray, targets: np.ndarray, motion: MotionValidator) -> int | None:
+    """Index of the farthest-indexed target whose link from ``origin`` is valid, or None.
+
+    A cheap validator answers all links in one batched query. An expensive one
+    (``motion.expensive``) is asked farthest first, ``_EXPENSIVE_BATCH`` links per query,
+    until one is valid: the nearer valid links, each a fully sampled segment, are never
+    checked. Both give the same index.
+    """
+    n = len(targets)
+    if not n:
+        return None
+    batch = _EXPENSIVE_BATCH if getattr(motion, "expensive", False) else n
+    for hi in range(n, 0, -batch):
+        lo = max(0, hi - batch)
+        hits = np.nonzero(motion.check_motions(np.repeat(origin[None], hi - lo, 0), targets[lo:hi]))[0]
+        if hits.size:
+            return lo + int(hits[-1])
+    return None
+
+
+_EXPENSIVE_BATCH = 1
+"""Links per query for an expensive validator. On the robot (paper-2d, base joints, seeds
+0-2) one link at a time sampled 13.4k-22.5k configurations per solve, 4 per query 15.8k-26.5k,
+8 19.1k-29.0k, all at once 20.5k-30.1k: the same paths."""
+
+
 def _farthest_reachable(path: np.ndarray, i: int, motion: MotionValidator) -> int:
-    later = path[i + 1:]
-    ok = motion.check_motions(np.repeat(path[i][None], len(later), 0), later)
-    hits = np.nonzero(ok)[0]
+    k = _farthest_valid(path[i], path[i + 1:], motion)
     # The next waypoint is always reachable on a valid path.
-    return i + 1 + int(hits[-1]) if hits.size else i + 1
+    return i + 1 + k if k is not None else i + 1
 
 
 def backtrack_marked(path: np.ndarray, marked: np.ndarray, motion: MotionValidator) -> np.ndarray:
@@ -111,9 +135,19 @@ def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
     u = v[None] + f * (u_end - v)[None]
     w = v[None] + f * (w_end - v)[None]
     dim = path.shape[1]
-    ok = motion.check_motions(u.reshape(-1, dim), w.reshape(-1, dim)).reshape(len(fractions), k.size)
-    first = np.argmax(ok, axis=0)
-    cut = ok.any(axis=0)
+    if getattr(motion, "expensive", False):
+        # Largest fraction first, one link at a time: the same choice, fewer sampled segments.
+        first = np.zeros(k.size, dtype=int)
+        cut = np.zeros(k.size, dtype=bool)
+        for j in range(k.size):
+            for fi in range(len(fractions)):
+                if motion.check_motion(u[fi, j], w[fi, j]):
+                    first[j], cut[j] = fi, True
+                    break
+    else:
+        ok = motion.check_motions(u.reshape(-1, dim), w.reshape(-1, dim)).reshape(len(fractions), k.size)
+        first = np.argmax(ok, axis=0)
+        cut = ok.any(axis=0)
     out = []
     j = 0
     for idx in range(n):
@@ -197,20 +231,15 @@ def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValid
 
 def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
     corners = vertex_idx[vertex_idx > i]
-    ok = motion.check_motions(np.repeat(path[i][None], len(corners), 0), path[corners])
-    hits = np.nonzero(ok)[0]
-    if not hits.size:
+    k = _farthest_valid(path[i], path[corners], motion)
+    if k is None:
         return i + 1
-    k = int(hits[-1])
     best = int(corners[k])
     if k + 1 < len(corners):
-        stop = int(corners[k + 1])
-        cand = np.arange(best + 1, stop)
-        if cand.size:
-            ok = motion.check_motions(np.repeat(path[i][None], cand.size, 0), path[cand])
-            h = np.nonzero(ok)[0]
-            if h.size:
-                best = int(cand[h[-1]])
+        cand = np.arange(best + 1, int(corners[k + 1]))
+        h = _farthest_valid(path[i], path[cand], motion)
+        if h is not None:
+            best = int(cand[h])
     return best
 
 

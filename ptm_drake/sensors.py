@@ -56,13 +56,22 @@ def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: flo
 
 
 class SensorField:
-    """Deployed sensors: positions (S, d) and coverage radii (S,)."""
+    """Deployed sensors: positions (S, d) and coverage radii (S,).
 
-    def __init__(self, positions, radii):
+    ``axes``, if given, are the coordinates of a state the sensors see (for a
+    robot planned in (x, y, theta), ``(0, 1)``: the sensors cover the workspace
+    position, whatever the heading); positions then have ``len(axes)`` columns.
+    """
+
+    def __init__(self, positions, radii, *, axes: tuple[int, ...] | None = None):
         self.positions = np.asarray(positions, dtype=float)
         self.radii = np.asarray(radii, dtype=float).reshape(-1)
         if self.positions.ndim != 2 or self.positions.shape[0] != self.radii.shape[0]:
             raise ValueError("positions must be (S, d) and radii (S,)")
+        self.axes = None if axes is None else tuple(int(a) for a in axes)
+        if self.axes is not None and len(self.axes) != self.positions.shape[1]:
+            raise ValueError(f"axes {self.axes} must name one state coordinate per position column "
+                             f"({self.positions.shape[1]})")
 
     def __len__(self) -> int:
         return int(self.radii.size)
@@ -70,6 +79,8 @@ class SensorField:
     def covered(self, points) -> np.ndarray:
         """S(x) > 0: the point is seen by at least one sensor, (N,)."""
         p = np.atleast_2d(points)
+        if self.axes is not None:
+            p = p[:, self.axes]
         if len(self) == 0:
             return np.zeros(p.shape[0], dtype=bool)
         d2 = ((p[:, None, :] - self.positions[None]) ** 2).sum(axis=2)

@@ -498,6 +498,10 @@ class DrakeMotionValidator(MotionValidator):
 
     _ON_SEGMENT = 1e-6
     """How far (m, robot displacement) a piece may lie off the accepted segment it belongs to."""
+
+    expensive = True
+    """Declared capability (ptm_drake.space.MotionValidator): a segment costs many Drake
+    queries, so post-processing asks for the farthest valid link one segment at a time."""
     _CACHE_LIMIT = 1 << 18
 
     def __init__(

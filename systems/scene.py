@@ -209,7 +209,9 @@ class DynamicObstacleGeometry(LeafSystem):
     asks at every plant step); a period samples them into abstract state by a
     periodic event (a zero-order hold: an obstacle moving at speed u is at
     most u * pose_period from its drawn pose), which takes the Python
-    callback out of the plant's step.
+    callback out of the plant's step (then ``geometry_pose`` is a state
+    output port). No inputs; both outputs depend on time only (or the
+    sampled state). The motion tables are built once, at construction.
     """
 
     def __init__(self, *, scene_graph, scenario: Scenario, extrude_height: float = 1.5,
@@ -239,9 +241,11 @@ class DynamicObstacleGeometry(LeafSystem):
             if others:
                 declaration = declaration.ExcludeBetween(mine, GeometrySet(list(others)))
             scene_graph.collision_filter_manager().Apply(declaration)
+        self._linear, self._others = self._linear_tables()
+        self._waypoints = self._waypoint_tables()
         if pose_period is None:
             self.DeclareAbstractOutputPort("geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
-                                           self._calc_poses)
+                                           self._calc_poses, prerequisites_of_calc={self.time_ticket()})
         else:
             if not (math.isfinite(pose_period) and pose_period > 0):
                 raise ValueError(f"pose_period must be None or a positive finite number, got {pose_period!r}")
@@ -254,7 +258,7 @@ class DynamicObstacleGeometry(LeafSystem):
                                                         update=self._sample_poses)
             self.DeclareStateOutputPort("geometry_pose", self._pose_index)
         self.DeclareAbstractOutputPort("obstacles", lambda: AbstractValue.Make(self._environment.obstacles_at(0.0)),
-                                       self._calc_obstacles)
+                                       self._calc_obstacles, prerequisites_of_calc={self.time_ticket()})
 
     def source_id(self):
         return self._source_id
@@ -279,22 +283,6 @@ class DynamicObstacleGeometry(LeafSystem):
         query updates every source), so this runs ~1000 times per simulated
         second; the reflection is the same fold as ptm_drake.environment's.
         """
-        if not hasattr(self, "_linear"):
-            lower, upper = np.asarray(self._scenario.lower, float), np.asarray(self._scenario.upper, float)
-            rows, c0s, vels, los, his = [], [], [], [], []
-            for k, d in enumerate(self._scenario.dynamic_obstacles):
-                if hasattr(d.motion, "velocity"):
-                    c0, half = d._reference()
-                    rows.append(k)
-                    c0s.append(c0)
-                    vels.append(np.asarray(d.motion.velocity, float))
-                    los.append(np.minimum(lower + half, c0))
-                    his.append(np.maximum(upper - half, c0))
-            d = self._scenario.dim
-            self._linear = (np.array(rows, dtype=np.int64), np.array(c0s).reshape(len(rows), d),
-                            np.array(vels).reshape(len(rows), d), np.array(los).reshape(len(rows), d),
-                            np.array(his).reshape(len(rows), d))
-            self._others = [k for k, d in enumerate(self._scenario.dynamic_obstacles) if k not in set(rows)]
         rows, c0, vel, lo, hi = self._linear
         n = len(self._scenario.dynamic_obstacles)
         out = np.empty((n, 3))
@@ -307,7 +295,7 @@ class DynamicObstacleGeometry(LeafSystem):
             if self._scenario.dim == 2:
                 c = np.column_stack([c, np.full(len(rows), 0.5 * self._height)])
             out[rows] = c
-        for k, (loop, cum, speed) in self._waypoint_tables().items():
+        for k, (loop, cum, speed) in self._waypoints.items():
             total = cum[-1]
             if total == 0.0 or speed == 0.0:
                 c = loop[0]
@@ -319,17 +307,36 @@ class DynamicObstacleGeometry(LeafSystem):
             out[k] = c if self._scenario.dim == 3 else (c[0], c[1], 0.5 * self._height)
         return out
 
+    def _linear_tables(self):
+        """The linearly moving obstacles, vectorised: (rows, c0, velocity, lower, upper), and the
+        indices of the others (waypoint motions)."""
+        lower, upper = np.asarray(self._scenario.lower, float), np.asarray(self._scenario.upper, float)
+        rows, c0s, vels, los, his = [], [], [], [], []
+        for k, d in enumerate(self._scenario.dynamic_obstacles):
+            if hasattr(d.motion, "velocity"):
+                c0, half = d._reference()
+                rows.append(k)
+                c0s.append(c0)
+                vels.append(np.asarray(d.motion.velocity, float))
+                los.append(np.minimum(lower + half, c0))
+                his.append(np.maximum(upper - half, c0))
+        d = self._scenario.dim
+        linear = (np.array(rows, dtype=np.int64), np.array(c0s).reshape(len(rows), d),
+                  np.array(vels).reshape(len(rows), d), np.array(los).reshape(len(rows), d),
+                  np.array(his).reshape(len(rows), d))
+        others = [k for k, d in enumerate(self._scenario.dynamic_obstacles) if k not in set(rows)]
+        return linear, others
+
     def _waypoint_tables(self) -> dict:
         """Per waypoint-moving obstacle: the closed polyline, its cumulative lengths and the speed."""
-        if not hasattr(self, "_waypoints"):
-            self._waypoints = {}
-            for k in self._others:
-                motion = self._scenario.dynamic_obstacles[k].motion
-                pts = np.asarray(motion.waypoints, dtype=float)
-                loop = np.vstack([pts, pts[:1]])
-                cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))])
-                self._waypoints[k] = (loop, cum, float(motion.speed))
-        return self._waypoints
+        tables = {}
+        for k in self._others:
+            motion = self._scenario.dynamic_obstacles[k].motion
+            pts = np.asarray(motion.waypoints, dtype=float)
+            loop = np.vstack([pts, pts[:1]])
+            cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))])
+            tables[k] = (loop, cum, float(motion.speed))
+        return tables
 
     def _sample_poses(self, context, state):
         poses = state.get_mutable_abstract_state(self._pose_index).get_mutable_value()
@@ -584,7 +591,7 @@ def make_scenario_drake_problem(
     extrude_height: float = 1.5,
     padding: float = 0.05,
     goal_tolerance: float | None = None,
-    sensors=None,
+    sensors="scenario",
     edge_step_size: float = 0.05,
     influence_distance: float = 3.0,
     parallelize: bool = False,
@@ -610,9 +617,14 @@ def make_scenario_drake_problem(
     limits. ``goal_tolerance`` defaults to the scenario's for ``"base"`` and
     0.1 otherwise. ``padding`` (m) is the robot-obstacle margin,
     ``edge_step_size`` the edge-check resolution (see
-    :func:`systems.collision.make_drake_problem`). ``sensors`` (a
-    :class:`~ptm_drake.sensors.SensorField` in planning coordinates) are
-    attached as given. A start or goal outside the space or in collision
+    :func:`systems.collision.make_drake_problem`). ``sensors``: ``"scenario"``
+    (default) attaches the scenario's visual sensors (its list, or its
+    ``{count, radius}`` deployment on its own obstacle geometry) seeing the
+    base position (x, y) when the base is planned, and none for ``"arm"``;
+    a :class:`~ptm_drake.sensors.SensorField` in planning coordinates is
+    attached as given; None attaches none (IRPA then deploys its own, by
+    Drake state checks over the planning space, when it has at most 3
+    coordinates). A start or goal outside the space or in collision
     raises ValueError saying which obstacle it hits.
     """
     from pydrake.planning import RobotDiagramBuilder
@@ -698,5 +710,20 @@ def make_scenario_drake_problem(
         endpoints[label] = p
     if goal_tolerance is None:
         goal_tolerance = scenario.goal_tolerance if joints == "base" else 0.1
+    if isinstance(sensors, str):
+        if sensors != "scenario":
+            raise ValueError(f"sensors must be 'scenario', a SensorField or None, got {sensors!r}")
+        sensors = _scenario_sensors(scenario, time) if joints != "arm" else None
     return Problem(space, validity, motion, endpoints["start"], endpoints["goal"], goal_tolerance,
                    sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}")
+
+
+def _scenario_sensors(scenario: Scenario, time: float):
+    """The scenario's sensors (as its toy problem deploys them) seeing the base's (x, y)."""
+    from ptm_drake.scenario import build_problem
+    from ptm_drake.sensors import SensorField
+
+    field = build_problem(scenario, time).sensors
+    if field is None or field.positions.shape[1] < 2:
+        return None
+    return SensorField(field.positions[:, :2], field.radii, axes=(0, 1))

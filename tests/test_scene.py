@@ -25,7 +25,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from ptm_drake.geometry import Box, ObstacleSet, Sphere
 from ptm_drake.planners import make_planner
 from ptm_drake.problem import TimeLimit
-from ptm_drake.scenario import load_scenario, parse_scenario
+from ptm_drake.scenario import build_problem, load_scenario, parse_scenario
 from systems.robot import FOLDED_ARM, add_ddr_arm, default_configuration
 from systems.scene import (
     DYNAMIC_COLOR,
@@ -488,6 +488,15 @@ def test_planners_solve_base_problems_on_scenarios(planner, which, paper_2d_prob
     assert problem.space.contains(path).all()
     assert _edges_free_at_a_finer_step(problem, path)
     assert _footprint_clear(scenario, path)
+
+
+def test_a_base_problem_carries_the_scenarios_sensors_on_x_and_y(paper_2d_problem):
+    field = paper_2d_problem.sensors
+    toy = build_problem(load_scenario("paper-2d")).sensors
+    assert field.axes == (0, 1) and len(field) == len(toy) > 0
+    np.testing.assert_array_equal(field.positions, toy.positions[:, :2])
+    x = toy.positions[0, :2]
+    assert field.covered(np.array([[x[0], x[1], 2.0]]))[0]
 
 
 def test_the_problem_is_the_scenario_snapshot_at_time():

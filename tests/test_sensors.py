@@ -271,3 +271,12 @@ def test_sensors_deployed_on_uneven_bounds_lie_inside_them():
     assert len(dut) == 3
     assert np.all(validity.space.contains(dut.positions))
     assert np.all(validity.is_valid(dut.positions))
+
+
+def test_a_sensor_field_on_axes_sees_only_those_coordinates():
+    field = SensorField([[0.0, 0.0]], [1.0], axes=(0, 1))
+    # (x, y, theta): the heading does not matter, the position does.
+    assert field.covered(np.array([[0.5, 0.5, 3.0], [0.5, 0.5, -3.0], [2.0, 0.0, 0.0]])).tolist() == \
+        [True, True, False]
+    with pytest.raises(ValueError, match="axes"):
+        SensorField([[0.0, 0.0]], [1.0], axes=(0, 1, 2))
