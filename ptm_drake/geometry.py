@@ -9,13 +9,31 @@ The paper (Cui et al. 2024, "Complex barrier function") inflates each
 obstacle O_i by the safe distance d_safe into an extended area O'_i and
 defines ch(x) = inf inside any O'_i, 0 otherwise; :meth:`ObstacleSet.
 complex_obstacle_function` is that function.
+
+The numpy functions here are the reference implementation. ObstacleSet answers
+its queries with the compiled kernels of :mod:`ptm_drake._geometry_kernels`
+(ports of the same arithmetic, plus a bucket grid for large sets; see
+docs/performance.md) when that extension is built, else with the numpy code.
 """
 
 from __future__ import annotations
 
+import copy
+import logging
 from dataclasses import dataclass
 
 import numpy as np
+
+try:
+    from ptm_drake import _geometry_kernels
+except ImportError:  # e.g. a checkout where the extension was never built
+    _geometry_kernels = None
+    logging.getLogger(__name__).info(
+        "ptm_drake._geometry_kernels is not built: obstacle queries run on the slower numpy code"
+    )
+
+INDEX_MIN_OBSTACLES = 64
+"""Sets with more obstacles than this get the kernels' bucket grid (read at construction)."""
 
 __all__ = [
     "Sphere",
@@ -25,7 +43,13 @@ __all__ = [
     "point_box_distance",
     "segment_sphere_distance",
     "segment_box_distance",
+    "compiled_kernels_loaded",
 ]
+
+
+def compiled_kernels_loaded() -> bool:
+    """True when ObstacleSet queries run on the compiled kernels."""
+    return _geometry_kernels is not None
 
 
 @dataclass(frozen=True)
@@ -161,6 +185,33 @@ class ObstacleSet:
         self._sphere_hi = (self.centers + reach)[None]
         self._box_lo = (self.lowers - self.safe_distance - 1e-9)[None]
         self._box_hi = (self.uppers + self.safe_distance + 1e-9)[None]
+        self._kernels = self._build_kernels()
+
+    def _build_kernels(self):
+        """The compiled queries for this set, or None (then the numpy code answers)."""
+        if _geometry_kernels is None or not 1 <= self.dim <= _geometry_kernels.MAX_DIM:
+            return None
+        return _geometry_kernels.Kernels(
+            self.centers, self.radii, self.lowers, self.uppers,
+            self._sphere_lo, self._sphere_hi, self._box_lo, self._box_hi,
+            self.safe_distance, self.count > INDEX_MIN_OBSTACLES,
+        )
+
+    # The kernels (C memory) are rebuilt on unpickling, where the extension
+    # may differ, and shared by deep copies: they never change once built.
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_kernels"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._kernels = self._build_kernels()
+
+    def __deepcopy__(self, memo):
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            setattr(new, key, value if key == "_kernels" else copy.deepcopy(value, memo))
+        return new
 
     @property
     def count(self) -> int:
@@ -177,20 +228,27 @@ class ObstacleSet:
     def distances(self, points) -> np.ndarray:
         """Distances (N, M) from each point to each obstacle (spheres first)."""
         p = self._as_points(points)
-        return np.concatenate(
-            [
-                point_sphere_distance(p, self.centers, self.radii),
-                point_box_distance(p, self.lowers, self.uppers),
-            ],
-            axis=1,
-        )
+        if self._kernels is not None:
+            return self._kernels.distances(p)
+        return self._distances_numpy(p)
 
     def clearance(self, points) -> np.ndarray:
         """min_i dist(point, O_i) - d_safe, (N,); +inf when there is no obstacle."""
         p = self._as_points(points)
-        if self.count == 0:
-            return np.full(p.shape[0], np.inf)
-        return self.distances(p).min(axis=1) - self.safe_distance
+        if self._kernels is not None:
+            return self._kernels.clearance(p)
+        return self._clearance_numpy(p)
+
+    def clearance_and_inhibition(self, points, band: float) -> tuple[np.ndarray, np.ndarray]:
+        """(min_j c_j, sum_j max(0, band - c_j)), each (N,), with c_j = dist(point, O_j) - d_safe.
+
+        IRPA's gating needs both: its inhibition counts the obstacles closer
+        than ``band``. With no obstacle: (+inf, 0).
+        """
+        p = self._as_points(points)
+        if self._kernels is not None:
+            return self._kernels.clearance_and_inhibition(p, float(band))
+        return self._clearance_and_inhibition_numpy(p, float(band))
 
     def complex_obstacle_function(self, points) -> np.ndarray:
         """The paper's ch(x): +inf inside any extended area O'_i, else 0."""
@@ -200,14 +258,9 @@ class ObstacleSet:
         """Exact min over each segment of the clearance, (N,)."""
         a = self._as_points(a)
         b = self._as_points(b)
-        if self.count == 0:
-            return np.full(a.shape[0], np.inf)
-        parts = []
-        if len(self.spheres):
-            parts.append(segment_sphere_distance(a, b, self.centers, self.radii))
-        if len(self.boxes):
-            parts.append(segment_box_distance(a, b, self.lowers, self.uppers))
-        return np.concatenate(parts, axis=1).min(axis=1) - self.safe_distance
+        if self._kernels is not None and a.shape == b.shape:
+            return self._kernels.segment_clearance(a, b)
+        return self._segment_clearance_numpy(a, b)
 
     def segments_free(self, a, b) -> np.ndarray:
         """True where the whole segment keeps clearance > 0, (N,).
@@ -218,6 +271,44 @@ class ObstacleSet:
         """
         a = self._as_points(a)
         b = self._as_points(b)
+        if self._kernels is not None and a.shape == b.shape:
+            return self._kernels.segments_free(a, b)
+        return self._segments_free_numpy(a, b)
+
+    # ----------------------------------------------------------------------
+    # The numpy reference of each query (points already through _as_points).
+
+    def _distances_numpy(self, p: np.ndarray) -> np.ndarray:
+        return np.concatenate(
+            [
+                point_sphere_distance(p, self.centers, self.radii),
+                point_box_distance(p, self.lowers, self.uppers),
+            ],
+            axis=1,
+        )
+
+    def _clearance_numpy(self, p: np.ndarray) -> np.ndarray:
+        if self.count == 0:
+            return np.full(p.shape[0], np.inf)
+        return self._distances_numpy(p).min(axis=1) - self.safe_distance
+
+    def _clearance_and_inhibition_numpy(self, p: np.ndarray, band: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.count == 0:
+            return np.full(p.shape[0], np.inf), np.zeros(p.shape[0])
+        c = self._distances_numpy(p) - self.safe_distance
+        return c.min(axis=1), np.maximum(band - c, 0.0).sum(axis=1)
+
+    def _segment_clearance_numpy(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        if self.count == 0:
+            return np.full(a.shape[0], np.inf)
+        parts = []
+        if len(self.spheres):
+            parts.append(segment_sphere_distance(a, b, self.centers, self.radii))
+        if len(self.boxes):
+            parts.append(segment_box_distance(a, b, self.lowers, self.uppers))
+        return np.concatenate(parts, axis=1).min(axis=1) - self.safe_distance
+
+    def _segments_free_numpy(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         n = a.shape[0]
         free = np.ones(n, dtype=bool)
         if self.count == 0:

@@ -9,7 +9,6 @@ one state check per state, one motion check per segment.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -35,15 +34,11 @@ class CheckerError(RuntimeError):
     exception raised while planning is a bug and propagates."""
 
 
-@contextmanager
-def _checker_failure(checker):
-    """Re-raise what a checker's implementation raises as a :class:`CheckerError` naming it."""
-    try:
-        yield
-    except CheckerError:
-        raise
-    except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
-        raise CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}") from exc
+def _checker_failure(checker, exc: Exception) -> CheckerError:
+    """What a checker's implementation raised, as a :class:`CheckerError` naming the checker.
+    (Callers wrap their call in try/except, which costs nothing until it raises: a context
+    manager would add a microsecond to every query.)"""
+    return CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}")
 
 
 class RealVectorSpace:
@@ -87,8 +82,12 @@ class StateValidityChecker(ABC):
     def is_valid(self, states) -> np.ndarray:
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.state_checks += s.shape[0]
-        with _checker_failure(self):
+        try:
             return self._is_valid(s)
+        except CheckerError:
+            raise
+        except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
+            raise _checker_failure(self, exc) from exc
 
     @abstractmethod
     def _is_valid(self, states: np.ndarray) -> np.ndarray:
@@ -98,6 +97,12 @@ class StateValidityChecker(ABC):
 class MotionValidator(ABC):
     """Answers "is the straight motion a -> b valid" for many segments at once."""
 
+    expensive = False
+    """Declared capability (as OMPL's checkers declare theirs): True when one segment costs
+    far more than a call (a robot collision checker sampling the segment). Callers that
+    want only the farthest valid of many links then ask one link at a time, farthest first,
+    instead of one batched query for all of them."""
+
     def __init__(self):
         self.motion_checks = 0
 
@@ -105,15 +110,32 @@ class MotionValidator(ABC):
         a = np.atleast_2d(np.asarray(a, dtype=float))
         b = np.atleast_2d(np.asarray(b, dtype=float))
         self.motion_checks += a.shape[0]
-        with _checker_failure(self):
+        try:
             return self._check_motions(a, b)
+        except CheckerError:
+            raise
+        except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
+            raise _checker_failure(self, exc) from exc
 
     def check_motion(self, a, b) -> bool:
-        return bool(self.check_motions(a, b)[0])
+        """One segment a -> b (the planners' inner loop: no batching overhead)."""
+        a = np.asarray(a, dtype=float).reshape(1, -1)
+        b = np.asarray(b, dtype=float).reshape(1, -1)
+        self.motion_checks += 1
+        try:
+            return self._check_motion(a, b)
+        except CheckerError:
+            raise
+        except Exception as exc:
+            raise _checker_failure(self, exc) from exc
 
     @abstractmethod
     def _check_motions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Bool array (N,) for segments a (N, d) -> b (N, d)."""
+
+    def _check_motion(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """One segment, a and b (1, d); a validator may answer it faster than a batch."""
+        return bool(self._check_motions(a, b)[0])
 
 
 class ClearanceOracle(ABC):
@@ -131,15 +153,42 @@ class ClearanceOracle(ABC):
         """Distance to the nearest inflated obstacle, (N,); > 0 means valid."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        with _checker_failure(self):
+        try:
             return self._clearance(s)
+        except CheckerError:
+            raise
+        except Exception as exc:
+            raise _checker_failure(self, exc) from exc
 
     def obstacle_clearances(self, states) -> np.ndarray:
         """Distance to each inflated obstacle's surface, (N, M)."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        with _checker_failure(self):
+        try:
             return self._obstacle_clearances(s)
+        except CheckerError:
+            raise
+        except Exception as exc:
+            raise _checker_failure(self, exc) from exc
+
+    def clearance_and_inhibition(self, states, band: float) -> tuple[np.ndarray, np.ndarray]:
+        """(clearance (N,), inhibition (N,)) with inhibition = sum_j max(0, band - c_j) over
+        the obstacles' clearances c_j: IRPA's safety radius and gating term in one query,
+        which a checker may answer without the full (N, M) clearances."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        self.clearance_queries += s.shape[0]
+        try:
+            return self._clearance_and_inhibition(s, float(band))
+        except CheckerError:
+            raise
+        except Exception as exc:
+            raise _checker_failure(self, exc) from exc
+
+    def _clearance_and_inhibition(self, states: np.ndarray, band: float) -> tuple[np.ndarray, np.ndarray]:
+        c = self._obstacle_clearances(states)
+        if c.shape[1] == 0:
+            return np.full(c.shape[0], np.inf), np.zeros(c.shape[0])
+        return c.min(axis=1), np.maximum(band - c, 0.0).sum(axis=1)
 
     @abstractmethod
     def _clearance(self, states: np.ndarray) -> np.ndarray:
@@ -175,6 +224,9 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
 
     def _obstacle_clearances(self, states):
         return self.obstacles.distances(states) - self.obstacles.safe_distance
+
+    def _clearance_and_inhibition(self, states, band):
+        return self.obstacles.clearance_and_inhibition(states, band)
 
 
 class TimeIndexedValidityChecker:
@@ -235,6 +287,23 @@ class ObstacleMotionValidator(MotionValidator):
         if rows.size:
             out[rows] = self.obstacles.segments_free(a[rows], b[rows])
         return out
+
+    def _check_motion(self, a, b):
+        # Both ends inside the box bounds, compared on floats: a planner's inner loop,
+        # where five numpy calls cost more than the segment test.
+        lower, upper = self._bounds
+        for lo, hi, x, y in zip(lower, upper, a[0].tolist(), b[0].tolist()):
+            if not (lo <= x <= hi and lo <= y <= hi):
+                return False
+        return bool(self.obstacles.segments_free(a, b)[0])
+
+    @property
+    def _bounds(self):
+        if self._bounds_lists is None:
+            self._bounds_lists = (self.space.lower.tolist(), self.space.upper.tolist())
+        return self._bounds_lists
+
+    _bounds_lists = None
 
 
 class DiscreteMotionValidator(MotionValidator):

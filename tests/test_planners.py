@@ -306,6 +306,10 @@ class _CountingValidity(ObstacleValidityChecker):
         self.seen_clearances += len(states)
         return super()._obstacle_clearances(states)
 
+    def _clearance_and_inhibition(self, states, band):
+        self.seen_clearances += len(states)
+        return super()._clearance_and_inhibition(states, band)
+
 
 class _CountingMotion(ObstacleMotionValidator):
     def __init__(self, space, obstacles):
@@ -315,6 +319,10 @@ class _CountingMotion(ObstacleMotionValidator):
     def _check_motions(self, a, b):
         self.seen_segments += len(a)
         return super()._check_motions(a, b)
+
+    def _check_motion(self, a, b):
+        self.seen_segments += 1
+        return super()._check_motion(a, b)
 
 
 def _with_ompl(names):

@@ -229,29 +229,6 @@ class IRPA(Planner):
                 outcome = search.screened_batch(termination)
         return outcome if outcome is not None else search.timeout()
 
-    @staticmethod
-    def _clearances(oracle, x):
-        if oracle is None:
-            return None
-        return oracle.obstacle_clearances(x)[0]
-
-    @staticmethod
-    def _radius(clearances) -> float:
-        """Safety radius from per-obstacle clearances (0 when unknown)."""
-        if clearances is None:
-            return 0.0
-        return float(clearances.min()) if clearances.size else math.inf
-
-    def _phi(self, goal_distance: float, clearances) -> float:
-        """Gating potential: goal distance (excitation) plus obstacle inhibition."""
-        o = self.options
-        if o.potential == "ratio":
-            q = 0.0 if clearances is None else float((1.0 / (np.maximum(clearances, 0.0) + 1e-6)).sum())
-            return -(1.0 / (goal_distance + 1e-6) - q)
-        if clearances is None or clearances.size == 0:
-            return goal_distance
-        return goal_distance + o.inhibition_weight * float(np.maximum(o.inhibition_band - clearances, 0.0).sum())
-
 
 class _Search:
     """One IRPA solve: the start tree with its per-node records, the goal tree of the
@@ -264,6 +241,7 @@ class _Search:
         space = problem.space
         self.goal, self.motion = problem.goal, problem.motion
         self.lower, self.upper = space.lower, space.upper
+        self.bounds_lower, self.bounds_upper = space.lower.tolist(), space.upper.tolist()
         self.recorder = planner.recorder
         self.screener = planner.screener
         self.track = self.recorder is not None
@@ -296,7 +274,7 @@ class _Search:
         self.n_dead = 0
         self._init_start_tree()
         self.best_goal_dist = self.goal_dist[0]
-        self.r_goal = planner._radius(planner._clearances(oracle, self.goal))
+        self.r_goal = self._probe(self.goal, 0.0)[0]
         # The escape (docs/irpa.md): a goal-rooted tree, created when the gated search stalls.
         self.closest = self.goal_dist[0]  # the tree's closest approach to the goal
         self.approached = False  # a new closest approach in this iteration
@@ -310,10 +288,10 @@ class _Search:
         start, o = self.problem.start, self.o
         self.tree = Tree(self.problem.space.dim)
         self.tree.add(start, -1, 0.0)
-        c_start = self.planner._clearances(self.oracle, start)
-        self.radii = [self.planner._radius(c_start)]  # per node: clearance R of the safety circle
         self.goal_dist = [float(np.linalg.norm(self.goal - start))]
-        self.phi = [self.planner._phi(self.goal_dist[0], c_start)]
+        r_start, phi_start, c_start = self._probe(start, self.goal_dist[0])
+        self.radii = [r_start]  # per node: clearance R of the safety circle
+        self.phi = [phi_start]
         self.failures = [0]
         self.dead_pen = np.zeros(1024)  # +inf once a node is pruned
         self.in_dead_zone = [self._dead_zone(start)]
@@ -329,8 +307,33 @@ class _Search:
 
     # -- small queries ------------------------------------------------------------------
 
+    def _probe(self, x, goal_distance: float):
+        """(safety radius R, gating potential Phi, per-obstacle clearances or None) at x.
+
+        R is the clearance (0 when no clearance is known, inf with no obstacle). The
+        per-obstacle clearances are asked for only where they are used (learning features,
+        the "ratio" potential); otherwise one query gives R and the inhibition term.
+        """
+        o, oracle = self.o, self.oracle
+        if oracle is None:
+            return 0.0, goal_distance if self.length_potential else -1.0 / (goal_distance + 1e-6), None
+        if self.need_seq or not self.length_potential:
+            c = oracle.obstacle_clearances(x)[0]
+            radius = float(c.min()) if c.size else math.inf
+            if self.length_potential:
+                phi = goal_distance + o.inhibition_weight * float(np.maximum(o.inhibition_band - c, 0.0).sum())
+            else:
+                q = float((1.0 / (np.maximum(c, 0.0) + 1e-6)).sum())
+                phi = -(1.0 / (goal_distance + 1e-6) - q)
+            return radius, phi, c
+        clearance, inhibition = oracle.clearance_and_inhibition(x, o.inhibition_band)
+        return float(clearance[0]), goal_distance + o.inhibition_weight * float(inhibition[0]), None
+
     def _dead_zone(self, x) -> bool:
-        return bool(self.sensors is not None and self.sensors.dead_zone(x)[0])
+        """Whether x lies in a dead zone; asked only where it is used (pruning, features)."""
+        if self.sensors is None or not (self.prune or self.need_seq):
+            return False
+        return bool(self.sensors.dead_zone(x)[0])
 
     def _features(self, x_near, x_new, radius_near, clearances_new, in_dead_zone):
         return expansion_features(
@@ -339,7 +342,7 @@ class _Search:
             inhibition_band=self.o.inhibition_band)
 
     def _in_bounds(self, x) -> bool:
-        return bool(np.all((x >= self.lower) & (x <= self.upper)))
+        return all(lo <= v <= hi for lo, v, hi in zip(self.bounds_lower, x.tolist(), self.bounds_upper))
 
     def _adaptive_step(self, radius: float, cos_goal: float) -> float:
         """clip(R + k_t, step_min, step_max): the step within the safety limit curve."""
@@ -441,11 +444,9 @@ class _Search:
         if o.barrier_marks and tree.size > 1 and float(tree.sq_distances(x_new).min()) < self.barrier_r2:
             self.extra["barrier_rejections"] += 1
             return None
-        c_new = self.planner._clearances(self.oracle, x_new)
-        phi_new = self.planner._phi(d_goal, c_new)
+        r_new, phi_new, c_new = self._probe(x_new, d_goal)
         if self.gating and not gate_open and phi_new >= self.phi[i_near]:
             return self._gated()
-        r_new = self.planner._radius(c_new)
         new_in_dead_zone = self._dead_zone(x_new)
         # x_new inside an extended area is known invalid: no decision to learn or screen.
         trivial = self.oracle is not None and r_new <= 0.0
@@ -570,18 +571,17 @@ class _Search:
         return None if i is None else self.finish_joined(i, j_new)
 
     def _safety_step(self, x_from, target, radius: float):
-        """A step towards ``target`` within the safety circle: (x_next, length, its clearances, radius)."""
+        """A step towards ``target`` within the safety circle: (x_next, length)."""
         d = target - x_from
         dist = math.sqrt(float(d @ d))
         step = self._adaptive_step(radius, 0.0)
-        x_next, length = (target.copy(), dist) if dist <= step else (x_from + d * (step / dist), step)
-        c_next = self.planner._clearances(self.oracle, x_next)
-        return x_next, length, c_next, self.planner._radius(c_next)
+        return (target.copy(), dist) if dist <= step else (x_from + d * (step / dist), step)
 
     def _goal_tree_step(self, j: int, target):
         """One goal-tree step from node j towards target: the new node's index, or None."""
         x = self.goal_tree.nodes[j]
-        x_next, length, _, r_next = self._safety_step(x, target, self.goal_radii[j])
+        x_next, length = self._safety_step(x, target, self.goal_radii[j])
+        r_next = self._probe(x_next, 0.0)[0]
         if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
             return None
         if not self._motion_free(x, x_next, length, self.goal_radii[j], r_next):
@@ -606,16 +606,16 @@ class _Search:
         i = self.tree.nearest(target)
         while not np.array_equal(self.tree.nodes[i], target):
             x = self.tree.nodes[i]
-            x_next, length, c_next, r_next = self._safety_step(x, target, self.radii[i])
+            x_next, length = self._safety_step(x, target, self.radii[i])
+            d_goal = math.dist(x_next, self.goal)
+            r_next, phi_next, c_next = self._probe(x_next, d_goal)
             if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
                 return None
             if not self._motion_free(x, x_next, length, self.radii[i], r_next):
                 return None
-            d_goal = math.dist(x_next, self.goal)
             dead = self._dead_zone(x_next)
             features = self._features(x, x_next, self.radii[i], c_next, dead) if self.need_seq else None
-            i = self._add_start_node(x_next, i, length, r_next, d_goal, self.planner._phi(d_goal, c_next), dead,
-                                     features)
+            i = self._add_start_node(x_next, i, length, r_next, d_goal, phi_next, dead, features)
         return i
 
     # -- finishing --------------------------------------------------------------------------
