@@ -1,20 +1,32 @@
 """The ``ptm-drake`` command line.
 
 ``ptm-drake plan SCENARIO|NAME --planner NAME --seed N --time-limit S
-[--max-iterations N] --json OUT [--plot OUT.png] [--option KEY=VALUE ...]``
-writes the plan-result JSON of ``docs/scenario-format.md``; ``plan MAP.map
+[--max-iterations N] [--json OUT] [--plot OUT.png] [--option KEY=VALUE ...]``
+writes the plan-result JSON of ``docs/scenario-format.md`` (without
+``--json`` it prints the one-line summary only); ``plan MAP.map
 --scen MAP.map.scen --query K ...``, ``plan MAP.map --start X Y --goal X Y
 ...`` and ``plan MAP_SERVER.yaml --start X Y --goal X Y ...`` plan on a
 MovingAI or ROS map_server map (:mod:`ptm_drake.maps`), adding a ``map`` object
-to the same JSON. Bad input ends with a one-line error and exit status 2;
-outputs are written to a temporary file and renamed, so a failed run leaves
-nothing half-written.
+to the same JSON.
+
+Errors: bad input, a bad file, a missing optional dependency and a failed
+write end with one line ``ptm-drake: error: ...`` on stderr and exit status
+1; so does an unexpected exception (a bug), whose traceback ``--debug``
+shows. Every output path is checked before any work: it must not be one of
+the command's inputs, nor lie inside a dataset directory or be another
+command's file (a saved model, a benchmark directory's records). Outputs are
+written to a temporary file and renamed, and the temporary file is removed
+on every failure, so a failed run leaves nothing half-written.
+``-v``/``--verbose`` (twice: debug) and ``-q``/``--quiet`` (errors only, no
+progress bars) set what the library's loggers print.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import math
 import os
 import sys
 import tempfile
@@ -22,20 +34,26 @@ from pathlib import Path
 
 import numpy as np
 
+from ptm_drake.config import ConfigError
+from ptm_drake.learning import MissingDependencyError
 from ptm_drake.planners import PLANNERS, make_planner, parse_options
 from ptm_drake.problem import IterationLimit, TimeLimit
-from ptm_drake.scenario import ScenarioError, build_problem, bundled_scenarios, load_scenario
+from ptm_drake.scenario import build_problem, bundled_scenarios, load_scenario
 
-__all__ = ["main"]
+__all__ = ["main", "CliError", "check_outputs", "check_seconds"]
+
+log = logging.getLogger("ptm_drake.cli")  # also when run as python -m ptm_drake.cli
 
 
 class CliError(Exception):
-    """Bad input from the command line: reported in one line, exit 2."""
+    """Bad input from the command line: reported in one line, exit 1."""
 
 
 def _atomic_write(path: Path, write) -> None:
+    """``write(tmp)`` into a temporary sibling of ``path``, then rename it over ``path``; the
+    temporary file is removed whatever goes wrong."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         write(tmp)
@@ -58,6 +76,12 @@ def _parse_overrides(items: list[str]) -> dict[str, str]:
     return out
 
 
+def check_seconds(flag: str, value: float | None) -> None:
+    """A time limit must be a finite number of seconds > 0 (``inf`` and ``nan`` never end a run)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise CliError(f"{flag} must be a finite number of seconds > 0, got {value:g}")
+
+
 def _check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> None:
     if path.suffix.lower() not in suffixes:
         raise CliError(f"{flag} {path}: expected a {'/'.join(suffixes)} file name")
@@ -65,26 +89,127 @@ def _check_output(path: Path, flag: str, suffixes: tuple[str, ...]) -> None:
         raise CliError(f"{flag} {path}: is a directory")
 
 
+# --------------------------------------------------------------------------- output guards
+
+RUNS_FILE = "runs.jsonl"  # ptm_drake.bench.sweep.RUNS_FILE (not imported: it loads the benchmark)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)  # hard links
+    except OSError:
+        return False
+
+
+def _inside(path: Path, directory: Path) -> bool:
+    real, root = Path(os.path.realpath(path)), Path(os.path.realpath(directory))
+    return real != root and root in real.parents
+
+
+def is_dataset_dir(directory: Path) -> bool:
+    """A ``ptm-drake dataset`` directory: manifest.json and data.npz."""
+    return (directory / "manifest.json").is_file() and (directory / "data.npz").is_file()
+
+
+def _owner(path: Path, own: str | None) -> str | None:
+    """Why ``path`` is another command's file (None if it is not)."""
+    real = Path(os.path.realpath(path))
+    for directory in real.parents:
+        if is_dataset_dir(directory):
+            return f"lies inside the dataset directory {directory} (ptm-drake dataset's files, read by train)"
+    name = real.name
+    if own != "train":
+        for suffix in (".report.json", ".json", ".safetensors"):
+            if name.endswith(suffix):
+                stem = real.with_name(name[: -len(suffix)])
+                if stem.with_name(stem.name + ".safetensors").is_file() and \
+                        stem.with_name(stem.name + ".json").is_file():
+                    return f"is a file of the saved model {stem} (ptm-drake train's)"
+                break
+    if own != "bench":
+        directory = real.parent
+        if directory.name == "plots" and (directory.parent / RUNS_FILE).is_file():
+            return f"is a plot of the benchmark directory {directory.parent} (ptm-drake bench report's)"
+        if (directory / RUNS_FILE).is_file() and (name in (RUNS_FILE, "summary.md") or name.endswith(".log")):
+            return f"is a file of the benchmark directory {directory} (ptm-drake bench's)"
+    return None
+
+
+def _writable_place(path: Path, flag: str) -> None:
+    """The nearest existing ancestor of ``path`` is a directory we may write in."""
+    place = Path(os.path.abspath(path)).parent
+    while not place.exists() and place != place.parent:
+        place = place.parent
+    if not place.is_dir():
+        raise CliError(f"{flag} {path}: {place} is not a directory")
+    if not os.access(place, os.W_OK | os.X_OK):
+        raise CliError(f"{flag} {path}: cannot write in {place} (permission denied)")
+
+
+def check_outputs(outputs, inputs=(), *, own: str | None = None, directories: tuple[str, ...] = ()) -> None:
+    """Refuse, before any work, outputs that would overwrite something: ``outputs`` are
+    ``(flag, path)`` pairs (None paths skipped), ``inputs`` the files and directories the
+    command reads. Each output must not be an input, lie inside an input directory or a
+    dataset directory, be another command's file (``own`` names the command whose files it
+    may replace: "train", "bench") or be a directory (except the flags in ``directories``),
+    and must be writable; no two outputs may be the same file."""
+    given = [(flag, Path(p)) for flag, p in outputs if p is not None]
+    inputs = [Path(p) for p in inputs if p is not None]
+    for flag, out in given:
+        for source in inputs:
+            if _same_file(out, source):
+                raise CliError(f"{flag} {out}: is an input of this command; choose another output path")
+            if source.is_dir() and _inside(out, source):
+                raise CliError(f"{flag} {out}: lies inside the input directory {source}; "
+                               f"choose another output path")
+        reason = _owner(out, own)
+        if reason:
+            raise CliError(f"{flag} {out}: {reason}; choose another output path")
+        if flag not in directories and out.is_dir():
+            raise CliError(f"{flag} {out}: is a directory")
+        _writable_place(out, flag)
+    for i, (flag, out) in enumerate(given):
+        for other_flag, other in given[i + 1:]:
+            if _same_file(out, other):
+                raise CliError(f"{flag} and {other_flag}: both are {out}; give them different paths")
+
+
+def _model_files(spec: str) -> list[Path]:
+    """The two files of a saved model given as a path stem (``ptm_drake.learning.io.model_paths``)."""
+    p = Path(spec)
+    if p.suffix in (".safetensors", ".json"):
+        p = p.with_suffix("")
+    return [p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")]
+
+
 _MAP_FLAGS = (("scen", "--scen"), ("query", "--query"), ("start", "--start"), ("goal", "--goal"),
               ("safe_distance", "--safe-distance"), ("goal_tolerance", "--goal-tolerance"))
 
 
-def _map_kind(target: str) -> str | None:
-    """"movingai" for a ``.map`` file, "ros" for a YAML file with an ``image`` key, None for a scenario."""
-    import yaml
-
+def _map_kind(target: str) -> tuple[str | None, Path | None]:
+    """("movingai", None) for a ``.map`` file, ("ros", its image file) for a YAML file with an
+    ``image`` key, (None, None) for a scenario."""
+    from ptm_drake.config import parse_yaml
     from ptm_drake.maps import MAX_YAML_BYTES
 
     path = Path(target)
     if path.suffix.lower() == ".map":
-        return "movingai"
+        return "movingai", None
     try:
         if not path.is_file() or path.stat().st_size > MAX_YAML_BYTES:
-            return None
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+            return None, None
+        doc = parse_yaml(path.read_text(encoding="utf-8"), str(path))
     except Exception:  # noqa: BLE001 - not readable YAML: the scenario loader reports it
-        return None
-    return "ros" if isinstance(doc, dict) and "image" in doc else None
+        return None, None
+    if not (isinstance(doc, dict) and "image" in doc):
+        return None, None
+    image = doc["image"]
+    image_path = None
+    if isinstance(image, str) and image.strip():
+        image_path = Path(image) if Path(image).is_absolute() else path.parent / image
+    return "ros", image_path
 
 
 def _map_plan_problem(args, kind: str):
@@ -133,8 +258,7 @@ def _map_plan_problem(args, kind: str):
     except MapError as exc:
         raise CliError(str(exc)) from None
     if query is not None and Path(query.map_name).name != Path(source).name:
-        print(f"ptm-drake: warning: query {args.query} of {args.scen} is for {query.map_name!r}; "
-              f"planning it on {source}", file=sys.stderr)
+        log.warning("query %s of %s is for %r; planning it on %s", args.query, args.scen, query.map_name, source)
     info = {"file": source, "kind": kind, "resolution": float(grid_map.grid.resolution),
             "start": [float(v) for v in problem.start], "goal": [float(v) for v in problem.goal],
             "safe_distance": safe, "goal_tolerance": tol}
@@ -145,14 +269,14 @@ def _map_plan_problem(args, kind: str):
 
 
 def cmd_plan(args) -> int:
-    if args.time_limit is not None and not (args.time_limit > 0):
-        raise CliError(f"--time-limit must be > 0, got {args.time_limit}")
+    check_seconds("--time-limit", args.time_limit)
     if args.max_iterations is not None and args.max_iterations <= 0:
         raise CliError(f"--max-iterations must be > 0, got {args.max_iterations}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    json_path = Path(args.json)
-    _check_output(json_path, "--json", (".json",))
+    json_path = Path(args.json) if args.json else None
+    if json_path is not None:
+        _check_output(json_path, "--json", (".json",))
     plot_path = Path(args.plot) if args.plot else None
     if plot_path is not None:
         _check_output(plot_path, "--plot", (".png",))
@@ -160,7 +284,12 @@ def cmd_plan(args) -> int:
         options = parse_options(args.planner, _parse_overrides(args.option))
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    kind = _map_kind(args.scenario)
+    kind, image = _map_kind(args.scenario)
+    inputs = [Path(args.scenario) if Path(args.scenario).exists() else None, args.scen, image]
+    screening = getattr(options, "screening", "")
+    if screening and screening != "pretrained":
+        inputs += _model_files(screening)
+    check_outputs([("--json", json_path), ("--plot", plot_path)], inputs)
     map_info = grid_map = scenario = None
     if kind is None:
         scenario = load_scenario(args.scenario)
@@ -180,54 +309,78 @@ def cmd_plan(args) -> int:
     termination = TimeLimit(args.time_limit)
     if args.max_iterations is not None:
         termination = termination | IterationLimit(args.max_iterations)
+    log.info("planning %s with %s (seed %d, time limit %g s, max iterations %s)", name, args.planner, args.seed,
+             args.time_limit, args.max_iterations)
     result = planner.solve(problem, termination)
     result.seed = args.seed
     result.scenario = name
     payload = result.to_json_dict()
     if map_info is not None:
         payload["map"] = map_info
+    from ptm_drake.provenance import options_dict, provenance
 
-    # Render the figure first so that a plotting failure writes no JSON.
-    if plot_path is not None:
+    # Self-describing: every option (defaults included), the termination, versions, host and date.
+    payload["options"] = options_dict(options)
+    payload["termination"] = {"time_limit": args.time_limit, "max_iterations": args.max_iterations}
+    payload.update(provenance(ompl=args.planner.startswith("ompl:")))
+
+    def write_png(tmp):
+        # Imported here: plan without --plot never loads matplotlib. The plotting module
+        # draws into standalone Figures, so no backend needs to be selected for saving.
         from ptm_drake.plotting import save_map_plan_figure, save_plan_figure
 
         title = (f"{name}: {args.planner}, seed {args.seed}: {result.status.value}, "
                  f"L={result.path_length:.2f}, nodes={result.expanded_nodes}")
         if map_info is not None and "optimal_length" in map_info:
             title += f", .scen optimum {map_info['optimal_length']:.2f}"
-
-        def write_png(tmp):
-            if map_info is None:
-                save_plan_figure(tmp, problem.validity.obstacles, scenario.lower, scenario.upper,
-                                 scenario.start, scenario.goal, result, problem.sensors, title)
-            elif kind == "movingai":
-                save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
-                                     problem.start, problem.goal, result, validity=problem.validity,
-                                     safe_distance=map_info["safe_distance"], title=title, y_down=True,
-                                     xlabel="x: map column [map units]",
-                                     ylabel="y: map row index, growing down as in the .map file [map units]")
-            else:
-                save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
-                                     problem.start, problem.goal, result, validity=problem.validity,
-                                     safe_distance=map_info["safe_distance"], title=title, xlabel="x [m]",
-                                     ylabel="y [m]", unknown_label="unknown cell (blocked)")
-
-        tmp_png = plot_path.with_name(f".{plot_path.stem}.tmp.png")
-        write_png(tmp_png)
+        if map_info is None:
+            save_plan_figure(tmp, problem.validity.obstacles, scenario.lower, scenario.upper,
+                             scenario.start, scenario.goal, result, problem.sensors, title)
+        elif kind == "movingai":
+            save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
+                                 problem.start, problem.goal, result, validity=problem.validity,
+                                 safe_distance=map_info["safe_distance"], title=title, y_down=True,
+                                 xlabel="x: map column [map units]",
+                                 ylabel="y: map row index, growing down as in the .map file [map units]")
+        else:
+            save_map_plan_figure(tmp, grid_map.occupancy, grid_map.lower, grid_map.grid.resolution,
+                                 problem.start, problem.goal, result, validity=problem.validity,
+                                 safe_distance=map_info["safe_distance"], title=title, xlabel="x [m]",
+                                 ylabel="y [m]", unknown_label="unknown cell (blocked)")
 
     def write_json(tmp):
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(payload, f, indent=2)
             f.write("\n")
 
-    _atomic_write(json_path, write_json)
-    if plot_path is not None:
-        os.replace(tmp_png, plot_path)
+    # The figure is rendered first, so that a plotting failure writes no JSON; the PNG is
+    # renamed into place after the JSON. Its temporary file is removed on every failure.
+    tmp_png = None
+    try:
+        if plot_path is not None:
+            plot_path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp_png = tempfile.mkstemp(prefix=f".{plot_path.name}.", suffix=".tmp.png", dir=plot_path.parent)
+            os.close(fd)
+            write_png(tmp_png)
+            os.chmod(tmp_png, 0o644)
+        try:
+            if json_path is not None:
+                _atomic_write(json_path, write_json)
+        except OSError as exc:
+            raise CliError(f"--json {json_path}: cannot write it ({_os_error(exc)})") from None
+        if tmp_png is not None:
+            os.replace(tmp_png, plot_path)
+            tmp_png = None
+    except OSError as exc:
+        raise CliError(f"--plot {plot_path}: cannot write it ({_os_error(exc)})") from None
+    finally:
+        if tmp_png is not None and os.path.exists(tmp_png):
+            os.unlink(tmp_png)
     optimum = f" (.scen optimum {map_info['optimal_length']:.3f})" if map_info and "query" in map_info else ""
     length = f"length {result.path_length:.3f}" if result.success else "no path"
     print(f"{name} {args.planner} seed={args.seed}: {result.status.value}, "
           f"{length}{optimum}, {result.expanded_nodes} nodes, "
-          f"{result.planning_time_s:.3f} s -> {json_path}")
+          f"{result.planning_time_s:.3f} s" + (f" -> {json_path}" if json_path is not None else ""))
     return 0
 
 
@@ -256,24 +409,27 @@ def cmd_train(args) -> int:
     data_dir = Path(args.data)
     if not data_dir.is_dir():
         raise CliError(f"--data {data_dir}: not a dataset directory")
+    tensors_path, json_path = _model_files(args.out)
+    report_path = json_path.with_name(json_path.name[: -len(".json")] + ".report.json")
+    # Never into the dataset (e.g. --out DATA/manifest would replace its manifest.json).
+    check_outputs([(f"--out {args.out}:", p) for p in (tensors_path, json_path, report_path)], [data_dir],
+                  own="train")
     # torch and scikit-learn load only once the arguments are known to be good.
+    from ptm_drake.learning import require_torch
+
+    require_torch("ptm-drake train (the Classification LSTM)")
     from ptm_drake.learning.dataset import load_dataset
-    from ptm_drake.learning.io import model_paths, save_model
+    from ptm_drake.learning.io import save_model
     from ptm_drake.learning.model import ClassificationLSTMConfig
     from ptm_drake.learning.training import train_classification_lstm
 
-    tensors_path, json_path = model_paths(args.out)
-    report_path = json_path.with_name(json_path.name[: -len(".json")] + ".report.json")
-    for p in (tensors_path, json_path, report_path):
-        if p.is_dir():
-            raise CliError(f"--out {args.out}: {p} is a directory")
     try:
         data = load_dataset(data_dir)
         config = ClassificationLSTMConfig(stages=args.stages, theta=args.theta)
         model, report = train_classification_lstm(
             data.sequences, data.labels, data.episode, config=config, seed=args.seed, epochs=args.epochs,
             patience=args.patience, val_split=args.val_split, batch_size=args.batch_size, lr=args.lr,
-            progress=True)
+            progress=not args.quiet)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     report["data"] = str(data_dir)
@@ -303,20 +459,21 @@ def cmd_dataset(args) -> int:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
     if args.seq_len < 1:
         raise CliError(f"--seq-len must be >= 1, got {args.seq_len}")
-    if not args.time_limit > 0:
-        raise CliError(f"--time-limit must be > 0, got {args.time_limit}")
+    check_seconds("--time-limit", args.time_limit)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
         raise CliError(f"--out {out}: directory is not empty")
+    check_outputs([("--out", out)], directories=("--out",))
     from ptm_drake.learning.dataset import generate_dataset
 
     # Written into a temporary sibling and renamed: an interrupted run leaves nothing half-written.
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent if str(out.parent) else "."))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
         ds = generate_dataset(tmp, episodes=args.episodes, seed=args.seed, seq_len=args.seq_len,
-                              time_limit=args.time_limit, progress=True)
+                              time_limit=args.time_limit, progress=not args.quiet)
         if out.is_dir():
             out.rmdir()
         os.replace(tmp, out)
@@ -360,6 +517,10 @@ def cmd_bench(args) -> int:
     if args.out is None:
         raise CliError("bench: --out DIR is required")
     path = suite_experiment() if args.suite else Path(args.target)
+    out = Path(args.out)
+    check_outputs([("--out", out)], [path], own="bench", directories=("--out",))
+    if _same_file(out / RUNS_FILE, path) or (_same_file(out, path.parent) and path.suffix == ".log"):
+        raise CliError(f"--out {out}: the sweep would write over its own experiment file {path}")
     try:
         experiment = load_experiment(path)
         if args.jobs is not None and args.jobs < 1:
@@ -394,7 +555,8 @@ def build_parser(extensions=()) -> argparse.ArgumentParser:
     plan.add_argument("--seed", type=int, default=0)
     plan.add_argument("--time-limit", type=float, default=10.0, help="seconds (default 10)")
     plan.add_argument("--max-iterations", type=int, default=None)
-    plan.add_argument("--json", required=True, help="where to write the plan result")
+    plan.add_argument("--json", default=None, metavar="OUT.json",
+                      help="where to write the plan result (without it the result is only summarised)")
     plan.add_argument("--plot", default=None, help="also write a Fig. 10 style PNG (on a map: its blocked "
                                                    "cells, the tree and the path)")
     plan.add_argument("--option", action="append", metavar="KEY=VALUE",
@@ -448,20 +610,103 @@ def build_parser(extensions=()) -> argparse.ArgumentParser:
     be.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                     help="run on this Dask distributed scheduler instead of local processes")
     be.add_argument("--resume", action="store_true", help="skip the runs already recorded in DIR/runs.jsonl")
-    be.add_argument("--quiet", action="store_true", help="no progress bar")
     be.set_defaults(func=cmd_bench)
+    _add_common_flags(p, top=True)
+    for command in sub.choices.values():
+        _add_common_flags(command, top=False)
     return p
 
 
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        where = f" [{record.name}]" if record.levelno <= logging.DEBUG else ""
+        return f"ptm-drake: {record.levelname.lower()}{where}: {text}"
+
+
+_LIBRARY_LOGGERS = ("ptm_drake", "systems")
+
+
+def _install_logging(args) -> list[tuple[logging.Logger, logging.Handler, int]]:
+    """A stderr handler on the library's loggers at the level of -v/-q; returns what to undo."""
+    verbose, quiet = getattr(args, "verbose", 0) or 0, getattr(args, "quiet", False)
+    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    installed = []
+    for name in _LIBRARY_LOGGERS:
+        logger = logging.getLogger(name)
+        installed.append((logger, handler, logger.level))
+        logger.addHandler(handler)
+        logger.setLevel(level)
+    return installed
+
+
+def _one_line(exc: BaseException, limit: int = 2000) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _os_error(exc: OSError) -> str:
+    if exc.strerror and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror}"
+    return _one_line(exc)
+
+
+def _add_common_flags(parser: argparse.ArgumentParser, *, top: bool) -> None:
+    """-v, -q and --debug, before the command (``top``) or after it: both spellings work."""
+    kw = {} if top else {"default": argparse.SUPPRESS}
+    group = parser.add_argument_group("output and diagnostics")
+    group.add_argument("-v", "--verbose", action="count", help="more log messages (-vv: debug)",
+                       **({"default": 0} if top else kw))
+    group.add_argument("-q", "--quiet", action="store_true", help="errors only: no warnings, no progress bars",
+                       **kw)
+    group.add_argument("--debug", action="store_true", help="show the traceback of an error", **kw)
+
+
 def main(argv: list[str] | None = None, *, extensions=(), errors=()) -> int:
-    """Run the command line; ``errors`` are more exception types reported in one line (exit 2)."""
+    """Run the command line and return its exit status: 0 on success, 1 with one line
+    ``ptm-drake: error: ...`` on stderr for any error (``--debug`` adds the traceback),
+    2 for arguments argparse rejects, 130 on Ctrl-C. ``errors`` are more exception types
+    reported as expected errors (the ConfigError family, CliError, a missing optional
+    dependency and OSError always are)."""
     parser = build_parser(extensions)
     args = parser.parse_args(argv)
+    debug = getattr(args, "debug", False)
+    installed = _install_logging(args)
     try:
         return args.func(args)
-    except (CliError, ScenarioError, *errors) as exc:
-        print(f"ptm-drake: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print("ptm-drake: interrupted", file=sys.stderr)
+        return 130
+    except (CliError, ConfigError, MissingDependencyError, *errors) as exc:
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        print(f"ptm-drake: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # e.g. a full disk or a read-only directory while writing an output
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        print(f"ptm-drake: error: {_os_error(exc)}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # noqa: BLE001 - a bug: still one line, the traceback with --debug
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+            hint = ""
+        else:
+            hint = " (an internal error; --debug shows the traceback)"
+        print(f"ptm-drake: error: {type(exc).__name__}: {_one_line(exc)}{hint}", file=sys.stderr)
+        return 1
+    finally:
+        for logger, handler, level in installed:
+            logger.removeHandler(handler)
+            logger.setLevel(level)
 
 
 if __name__ == "__main__":

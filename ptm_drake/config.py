@@ -10,6 +10,7 @@ the dotted key and the reason.
 from __future__ import annotations
 
 import dataclasses
+import reprlib
 import types
 import typing
 from pathlib import Path
@@ -17,15 +18,125 @@ from typing import Any, TypeVar
 
 import yaml
 
-__all__ = ["ConfigError", "config_from_dict", "load_config", "config_to_dict"]
+__all__ = ["ConfigError", "config_from_dict", "load_config", "config_to_dict", "short", "parse_yaml",
+           "read_yaml_file", "MAX_YAML_BYTES", "MAX_YAML_DEPTH", "MAX_EXCERPT"]
 
 T = TypeVar("T")
+
+MAX_YAML_BYTES = 16 * 1024 * 1024
+"""Largest YAML file (bytes) a config or scenario may be: a bigger one is refused unread."""
+MAX_YAML_DEPTH = 32
+"""Deepest nesting of mappings and lists a YAML config or scenario may have."""
+MAX_EXCERPT = 60
+"""Longest excerpt (characters) of an offending value that an error message quotes."""
 
 
 class ConfigError(ValueError):
     def __init__(self, source: str, key: str, reason: str):
         self.source, self.key, self.reason = source, key, reason
         super().__init__(f"{source}: {key}: {reason}" if key else f"{source}: {reason}")
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = _REPR.maxfrozenset = _REPR.maxdeque = 6
+_REPR.maxstring = _REPR.maxlong = _REPR.maxother = MAX_EXCERPT
+
+
+def short(value: Any, limit: int = MAX_EXCERPT) -> str:
+    """``repr(value)`` cut to at most ``limit`` characters, with bounded work.
+
+    Nested lists and mappings are elided past three levels and six items
+    (``reprlib``), so a YAML alias bomb (a few lines that expand to billions
+    of items) costs microseconds here instead of hanging the error message.
+    """
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # noqa: BLE001 - a value whose repr fails: name its type
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_depth(node, source: str, error: type[ConfigError], max_depth: int) -> None:
+    """Refuse a composed YAML graph whose mappings and lists nest deeper than ``max_depth``.
+
+    Aliases share nodes, so each node is measured once (an alias bomb costs its
+    size in the file, not its expanded size); a node that contains itself is
+    refused too.
+    """
+    heights: dict[int, int] = {}
+    on_path: set[int] = set()
+
+    def height(n, level: int) -> int:
+        if not isinstance(n, yaml.CollectionNode):
+            return 0
+        if level > max_depth:
+            raise error(source, "", f"the YAML is nested deeper than {max_depth} levels")
+        key = id(n)
+        if key in heights:
+            if level + heights[key] - 1 > max_depth:
+                raise error(source, "", f"the YAML is nested deeper than {max_depth} levels")
+            return heights[key]
+        if key in on_path:
+            raise error(source, "", "the YAML contains itself (a recursive alias)")
+        on_path.add(key)
+        children = n.value if isinstance(n, yaml.SequenceNode) else [c for pair in n.value for c in pair]
+        h = 1 + max((height(c, level + 1) for c in children), default=0)
+        on_path.discard(key)
+        heights[key] = h
+        return h
+
+    height(node, 1)
+
+
+def parse_yaml(text: str, source: str, *, error: type[ConfigError] = ConfigError,
+               max_bytes: int = MAX_YAML_BYTES, max_depth: int = MAX_YAML_DEPTH) -> Any:
+    """``yaml.safe_load(text)``, refusing with one-line ``error(source, key, reason)``: text longer
+    than ``max_bytes``, invalid YAML (key ``line L, column C``), nesting deeper than ``max_depth``
+    (checked on the composed graph, before any Python object is built) and recursive aliases."""
+    if len(text) > max_bytes:
+        raise error(source, "", f"the YAML is {len(text)} characters, more than the {max_bytes} allowed")
+    loader = None
+    try:
+        loader = yaml.SafeLoader(text)  # its reader already refuses characters YAML does not allow
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_depth(node, source, error, max_depth)
+        return loader.construct_document(node)
+    except ConfigError:
+        raise
+    except RecursionError:
+        raise error(source, "", f"the YAML is nested deeper than {max_depth} levels") from None
+    except Exception as exc:  # noqa: BLE001 - PyYAML's constructors also raise ValueError, KeyError, ...
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise error(source, where, f"not valid YAML ({problem[:200]})") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
+def read_yaml_file(path: str | Path, source: str | None = None, *, error: type[ConfigError] = ConfigError,
+                   max_bytes: int = MAX_YAML_BYTES, max_depth: int = MAX_YAML_DEPTH) -> Any:
+    """:func:`parse_yaml` of a file, refused unread when larger than ``max_bytes``;
+    unreadable files and non-UTF-8 text are one-line ``error`` too."""
+    path = Path(path)
+    source = str(path) if source is None else source
+    try:
+        size = path.stat().st_size
+        if path.is_dir():
+            raise error(source, "", "is a directory, not a YAML file")
+        if size > max_bytes:
+            raise error(source, "", f"the file is {size} bytes, more than the {max_bytes} a YAML file may have")
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+        text = raw.decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise error(source, "", f"cannot read the file ({short(reason, 200)})") from None
+    return parse_yaml(text, source, error=error, max_bytes=max_bytes, max_depth=max_depth)
 
 
 def _coerce(value: Any, kind: Any, source: str, key: str) -> Any:
@@ -62,19 +173,19 @@ def _coerce(value: Any, kind: Any, source: str, key: str) -> Any:
         return value
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(source, key, f"expected a number, got {value!r}")
+            raise ConfigError(source, key, f"expected a number, got {short(value)}")
         return float(value)
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(source, key, f"expected an integer, got {value!r}")
+            raise ConfigError(source, key, f"expected an integer, got {short(value)}")
         return value
     if kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(source, key, f"expected true or false, got {value!r}")
+            raise ConfigError(source, key, f"expected true or false, got {short(value)}")
         return value
     if kind is str:
         if not isinstance(value, str):
-            raise ConfigError(source, key, f"expected a string, got {value!r}")
+            raise ConfigError(source, key, f"expected a string, got {short(value)}")
         return value
     return value
 
@@ -102,14 +213,7 @@ def config_from_dict(cls: type[T], data: dict, *, source: str = "<dict>", prefix
 def load_config(cls: type[T], path: str | Path) -> T:
     """``cls`` overridden by the YAML mapping in ``path`` (an empty file gives the defaults)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(str(path), "", f"cannot read the file ({exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), "", f"not valid YAML ({exc})") from None
+    data = read_yaml_file(path, str(path))
     return config_from_dict(cls, data or {}, source=str(path))
 
 

@@ -36,9 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from ptm_drake.config import ConfigError
+from ptm_drake.config import ConfigError, parse_yaml, short
 from ptm_drake.occupancy import make_grid_problem
 from ptm_drake.problem import Problem
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
@@ -408,7 +407,7 @@ def _yaml_number(source: str, key: str, value) -> float:
     elif isinstance(value, (int, float)) and not isinstance(value, bool):
         number = float(value)
     if not math.isfinite(number):
-        raise MapError(source, key, f"expected a finite number, got {value!r}")
+        raise MapError(source, key, f"expected a finite number, got {short(value)}")
     return number
 
 
@@ -418,13 +417,12 @@ def _ros_document(source: str, path: Path) -> dict:
         raise MapError(source, "file", f"{size} bytes, more than the {MAX_YAML_BYTES} a map YAML may have")
     _, lines = _read_text_lines(path, MAX_YAML_BYTES)
     try:
-        doc = yaml.safe_load("\n".join(lines))
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        key = f"line {mark.line + 1}" if mark is not None else ""
-        raise MapError(source, key, f"invalid YAML: {exc.problem or exc.context}") from None
-    except yaml.YAMLError as exc:
-        raise MapError(source, "", f"invalid YAML: {exc}") from None
+        doc = parse_yaml("\n".join(lines), source, error=MapError, max_bytes=MAX_YAML_BYTES)
+    except MapError as exc:
+        if exc.reason.startswith("not valid YAML ("):  # this module's wording: "line L", "invalid YAML: ..."
+            line = exc.key.split(",")[0]
+            raise MapError(source, line, f"invalid YAML: {exc.reason[len('not valid YAML ('):-1]}") from None
+        raise
     if not isinstance(doc, dict):
         raise MapError(source, "", f"expected a mapping with the keys {', '.join(_ROS_REQUIRED)}")
     for key in doc:
@@ -450,13 +448,13 @@ def load_ros_map(yaml_path) -> GridMap:
     doc = _ros_document(source, path)
     image = doc["image"]
     if not isinstance(image, str) or not image.strip():
-        raise MapError(source, "image", f"expected an image file name, got {image!r}")
+        raise MapError(source, "image", f"expected an image file name, got {short(image)}")
     resolution = _yaml_number(source, "resolution", doc["resolution"])
     if not resolution > 0:
-        raise MapError(source, "resolution", f"must be > 0 (metres per pixel), got {doc['resolution']!r}")
+        raise MapError(source, "resolution", f"must be > 0 (metres per pixel), got {short(doc['resolution'])}")
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
-        raise MapError(source, "origin", f"expected [x, y, yaw], got {origin!r}")
+        raise MapError(source, "origin", f"expected [x, y, yaw], got {short(origin)}")
     ox, oy, yaw = (_yaml_number(source, "origin", v) for v in origin)
     if abs(yaw) > 1e-12:
         raise MapError(source, "origin", f"yaw is {yaw}: rotated maps are not supported (yaw must be 0)")
@@ -464,7 +462,7 @@ def load_ros_map(yaml_path) -> GridMap:
     if isinstance(negate, bool):
         negate = int(negate)
     if negate not in (0, 1) or isinstance(negate, float):
-        raise MapError(source, "negate", f"expected 0 or 1, got {doc['negate']!r}")
+        raise MapError(source, "negate", f"expected 0 or 1, got {short(doc['negate'])}")
     occupied = _yaml_number(source, "occupied_thresh", doc["occupied_thresh"])
     free = _yaml_number(source, "free_thresh", doc["free_thresh"])
     if not 0 <= occupied <= 1:
@@ -475,7 +473,7 @@ def load_ros_map(yaml_path) -> GridMap:
     if mode == "raw":
         raise MapError(source, "mode", "raw mode is not supported (use trinary or scale)")
     if mode not in ("trinary", "scale"):
-        raise MapError(source, "mode", f"expected trinary, scale or raw, got {mode!r}")
+        raise MapError(source, "mode", f"expected trinary, scale or raw, got {short(mode)}")
     image_path = Path(image) if Path(image).is_absolute() else path.parent / image
     if not image_path.is_file():
         raise MapError(source, "image", f"image file {str(image_path)!r} not found")
@@ -500,7 +498,7 @@ def _point(source: str, key: str, value) -> np.ndarray:
     except (TypeError, ValueError):
         p = np.zeros(0)
     if p.shape != (2,) or not np.isfinite(p).all():
-        raise MapError(source, key, f"expected two finite numbers [x, y], got {value!r}")
+        raise MapError(source, key, f"expected two finite numbers [x, y], got {short(value)}")
     return p
 
 

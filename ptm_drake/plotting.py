@@ -1,25 +1,27 @@
-"""Figures in the style of the paper's Fig. 10 (matplotlib, Agg backend).
+"""Figures in the style of the paper's Fig. 10 (matplotlib).
 
 Gray obstacles, their inflated (extended) areas lighter, sensor coverage as
 pale blue discs, the tree in green, the path in red, the start as a blue
 square, the goal as a green square. Only 2D scenarios (3D: x-y projection).
+
+Importing this module leaves matplotlib's backend alone: ``draw_*`` draw on
+any axes (pyplot's, a notebook's, a GUI's), and ``save_*`` render into a
+standalone :class:`matplotlib.figure.Figure`, which writes a PNG without
+pyplot or a display, whatever backend is selected.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, FancyBboxPatch, Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.patches import Circle, FancyBboxPatch, Rectangle  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ptm_drake.geometry import ObstacleSet  # noqa: E402
-from ptm_drake.problem import PlanResult  # noqa: E402
-from ptm_drake.sensors import SensorField  # noqa: E402
+from ptm_drake.geometry import ObstacleSet
+from ptm_drake.problem import PlanResult
+from ptm_drake.sensors import SensorField
 
 __all__ = ["draw_plan", "save_plan_figure", "draw_map_plan", "save_map_plan_figure"]
 
@@ -64,12 +66,12 @@ def save_plan_figure(path: str | Path, obstacles, lower, upper, start, goal, res
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
     aspect = (upper[1] - lower[1]) / max(upper[0] - lower[0], 1e-9)
-    fig, ax = plt.subplots(figsize=(8, max(2.5, 8 * aspect + 0.6)))
+    fig = Figure(figsize=(8, max(2.5, 8 * aspect + 0.6)))
+    ax = fig.subplots()
     draw_plan(ax, obstacles, lower, upper, start, goal, result, sensors, title)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    fig.savefig(path, dpi=120, format="png")
 
 
 _BLOCKED_COLOUR = "#808080"
@@ -133,9 +135,10 @@ def save_map_plan_figure(path: str | Path, occupancy, lower, resolution: float, 
     """:func:`draw_map_plan` into a PNG file (the keyword arguments are draw_map_plan's)."""
     shape = np.asarray(np.shape(occupancy), float)
     aspect = shape[1] / max(shape[0], 1.0)
-    fig, ax = plt.subplots(figsize=(10, max(3.0, 8 * aspect + 0.8)))
+    fig = Figure(figsize=(10, max(3.0, 8 * aspect + 0.8)))
+    ax = fig.subplots()
     draw_map_plan(ax, occupancy, lower, resolution, start, goal, result, **kwargs)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")  # "tight": the legend beside the axes is kept
-    plt.close(fig)
+    # "tight": the legend beside the axes is kept
+    fig.savefig(path, dpi=120, bbox_inches="tight", format="png")

@@ -11,6 +11,7 @@ Extensions to the contract (all optional, so every valid file stays valid):
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -18,11 +19,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from ptm_drake.config import ConfigError
+from ptm_drake.config import ConfigError, parse_yaml, read_yaml_file, short
 from ptm_drake.environment import DynamicObstacle, Environment, LinearMotion, WaypointMotion
 from ptm_drake.geometry import Box, ObstacleSet, Sphere, point_box_distance, point_sphere_distance
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "ScenarioError",
@@ -147,17 +149,17 @@ class _Reader:
 
     def number(self, value: Any, key: str, *, positive=False, nonnegative=False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"expected a number, got {type(value).__name__} {value!r}")
+            self.fail(key, f"expected a number, got {type(value).__name__} {short(value)}")
         try:
             x = float(value)
         except OverflowError:
             x = math.inf  # an integer too large for a float
         if not math.isfinite(x):
-            self.fail(key, f"expected a finite number, got {value!r}")
+            self.fail(key, f"expected a finite number, got {short(value)}")
         if positive and x <= 0.0:
-            self.fail(key, f"must be > 0, got {value!r}")
+            self.fail(key, f"must be > 0, got {short(value)}")
         if nonnegative and x < 0.0:
-            self.fail(key, f"must be >= 0, got {value!r}")
+            self.fail(key, f"must be >= 0, got {short(value)}")
         return x
 
     def vector(self, value: Any, key: str, dim: int) -> np.ndarray:
@@ -206,7 +208,7 @@ def _parse_shape(r: _Reader, item: Any, key: str, dim: int, dynamic: bool):
             r.fail(f"{key}.min[{i}]", f"min > max ({lo[i]:g} > {hi[i]:g})")
         shape = ("box", lo, hi)
     else:
-        r.fail(f"{key}.type", f"unknown obstacle type {kind!r} (expected circle, sphere or box)")
+        r.fail(f"{key}.type", f"unknown obstacle type {short(kind)} (expected circle, sphere or box)")
     return shape
 
 
@@ -247,7 +249,7 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
         r.required(data, k, "")
     dim = data["dim"]
     if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
-        r.fail("dim", f"must be 2 or 3, got {dim!r}")
+        r.fail("dim", f"must be 2 or 3, got {short(dim)}")
     bounds = data["bounds"]
     if not isinstance(bounds, list) or len(bounds) != dim:
         r.fail("bounds", f"expected {dim} [min, max] pairs (dim is {dim})")
@@ -332,7 +334,7 @@ def _parse_sensors(r: _Reader, raw: Any, dim: int):
         r.mapping(raw, "sensors", {"count", "radius", "resolution"})
         count = r.required(raw, "count", "sensors")
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            r.fail("sensors.count", f"expected a non-negative integer, got {count!r}")
+            r.fail("sensors.count", f"expected a non-negative integer, got {short(count)}")
         radius = r.number(r.required(raw, "radius", "sensors"), "sensors.radius", nonnegative=True)
         res = r.number(raw.get("resolution", 1.0), "sensors.resolution", positive=True)
         return AutoSensorSpec(count, radius, res)
@@ -358,31 +360,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a scenario from a YAML file, or a bundled one by name."""
     path = Path(name_or_path)
     if path.is_file():
-        text = _read(path, str(path))
         source = str(path)
+        # At most MAX_YAML_BYTES, nested at most MAX_YAML_DEPTH levels: else one ScenarioError line.
+        data = read_yaml_file(path, source, error=ScenarioError)
     elif str(name_or_path) in bundled_scenarios():
         res = resources.files("ptm_drake") / "scenarios" / f"{name_or_path}.yaml"
-        text = res.read_text(encoding="utf-8")
         source = f"{name_or_path} (bundled)"
+        data = parse_yaml(res.read_text(encoding="utf-8"), source, error=ScenarioError)
     else:
         if path.suffix in (".yaml", ".yml") or path.parent != Path("."):
             raise ScenarioError(str(path), "", "no such file")
         raise ScenarioError(str(name_or_path), "", f"no such file or bundled scenario "
                             f"(bundled: {', '.join(bundled_scenarios())})")
-    try:
-        data = yaml.safe_load(text)
-    except Exception as exc:  # noqa: BLE001 - PyYAML's constructors also raise ValueError, KeyError, ...
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(source, where, f"not valid YAML ({getattr(exc, 'problem', exc)})") from None
-    return parse_scenario(data, source)
-
-
-def _read(path: Path, source: str) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(source, "", f"cannot read the file ({exc})") from None
+    scenario = parse_scenario(data, source)
+    log.debug("scenario %s from %s: dim %d, %d obstacles, %d moving", scenario.name, source, scenario.dim,
+              len(scenario.obstacles), len(scenario.dynamic_obstacles))
+    return scenario
 
 
 def build_problem(scenario: Scenario, time: float = 0.0):

@@ -62,9 +62,13 @@ def main(argv=None) -> int:
                f"{np.median([r.real_time_factor for r in runs]):.2f} |")
         print(row, flush=True)
         lines.append(row)
-        tmp = args.out / "summary.md.tmp"
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, args.out / "summary.md")  # after every variant: nothing lost
+        tmp = args.out / ".summary.md.tmp"
+        try:
+            tmp.write_text("\n".join(lines) + "\n")
+            os.replace(tmp, args.out / "summary.md")  # after every variant: nothing lost
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
     return 0
 
 

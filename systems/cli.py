@@ -4,7 +4,9 @@
 [--config CONFIG.yaml] [--seed N] [--duration S] [--metres-per-unit F]
 [--json OUT.json]`` runs the closed loop of :mod:`systems.closed_loop`
 (ddr_arm, sensors, IRPA replanning, trackers) with a progress bar and
-prints what it measured. Every other command is :mod:`ptm_drake.cli`'s.
+prints what it measured. Every other command is :mod:`ptm_drake.cli`'s. Its output paths and the
+recording's page budget are checked before the run; errors are one line
+(exit 1), as for every command.
 """
 
 from __future__ import annotations
@@ -38,11 +40,48 @@ def _add_simulate(sub) -> None:
     sim.set_defaults(func=_cmd_simulate)
 
 
+def _page_budget(loop, config, record: Path) -> None:
+    """Refuse, before the run, a recording whose page would exceed the budget (systems.meshcat_page)."""
+    from pydrake.geometry import Role
+
+    from systems.meshcat_page import (DEFAULT_MAX_BYTES, estimate_page_bytes, publish_period_for_budget,
+                                      recorded_frame_count)
+
+    inspector = loop.scene_graph.model_inspector()
+    frames = recorded_frame_count(loop.scene_graph)
+    estimate = estimate_page_bytes(duration=config.duration, publish_period=config.publish_period,
+                                   moving_frames=frames, shapes=inspector.NumGeometriesWithRole(Role.kIllustration))
+    if estimate <= DEFAULT_MAX_BYTES:
+        return
+    try:
+        advice = (f"set publish_period: {publish_period_for_budget(duration=config.duration, moving_frames=frames):.4g} "
+                  f"in --config, or shorten --duration")
+    except ValueError:
+        advice = "shorten --duration"
+    raise core.CliError(f"--record {record}: {config.duration:g} s recorded every {config.publish_period:.4g} s "
+                        f"({frames} moving frames) would make a page of about {estimate / 1e6:.1f} MB, over the "
+                        f"{DEFAULT_MAX_BYTES / 1e6:.0f} MB budget; {advice}")
+
+
 def _cmd_simulate(args) -> int:
     import dataclasses
 
     from ptm_drake.scenario import load_scenario
     from systems.closed_loop import SimulationConfig, build_closed_loop, simulate
+
+    # Every argument and output path is checked before anything is built or run.
+    if args.duration is not None:
+        core.check_seconds("--duration", args.duration)
+    if args.metres_per_unit is not None and not (math.isfinite(args.metres_per_unit) and args.metres_per_unit > 0):
+        raise core.CliError(f"--metres-per-unit must be a finite number > 0, got {args.metres_per_unit:g}")
+    record = Path(args.record) if args.record else None
+    if record is not None and record.suffix.lower() not in (".html", ".htm"):
+        raise core.CliError(f"--record {record}: the page must be an .html file")
+    json_out = Path(args.json) if args.json else None
+    if json_out is not None and json_out.suffix.lower() != ".json":
+        raise core.CliError(f"--json {json_out}: expected a .json file name")
+    scenario_file = Path(args.scenario) if Path(args.scenario).exists() else None
+    core.check_outputs([("--json", json_out), ("--record", record)], [scenario_file, args.config])
 
     scenario = load_scenario(args.scenario)
     config = SimulationConfig.load(args.config) if args.config else SimulationConfig()
@@ -50,17 +89,15 @@ def _cmd_simulate(args) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     if args.duration is not None:
-        if not (math.isfinite(args.duration) and args.duration > 0):
-            raise core.CliError(f"--duration must be a positive number of seconds, got {args.duration}")
         overrides["duration"] = args.duration
     if args.metres_per_unit is not None:
-        if not (math.isfinite(args.metres_per_unit) and args.metres_per_unit > 0):
-            raise core.CliError(f"--metres-per-unit must be > 0, got {args.metres_per_unit}")
         overrides["metres_per_unit"] = args.metres_per_unit
     config = dataclasses.replace(config, **overrides)
-    record = Path(args.record) if args.record else None
-    if record is not None and record.suffix.lower() not in (".html", ".htm"):
-        raise core.CliError(f"--record {record}: the page must be an .html file")
+    if config.predictor:
+        from ptm_drake.learning import require_torch
+
+        require_torch("the closed loop's Classification LSTM predictor (predictor: false in --config runs "
+                      "without it)")
     meshcat = None
     if args.meshcat or record is not None:
         from pydrake.geometry import StartMeshcat
@@ -72,19 +109,37 @@ def _cmd_simulate(args) -> int:
     except ValueError as exc:
         raise core.CliError(f"{args.scenario}: {exc}") from None
     if record is not None:
-        record.parent.mkdir(parents=True, exist_ok=True)
-    result = simulate(loop, progress=True, description=f"simulate {scenario.name}", record_path=record)
+        _page_budget(loop, config, record)
+    result = simulate(loop, progress=not args.quiet, description=f"simulate {scenario.name}")
+    page_error = None
+    if record is not None:
+        from systems.meshcat_page import save_recording_page
+
+        try:
+            save_recording_page(loop.meshcat, record)
+            result.recording = str(record)
+        except ValueError as exc:  # over the budget after all: the figures are still written
+            page_error = str(exc)
+        except OSError as exc:
+            page_error = f"cannot write it ({core._os_error(exc)})"
     summary = result.summary()
     for key in ("reached", "time_to_goal", "replans", "plan_failures", "min_signed_distance", "driven_length",
                 "sim_time", "wall_time", "real_time_factor"):
         value = summary[key]
         print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
-    if record is not None:
+    if result.recording is not None:
         print(f"recording: {record} ({record.stat().st_size / 1e6:.1f} MB)")
-    if args.json:
-        out = Path(args.json)
+    if json_out is not None:
         clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
-        core._atomic_write(out, lambda tmp: Path(tmp).write_text(json.dumps(clean, indent=2) + "\n"))
+        if page_error is not None:
+            clean["recording_error"] = page_error
+        try:
+            core._atomic_write(json_out, lambda tmp: Path(tmp).write_text(json.dumps(clean, indent=2) + "\n"))
+        except OSError as exc:
+            raise core.CliError(f"--json {json_out}: cannot write it ({core._os_error(exc)})") from None
+    if page_error is not None:
+        kept = f"the figures above and --json {json_out} were written" if json_out else "the figures above stand"
+        raise core.CliError(f"--record {record}: no page written: {page_error}; {kept}")
     return 0
 
 

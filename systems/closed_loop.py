@@ -32,11 +32,14 @@ signed distance over the run, real-time factor, logs).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
 
@@ -349,6 +352,7 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
     finally:
         bar.close()
     wall = time.perf_counter() - tic
+    _log.info("closed loop %s: %.2f s simulated in %.2f s wall time", loop.scenario.name, context.get_time(), wall)
     recording = None
     if loop.record:
         loop.visualizer.StopRecording()

@@ -132,7 +132,9 @@ class ClassificationLstmPredictor(LeafSystem):
 
         from ptm_drake.learning.screening import load_screener  # torch is imported only here
 
-        screener = load_screener(str(model))  # cached per file; ModelFileError on a bad one
+        # Without PyTorch: one MissingDependencyError line (SimulationConfig.predictor=False runs without it).
+        screener = load_screener(str(model), what="the Classification LSTM predictor (closed loop: set "
+                                                  "predictor: false to run without it)")  # cached per file; ModelFileError on a bad one
         self._model = screener.model
         cfg = self._model.config
         if cfg.input_dim != N_FEATURES or cfg.n_classes != N_CLASSES:

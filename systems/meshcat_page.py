@@ -15,9 +15,10 @@
   ``urdf/scene_paper2d.urdf``, 13 links) are recorded like moving ones.
   E.g. robot + 20 moving obstacles: 113 kB/s at 1/30 s, 251 kB/s at 1/64 s,
   so 30 s is 5.7 MB or 9.8 MB.
-* :func:`find_chromium`, :func:`ensure_chromium`, :func:`screenshot_page`,
+* :func:`find_chromium`, :func:`screenshot_page`,
   :func:`drawn_fraction` and :func:`colour_fraction` render a saved page in
-  headless Chromium (SwiftShader WebGL) and measure what it drew.
+  headless Chromium (SwiftShader WebGL) and measure what it drew. Chromium
+  must already be on PATH: nothing here installs it.
 """
 
 from __future__ import annotations
@@ -39,13 +40,13 @@ __all__ = [
     "DEFAULT_MAX_BYTES",
     "EMPTY_PAGE_BYTES",
     "CHROMIUM_NAMES",
+    "CHROMIUM_MISSING",
     "save_recording_page",
     "external_references",
     "recorded_frame_count",
     "estimate_page_bytes",
     "publish_period_for_budget",
     "find_chromium",
-    "ensure_chromium",
     "screenshot_page",
     "load_rgb",
     "drawn_fraction",
@@ -97,6 +98,7 @@ def save_recording_page(meshcat: Meshcat, path, *, max_bytes: int = DEFAULT_MAX_
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _log.info("saved the Meshcat page %s (%.1f MB)", path, len(data) / 1e6)
     return len(data)
 
 
@@ -204,64 +206,10 @@ def find_chromium() -> str | None:
     return None
 
 
-_NO_LISTS = ("Unable to locate package", "has no installation candidate", "is not available", "run apt-get update")
-"""apt-get's words for missing or stale package lists."""
-_INSTALL = ("install", "-y", "-o", "DPkg::Lock::Timeout=120", "chromium")
-
-
-def ensure_chromium(*, install: bool, timeout_s: float = 900.0) -> str | None:
-    """A Chromium executable, installing Debian's ``chromium`` with apt-get if asked and possible.
-
-    With ``install=True``, when none is on PATH and the process runs as root
-    with ``apt-get`` available, runs ``apt-get install -y chromium``
-    (``DEBIAN_FRONTEND=noninteractive``, waiting up to 120 s for the dpkg
-    lock, the whole step limited to ``timeout_s``); only if that fails because
-    the package lists are missing or stale does it run ``apt-get update`` and
-    try once more. Returns the path, or None with the reason logged (warning).
-    Debian bookworm, lists present: about 20 s (chromium and ~120 dependencies).
-    """
-    found = find_chromium()
-    if found or not install:
-        if not found:
-            _log.warning("no chromium on PATH (looked for %s) and install=False", ", ".join(CHROMIUM_NAMES))
-        return found
-    if os.name != "posix" or os.geteuid() != 0:
-        _log.warning("no chromium on PATH and not running as root: cannot apt-get install chromium")
-        return None
-    apt = shutil.which("apt-get")
-    if apt is None:
-        _log.warning("no chromium on PATH and no apt-get: cannot install chromium")
-        return None
-    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-
-    def run(*args: str) -> subprocess.CompletedProcess | None:
-        try:
-            return subprocess.run([apt, *args], env=env, capture_output=True, text=True, timeout=timeout_s,
-                                  stdin=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            _log.warning("apt-get %s timed out after %.0f s", " ".join(args), timeout_s)
-            return None
-
-    done = run(*_INSTALL)
-    if done is not None and done.returncode != 0 and any(s in done.stderr for s in _NO_LISTS):
-        _log.info("apt-get install chromium: no package lists, running apt-get update")
-        update = run("update")
-        if update is not None and update.returncode == 0:
-            done = run(*_INSTALL)
-        elif update is not None:
-            _log.warning("apt-get update failed (%d): %s", update.returncode, _tail(update.stderr))
-            return None
-        else:
-            return None
-    if done is None:
-        return None
-    if done.returncode != 0:
-        _log.warning("apt-get install -y chromium failed (%d): %s", done.returncode, _tail(done.stderr))
-        return None
-    found = find_chromium()
-    if found is None:
-        _log.warning("apt-get install -y chromium succeeded but no chromium is on PATH")
-    return found
+CHROMIUM_MISSING = ("no chromium on PATH (looked for " + ", ".join(CHROMIUM_NAMES) + "); install it with the "
+                    "system's package manager, e.g. apt-get install chromium (.ci/run does when it runs as root)")
+"""Why a screenshot cannot be taken here (the skip reason of the screenshot tests): this package
+never installs Chromium itself."""
 
 
 def _tail(text: str, lines: int = 15) -> str:
@@ -289,7 +237,7 @@ def screenshot_page(
         raise ValueError(f"budget_ms must be > 0, got {budget_ms}")
     exe = chromium or find_chromium()
     if exe is None:
-        raise RuntimeError("no chromium on PATH (see ensure_chromium)")
+        raise RuntimeError(CHROMIUM_MISSING)
     png_path.parent.mkdir(parents=True, exist_ok=True)
     png_path.unlink(missing_ok=True)
     with tempfile.TemporaryDirectory(prefix="chromium-profile-") as profile:

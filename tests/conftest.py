@@ -1,8 +1,16 @@
+import importlib.util
+
 import numpy as np
 import pytest
 
 from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import MotionValidator, StateValidityChecker
+
+
+HAVE_TORCH = importlib.util.find_spec("torch") is not None
+needs_torch = pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch, the learning extra: pip install "
+                                                        "'ptm-drake[learning]'")
+"""Marks a test that runs the Classification LSTM (whole modules use ``pytest.importorskip("torch")``)."""
 
 
 class OnlyEndpointsValid(StateValidityChecker):

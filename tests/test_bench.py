@@ -90,7 +90,7 @@ def test_bad_experiment_files_get_one_line_naming_file_key_and_reason(tmp_path, 
     assert "\n" not in message
     # The command line says it in one line and writes nothing.
     out = tmp_path / "out"
-    assert cli_main(["bench", str(path), "--out", str(out)]) == 2
+    assert cli_main(["bench", str(path), "--out", str(out)]) == 1
     assert not (out / "runs.jsonl").exists()
 
 
@@ -246,7 +246,7 @@ def test_report_writes_the_summary_and_plots(tmp_path):
     assert "## paper-2d (reference length 54.226)" in summary and "| irpa-plain | 1/1 |" in summary
     for name in ("time.png", "length.png", "success.png"):
         assert (out / "plots" / name).stat().st_size > 5000
-    assert cli_main(["bench", "report", str(tmp_path / "nothing")]) == 2
+    assert cli_main(["bench", "report", str(tmp_path / "nothing")]) == 1
 
 
 def _free_port() -> int:

@@ -18,6 +18,7 @@ CONTRACT_KEYS = {
     "scenario", "planner", "seed", "success", "status", "path", "path_length", "planning_time_s",
     "expanded_nodes", "iterations", "collision_checks", "response_cycle_s",
 }
+PROVENANCE_KEYS = {"options", "termination", "versions", "host", "date"}  # every plan result's self-description
 BLOCKED_RGB = (128, 128, 128)  # plotting's blocked-cell colour, #808080
 
 # A ROS map: two rooms joined by a door (image row 0 is the top), one lone occupied pixel near the top.
@@ -70,7 +71,7 @@ def test_scen_query_plans_with_the_contract_keys_and_the_optimum(tmp_path, capsy
     assert plan(ARENA, "--scen", SCEN, "--query", 40, "--safe-distance", safe, "--json", out, planner=planner) == 0
     assert capsys.readouterr().err == ""
     data = json.loads(out.read_text())
-    assert CONTRACT_KEYS <= set(data) and set(data) - CONTRACT_KEYS <= {"map", "extra"}
+    assert CONTRACT_KEYS <= set(data) and set(data) - CONTRACT_KEYS <= {"map", "extra"} | PROVENANCE_KEYS
     assert data["scenario"] == "arena-q40" and data["planner"] == planner and data["seed"] == 0
     query = load_movingai_scen(SCEN)[40]
     assert data["map"] == {
@@ -111,20 +112,34 @@ def test_the_name_of_the_map_in_the_scen_file_is_checked_with_a_warning(tmp_path
     renamed.write_bytes(ARENA.read_bytes())
     assert plan(renamed, "--scen", SCEN, "--query", 3, "--json", tmp_path / "w.json") == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "warning" in err[0] and "'arena.map'" in err[0]
+    assert len(err) == 1 and err[0].startswith("ptm-drake: warning: ") and "'arena.map'" in err[0]
+    # A warning of the library's logger: -q (errors only) silences it.
+    assert plan(renamed, "--scen", SCEN, "--query", 3, "--json", tmp_path / "w.json", "-q") == 0
+    assert capsys.readouterr().err == ""
 
 
 def _captured_figure(monkeypatch):
-    """The figures the plotting module would close, kept open for the test to look at."""
+    """The figures the plotting module makes (standalone Figures, no pyplot), kept for the test to look at."""
+    from matplotlib.figure import Figure
+
     import ptm_drake.plotting as plotting
 
     figures = []
-    monkeypatch.setattr(plotting.plt, "close", figures.append)
+
+    class Kept(Figure):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            figures.append(self)
+
+    monkeypatch.setattr(plotting, "Figure", Kept)
     return figures
 
 
 def _rgb_at(fig, ax, point) -> tuple[int, int, int]:
     """The rendered colour at a point in data coordinates."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)  # a standalone Figure has no drawing canvas of its own
     fig.canvas.draw()
     rgba = np.asarray(fig.canvas.buffer_rgba())
     x, y = ax.transData.transform(point)
@@ -154,10 +169,7 @@ def test_plot_lines_up_movingai_cells_with_map_coordinates(tmp_path, monkeypatch
         path = np.asarray(json.loads(out.read_text())["path"])
         np.testing.assert_allclose(ax.lines[0].get_xydata(), path)
     finally:
-        import matplotlib.pyplot as plt
-
         monkeypatch.undo()
-        plt.close(fig)
 
 
 def test_plot_of_a_ros_map_has_y_up_in_metres(tmp_path, monkeypatch, ros_map):
@@ -174,10 +186,7 @@ def test_plot_of_a_ros_map_has_y_up_in_metres(tmp_path, monkeypatch, ros_map):
         assert not ax.yaxis_inverted()
         assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
     finally:
-        import matplotlib.pyplot as plt
-
         monkeypatch.undo()
-        plt.close(fig)
 
 
 BAD_MAP = "type octile\nheight 2\nwidth 3\nmap\n...\n.x.\n"
@@ -221,7 +230,7 @@ def test_bad_input_one_line_error_nothing_written(tmp_path, capsys, ros_map, tar
         target = ros_map.with_name("bad.yaml")
         target.write_text(ros_map.read_text().replace(f"resolution: {RES}", "resolution: 0"))
     out = tmp_path / "out" / "r.json"
-    assert plan(target, *args, "--json", out, "--plot", out.with_suffix(".png")) == 2
+    assert plan(target, *args, "--json", out, "--plot", out.with_suffix(".png")) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ptm-drake: error: ") and needle in err[0], err
     assert not out.parent.exists()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from conftest import needs_torch
 from ptm_drake.scenario import parse_scenario
 from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
 from systems.closed_loop import SimulationConfig, build_closed_loop, simulate
@@ -25,6 +26,7 @@ def _config(**kw):
     return dataclasses.replace(SimulationConfig(), **{"duration": 30.0, "map_resolution": 0.1, **kw})
 
 
+@needs_torch  # the default SimulationConfig runs the LSTM predictor
 def test_closed_loop_reaches_the_goal_without_touching_anything():
     scenario = parse_scenario(ROOM, "room")
     dut = build_closed_loop(scenario, config=_config())
@@ -42,6 +44,7 @@ def test_closed_loop_reaches_the_goal_without_touching_anything():
     assert abs(sum(result.safety_class_share) - 1.0) < 1e-9
 
 
+@needs_torch
 def test_same_seed_same_run():
     scenario = parse_scenario(ROOM, "room")
     runs = [simulate(build_closed_loop(scenario, config=_config(duration=4.0, seed=3)), progress=False)
@@ -196,6 +199,7 @@ def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
     assert field.distance(filleted.sample(0.002)[1]).min() < keep
 
 
+@needs_torch
 def test_same_seed_same_run_on_a_busy_machine():
     # Replans are bounded by iterations, not by the clock: two processes burning both
     # cores change the wall-clock time of the second run, and nothing else.

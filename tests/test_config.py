@@ -2,7 +2,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from ptm_drake.config import ConfigError, config_from_dict, config_to_dict, load_config
+from ptm_drake.config import MAX_YAML_DEPTH, ConfigError, config_from_dict, config_to_dict, load_config, short
 
 
 @dataclass(frozen=True)
@@ -56,3 +56,25 @@ def test_load_config_from_yaml(tmp_path):
         load_config(Outer, path)
     with pytest.raises(ConfigError, match="cannot read"):
         load_config(Outer, tmp_path / "missing.yaml")
+
+
+def test_an_offending_value_is_quoted_as_a_short_excerpt(tmp_path):
+    """A YAML alias bomb (9**8 items when expanded) is neither expanded nor printed whole."""
+    names = "abcdefgh"
+    nodes = ['&a [1, 1, 1, 1, 1, 1, 1, 1, 1]'] + [f"&{names[i]} [" + ", ".join([f"*{names[i - 1]}"] * 9) + "]"
+                                                  for i in range(1, 8)]
+    path = tmp_path / "bomb.yaml"
+    path.write_text("period: [" + ", ".join(nodes) + "]\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(Outer, path)
+    assert "period" in str(info.value) and len(info.value.reason) < 100
+    assert len(short(list(range(10**6)))) <= 60 and short("x" * 10**7).startswith("'xxx")
+    assert short(1.5) == "1.5"
+
+
+def test_deep_yaml_is_refused_in_one_line(tmp_path):
+    path = tmp_path / "deep.yaml"
+    path.write_text("inner: " + "{a: " * (MAX_YAML_DEPTH + 1) + "1" + "}" * (MAX_YAML_DEPTH + 1) + "\n")
+    with pytest.raises(ConfigError, match=f"nested deeper than {MAX_YAML_DEPTH} levels") as info:
+        load_config(Outer, path)
+    assert "\n" not in str(info.value)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import needs_torch
 from ptm_drake.learning.dataset import random_scenario
 from ptm_drake.planners import BPRRTStar, DWRRT
 from ptm_drake.problem import IterationLimit
@@ -68,6 +69,7 @@ def test_actual_steps_count_every_expanded_node(episodes):
             assert 0 <= ep.failed_checks <= ep.iteration.size
 
 
+@needs_torch
 def test_predictors_give_finite_per_step_predictions(episodes):
     _, _, eps = episodes
     rows, per_step = [], []
@@ -96,6 +98,7 @@ def test_predictors_give_finite_per_step_predictions(episodes):
     assert np.mean([r["J"] for r in rows]) == pytest.approx(1.0)
 
 
+@needs_torch
 def test_main_writes_the_outputs(tmp_path):
     dp.main(["--train-sizes", "3", "--heldout", "2", "--epochs", "1", "--max-iterations", str(MAX_ITERATIONS),
              "--out", str(tmp_path), "--no-progress"])

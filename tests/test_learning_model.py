@@ -8,7 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs PyTorch, the learning extra")
 
 from ptm_drake.learning.features import FEATURE_NAMES, LABELS
 from ptm_drake.learning.io import ModelFileError, load_model, model_paths, save_model
@@ -224,8 +225,8 @@ def test_cli_train_end_to_end(tmp_path):
     (["--data", "/nonexistent/dataset"], "not a dataset directory"),
     (["--data", ".", "--val-split", "1.5"], "--val-split"),
 ])
-def test_cli_train_bad_input_exits_2(tmp_path, args, message):
+def test_cli_train_bad_input_exits_1(tmp_path, args, message):
     dut = run_cli("train", *args, "--out", str(tmp_path / "m"))
-    assert dut.returncode == 2
+    assert dut.returncode == 1
     assert message in dut.stderr and len(dut.stderr.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())

@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 import pytest
+
+pytest.importorskip("torch", reason="needs PyTorch, the learning extra")
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource

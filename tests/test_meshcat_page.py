@@ -1,7 +1,5 @@
 """Saved Meshcat pages: atomic, budgeted, self-contained, and drawn by headless Chromium."""
 
-import logging
-import os
 import stat
 
 import numpy as np
@@ -22,10 +20,11 @@ from systems.collision import PACKAGE_XML, ROBOT_URL, SCENE_ROOT, SCENE_URL
 from systems.meshcat_page import (
     BYTES_PER_POSE,
     colour_fraction,
+    CHROMIUM_MISSING,
     drawn_fraction,
-    ensure_chromium,
     estimate_page_bytes,
     external_references,
+    find_chromium,
     load_rgb,
     publish_period_for_budget,
     recorded_frame_count,
@@ -79,10 +78,10 @@ def record(duration=2.0, publish_period=1 / 30):
 
 @pytest.fixture(scope="session")
 def chromium():
-    # Installed by the test set-up when absent (root + apt-get), else the screenshot tests skip.
-    exe = ensure_chromium(install=True)
+    # Never installed here (.ci/run installs it when it can); without it the screenshot tests skip.
+    exe = find_chromium()
     if exe is None:
-        pytest.skip("no chromium on PATH and it could not be installed (needs root and apt-get; see the log)")
+        pytest.skip(CHROMIUM_MISSING)
     return exe
 
 
@@ -233,38 +232,30 @@ def test_screenshot_failure_is_reported(pages, tmp_path):
         screenshot_page(tmp_path / "missing.html", tmp_path / "x.png", chromium="/bin/false")
 
 
-def _fake_apt(tmp_path, *, lists_missing):
-    """An apt-get that logs its calls and 'installs' a chromium script into its own directory."""
+def test_no_chromium_is_reported_and_nothing_is_installed(tmp_path, monkeypatch):
+    """Without a browser on PATH nothing runs apt-get: the library says what is missing and how to get it."""
     log = tmp_path / "apt.log"
-    script = tmp_path / "apt-get"
-    script.write_text(f"""#!/bin/sh
-echo "$DEBIAN_FRONTEND $*" >> {log}
-if [ "$1" = update ]; then : > {tmp_path}/lists; exit 0; fi
-if [ {int(lists_missing)} = 1 ] && [ ! -e {tmp_path}/lists ]; then
-  echo "E: Unable to locate package chromium" >&2; exit 100; fi
-printf '#!/bin/sh\\nexit 0\\n' > {tmp_path}/chromium; /bin/chmod +x {tmp_path}/chromium
-""")
-    script.chmod(0o755)
-    return log
-
-
-@pytest.mark.parametrize("lists_missing", [False, True])
-def test_ensure_chromium_installs_with_apt(tmp_path, monkeypatch, lists_missing):
-    log = _fake_apt(tmp_path, lists_missing=lists_missing)
+    for tool in ("apt-get", "apt", "sudo"):
+        fake = tmp_path / tool
+        fake.write_text(f"#!/bin/sh\necho {tool} \"$*\" >> {log}\n")
+        fake.chmod(0o755)
     monkeypatch.setenv("PATH", str(tmp_path))
-    monkeypatch.setattr(mp.os, "geteuid", lambda: 0)
-    assert ensure_chromium(install=False) is None and not log.exists()
-    assert ensure_chromium(install=True) == str(tmp_path / "chromium")
-    calls = log.read_text().splitlines()
-    install = "noninteractive install -y -o DPkg::Lock::Timeout=120 chromium"
-    assert calls == ([install, "noninteractive update", install] if lists_missing else [install])
+    assert find_chromium() is None
+    page = tmp_path / "p.html"
+    page.write_text("<html></html>")
+    with pytest.raises(RuntimeError, match="no chromium on PATH.*apt-get install chromium"):
+        screenshot_page(page, tmp_path / "p.png")
+    assert not log.exists() and not (tmp_path / "p.png").exists()
+    assert not hasattr(mp, "ensure_chromium")
 
 
-def test_ensure_chromium_needs_root(tmp_path, monkeypatch, caplog):
-    log = _fake_apt(tmp_path, lists_missing=False)
-    monkeypatch.setenv("PATH", str(tmp_path))
-    monkeypatch.setattr(mp.os, "geteuid", lambda: 1000)
-    with caplog.at_level(logging.WARNING, logger=mp.__name__):
-        assert ensure_chromium(install=True) is None
-    assert "not running as root" in caplog.text and not log.exists()
-    assert os.environ["PATH"] == str(tmp_path)
+def test_the_library_never_installs_packages():
+    """No apt-get, dnf, brew or pip call in systems/ or ptm_drake/ (the CI script installs what it can)."""
+    import pathlib
+    import re
+
+    root = pathlib.Path(mp.__file__).resolve().parents[1]
+    call = re.compile(r"""["'](apt-get|apt|dnf|yum|brew|pip|pip3)["']""")  # a program name as an argument
+    offenders = [f"{p.relative_to(root)}:{n}" for d in ("systems", "ptm_drake") for p in (root / d).rglob("*.py")
+                 for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if call.search(line)]
+    assert offenders == []

@@ -16,10 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ptm_drake.bench.scenes import SceneSpec, resolve_scenes
-from ptm_drake.config import ConfigError
+from ptm_drake.config import ConfigError, parse_yaml, short
 from ptm_drake.planners import parse_options
 
 __all__ = ["ExperimentError", "PlannerSpec", "Experiment", "load_experiment", "parse_experiment", "MODES",
@@ -80,8 +78,7 @@ def options_dict(options) -> dict[str, Any]:
 
 
 def _short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    return short(value, limit)  # bounded work: a YAML alias bomb is not expanded
 
 
 class _Reader:
@@ -122,14 +119,7 @@ def load_experiment(path) -> Experiment:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ExperimentError(source, "", f"cannot read the file ({exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ExperimentError(source, where, f"not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
-    except RecursionError:
-        raise ExperimentError(source, "", "the YAML is nested too deeply") from None
+    data = parse_yaml(text, source, error=ExperimentError, max_bytes=_MAX_FILE_BYTES)  # depth-checked too
     return parse_experiment(data, source=source, base=path.parent)
 
 

@@ -24,7 +24,6 @@ derived from (experiment seed, scene, planner label, run index) by
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import math
 import platform
 import socket
@@ -76,13 +75,10 @@ def run_key(record: dict) -> tuple[str, str, int]:
 
 
 def package_versions() -> dict[str, str | None]:
-    out = {}
-    for key, dist in (("ptm_drake", "ptm-drake"), ("numpy", "numpy"), ("drake", "drake"), ("ompl", "ompl")):
-        try:
-            out[key] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[key] = None
-    return out
+    """ptm_drake, numpy, drake and ompl versions (None when not installed): the records' ``versions``."""
+    from ptm_drake.provenance import package_versions as versions
+
+    return versions()
 
 
 _VERSIONS: dict | None = None

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,8 @@ import numpy as np
 
 from ptm_drake.learning.features import FEATURE_NAMES, LABELS, N_FEATURES
 from ptm_drake.scenario import Scenario, ScenarioError, build_problem, parse_scenario
+
+log = logging.getLogger(__name__)
 
 __all__ = ["DATASET_VERSION", "Dataset", "DatasetError", "ExpansionRecorder", "random_scenario",
            "generate_dataset", "load_dataset"]
@@ -142,6 +145,8 @@ def generate_dataset(out_dir: str | Path, *, episodes: int, seed: int, seq_len: 
         recorder = ExpansionRecorder(seq_len)
         planner = IRPA(rng=np.random.default_rng(int(s)), options=options, recorder=recorder)
         result = planner.solve(build_problem(scenario), TimeLimit(time_limit))
+        log.debug("episode %d (scenario seed %d): %s, %d samples", k, int(s), result.status.value,
+                  len(recorder.labels))
         runs.append({"episode": k, "scenario_seed": int(s), "status": result.status.value,
                      "expanded_nodes": int(result.expanded_nodes), "iterations": int(result.iterations),
                      "samples": len(recorder.labels)})
@@ -173,6 +178,7 @@ def generate_dataset(out_dir: str | Path, *, episodes: int, seed: int, seq_len: 
         "sha256": hashlib.sha256((out / "data.npz").read_bytes()).hexdigest(),
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    log.info("dataset of %d samples from %d episodes in %s", manifest["samples"], episodes, out)
     return Dataset(data["sequences"], data["labels"], data["episode"], data["iteration"], manifest)
 
 

@@ -21,17 +21,23 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import tempfile
 from pathlib import Path
 
-import torch
-from safetensors import SafetensorError
-from safetensors.torch import load as st_load
-from safetensors.torch import save as st_save
-
+from ptm_drake.learning import require_safetensors, require_torch
 from ptm_drake.learning.features import FEATURE_NAMES, LABELS
-from ptm_drake.learning.model import ClassificationLSTM, ClassificationLSTMConfig
+
+torch = require_torch()
+require_safetensors()
+from safetensors import SafetensorError  # noqa: E402
+from safetensors.torch import load as st_load  # noqa: E402
+from safetensors.torch import save as st_save  # noqa: E402
+
+from ptm_drake.learning.model import ClassificationLSTM, ClassificationLSTMConfig  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 __all__ = ["ModelFileError", "save_model", "load_model", "model_paths", "FORMAT", "FORMAT_VERSION"]
 
@@ -94,6 +100,7 @@ def save_model(model: ClassificationLSTM, path, *, class_names=LABELS, feature_n
     text = json.dumps(meta, indent=1, allow_nan=False) + "\n"
     _atomic_write_bytes(tensors_path, data)
     _atomic_write_bytes(json_path, text.encode("utf-8"))
+    log.info("saved the Classification LSTM: %s, %s", tensors_path, json_path)
     return tensors_path, json_path
 
 

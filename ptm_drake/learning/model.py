@@ -36,10 +36,12 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
-import torch
-from torch import nn
 
+from ptm_drake.learning import require_torch
 from ptm_drake.learning.features import N_CLASSES, N_FEATURES
+
+torch = require_torch()  # a one-line MissingDependencyError without the learning extra
+from torch import nn  # noqa: E402
 
 __all__ = ["ClassificationLSTMConfig", "ClassificationLSTM", "GMM_REG_COVAR"]
 

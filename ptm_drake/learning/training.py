@@ -24,15 +24,21 @@ torch thread count (CPU).
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
-import torch
-from torch.nn import functional as F
 from tqdm import tqdm
 
+from ptm_drake.learning import require_torch
 from ptm_drake.learning.features import LABELS
-from ptm_drake.learning.model import ClassificationLSTM, ClassificationLSTMConfig
+
+torch = require_torch("training the Classification LSTM")
+from torch.nn import functional as F  # noqa: E402
+
+from ptm_drake.learning.model import ClassificationLSTM, ClassificationLSTMConfig  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 __all__ = ["train_classification_lstm", "split_by_episode", "expected_calibration_error", "SUMMARY_KEYS"]
 
@@ -170,6 +176,7 @@ def train_classification_lstm(sequences, labels, episode, *, config: Classificat
             val_loss, _ = _eval_loss_and_logits(model, x_va, y_va, class_weight)
             val_losses.append(val_loss)
             bar.set_postfix(train=f"{train_losses[-1]:.4f}", val=f"{val_loss:.4f}")
+            log.debug("epoch %d: train loss %.4f, validation loss %.4f", epoch, train_losses[-1], val_loss)
             if val_loss < best_loss:
                 best_loss, best_epoch, bad = val_loss, epoch, 0
                 best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
