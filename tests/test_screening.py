@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+pytest.importorskip("torch", reason="needs PyTorch, the learning extra")
+
 from ptm_drake.learning.features import N_FEATURES
 from ptm_drake.learning.screening import load_screener, pretrained_model_path
 from ptm_drake.planners import IRPAOptions, make_planner
@@ -42,3 +44,41 @@ def test_missing_model_file_is_a_clear_error(tmp_path):
 
     with pytest.raises(ModelFileError, match="nope"):
         make_planner("irpa", rng=np.random.default_rng(0), options=IRPAOptions(screening=str(tmp_path / "nope")))
+
+
+def test_screening_runs_on_one_torch_thread_and_restores_the_callers_setting():
+    import torch
+
+    dut = load_screener("pretrained")
+    seqs = np.random.default_rng(1).uniform(0, 1, (3, dut.seq_len, N_FEATURES)).astype(np.float32)
+    before = torch.get_num_threads()
+    seen = []
+    predict = dut.model.predict
+
+    def spy(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return predict(*args, **kwargs)
+
+    dut.model.predict = spy
+    try:
+        dut.predict(seqs)
+    finally:
+        dut.model.predict = predict
+    assert seen == [1] and torch.get_num_threads() == before
+
+
+def test_a_screened_solve_is_the_same_run_whatever_the_thread_setting():
+    import torch
+    from ptm_drake.problem import IterationLimit
+
+    before = torch.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            result = make_planner("irpa", rng=np.random.default_rng(3), screening="pretrained").solve(
+                build_problem(load_scenario("paper-2d")), IterationLimit(400))
+            runs.append((result.iterations, result.extra.get("screen_rejections", 0), result.path.tolist()))
+    finally:
+        torch.set_num_threads(before)
+    assert runs[0] == runs[1]
