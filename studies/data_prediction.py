@@ -114,7 +114,7 @@ from tqdm import tqdm  # noqa: E402
 
 from ptm_drake.learning.dataset import ExpansionRecorder, random_scenario  # noqa: E402
 from ptm_drake.learning.features import N_FEATURES  # noqa: E402
-from ptm_drake.planners import BPRRTStar, DWRRT, IRPA  # noqa: E402
+from ptm_drake.planners import BPRRTStar, DWRRT, IRPA, IRPAOptions  # noqa: E402
 from ptm_drake.problem import IterationLimit  # noqa: E402
 from ptm_drake.scenario import build_problem  # noqa: E402
 
@@ -217,7 +217,9 @@ def run_episode(method: str, scenario_seed: int, index: int, *, max_iterations: 
     rng = np.random.default_rng(int(scenario_seed))
     if method == "irpa":
         rec = IRPAStepRecorder()
-        planner = IRPA(rng=rng, recorder=rec)
+        # The paper's gated tree alone: the escape's CONNECT steps and goal tree add nodes
+        # that are no recorded expansion step, and this study predicts those steps.
+        planner = IRPA(rng=rng, options=IRPAOptions(escape="off"), recorder=rec)
     elif method == "dw_rrt":
         rec = DWRRTRecorder()
         planner = DWRRT(rng=rng, recorder=rec)
