@@ -140,7 +140,22 @@ def _cmd_simulate(args) -> int:
     if page_error is not None:
         kept = f"the figures above and --json {json_out} were written" if json_out else "the figures above stand"
         raise core.CliError(f"--record {record}: no page written: {page_error}; {kept}")
+    if args.meshcat:
+        _serve_until_ended(meshcat)
     return 0
+
+
+def _serve_until_ended(meshcat) -> None:
+    """Keep the Meshcat server (the run, its plans, goal and sensors) up until the user ends it.
+    Without a terminal to end it from (a pipe, CI) it returns at once."""
+    if not sys.stdin.isatty():
+        print(f"Meshcat at {meshcat.web_url()} closes now (no terminal to keep it open from)", file=sys.stderr)
+        return
+    print(f"Meshcat keeps serving at {meshcat.web_url()}; press Enter or Ctrl-C to end", file=sys.stderr)
+    try:
+        input()
+    except (EOFError, KeyboardInterrupt):
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -353,16 +353,24 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         bar.close()
     wall = time.perf_counter() - tic
     _log.info("closed loop %s: %.2f s simulated in %.2f s wall time", loop.scenario.name, context.get_time(), wall)
+    state: PlannerState = planner_port.Eval(planner_context)
     recording = None
+    if loop.meshcat is not None:
+        from systems.meshcat_page import draw_run
+
+        animation = None
+        if loop.record:
+            loop.visualizer.StopRecording()
+            animation = loop.visualizer.get_mutable_recording()
+        draw_run(loop.meshcat, events=state.events, goal=loop.scenario.goal,
+                 goal_radius=loop.scenario.goal_tolerance, sensors=loop.sensors, animation=animation)
     if loop.record:
-        loop.visualizer.StopRecording()
         loop.visualizer.PublishRecording()
         if record_path is not None:
             from systems.meshcat_page import save_recording_page
 
             save_recording_page(loop.meshcat, record_path)
             recording = str(record_path)
-    state: PlannerState = planner_port.Eval(planner_context)
     base = loop.loggers["base"].FindLog(context)
     base_log = np.column_stack([base.sample_times(), base.data().T])
     dist = loop.loggers["distance"].FindLog(context)

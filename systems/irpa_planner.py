@@ -142,6 +142,10 @@ class IrpaPlannerConfig:
         return self.robot_radius + self.safe_distance
 
 
+ROUTE_SPACING = 0.25
+"""Spacing (m) of the points a :class:`PlanEvent` keeps of its trajectory."""
+
+
 @dataclass(frozen=True)
 class PlanEvent:
     time: float
@@ -151,6 +155,9 @@ class PlanEvent:
     refinement: str
     path_length: float
     refined_length: float
+    route: tuple[tuple[float, float], ...] = ()
+    """The accepted trajectory's curve, (x, y) points at most ``ROUTE_SPACING`` m apart
+    (empty when no trajectory was accepted): what the Meshcat page draws."""
 
 
 @dataclass(frozen=True)
@@ -399,7 +406,9 @@ class IrpaPlannerSystem(LeafSystem):
                 trajectory, inflation, refinement, refined_length = self._trajectory(
                     path, pose, speed, field_, problem, inflation, lower, upper)
         elapsed = time.perf_counter() - tic
-        event = PlanEvent(now, reason, status, elapsed, refinement, path_length, refined_length)
+        route = () if trajectory is None else tuple(
+            (round(x, 3), round(y, 3)) for x, y in trajectory.sample(ROUTE_SPACING)[1].tolist())
+        event = PlanEvent(now, reason, status, elapsed, refinement, path_length, refined_length, route)
         if trajectory is None:
             return dataclasses.replace(s, trajectory=None, hold=hold, failures=s.failures + 1,
                                        events=s.events + (event,))

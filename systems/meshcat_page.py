@@ -15,6 +15,10 @@
   ``urdf/scene_paper2d.urdf``, 13 links) are recorded like moving ones.
   E.g. robot + 20 moving obstacles: 113 kB/s at 1/30 s, 251 kB/s at 1/64 s,
   so 30 s is 5.7 MB or 9.8 MB.
+* :func:`draw_run` adds what the scene graph does not show: the goal, the
+  sensors' coverage discs and every accepted plan, each shown from the time it
+  was made (bright while it is followed, thin and grey afterwards) when the
+  page is a recording.
 * :func:`find_chromium`, :func:`screenshot_page`,
   :func:`drawn_fraction` and :func:`colour_fraction` render a saved page in
   headless Chromium (SwiftShader WebGL) and measure what it drew. Chromium
@@ -33,7 +37,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, Role, SceneGraph
+from pydrake.geometry import Cylinder, Meshcat, Rgba, Role, SceneGraph, Sphere
+from pydrake.math import RigidTransform
 
 __all__ = [
     "BYTES_PER_POSE",
@@ -42,6 +47,11 @@ __all__ = [
     "CHROMIUM_NAMES",
     "CHROMIUM_MISSING",
     "save_recording_page",
+    "draw_run",
+    "PLAN_RGBA",
+    "OLD_PLAN_RGBA",
+    "GOAL_RGBA",
+    "SENSOR_RGBA",
     "external_references",
     "recorded_frame_count",
     "estimate_page_bytes",
@@ -100,6 +110,56 @@ def save_recording_page(meshcat: Meshcat, path, *, max_bytes: int = DEFAULT_MAX_
         raise
     _log.info("saved the Meshcat page %s (%.1f MB)", path, len(data) / 1e6)
     return len(data)
+
+
+PLAN_RGBA = (1.0, 0.55, 0.0, 1.0)
+"""The plan being followed: orange."""
+OLD_PLAN_RGBA = (0.45, 0.45, 0.45, 0.8)
+"""Plans replaced by a replan: grey."""
+GOAL_RGBA = (0.1, 0.8, 0.2, 0.6)
+SENSOR_RGBA = (0.2, 0.45, 1.0, 0.35)
+"""Sensor coverage discs: translucent blue."""
+_LINE_Z = 0.05  # lines a little above the floor, under the robot
+
+
+def draw_run(meshcat: Meshcat, *, events, goal, goal_radius: float, sensors=None, animation=None,
+             prefix: str = "/run") -> int:
+    """Draw the goal, the sensors' coverage and every accepted plan; the number of plans drawn.
+
+    ``events`` are the planner's :class:`~systems.irpa_planner.PlanEvent` records (those with
+    a ``route``); ``sensors`` a :class:`~ptm_drake.sensors.SensorField` (its first two
+    coordinates are x and y); ``animation``, a recording's ``MeshcatAnimation``: then each plan
+    is visible from its time on, bright until the next plan replaces it, then grey.
+    """
+    goal = np.asarray(goal, float)
+    meshcat.SetObject(f"{prefix}/goal", Sphere(max(float(goal_radius), 0.1)), Rgba(*GOAL_RGBA))
+    meshcat.SetTransform(f"{prefix}/goal", RigidTransform([float(goal[0]), float(goal[1]), _LINE_Z]))
+    if sensors is not None:
+        for k, (xy, r) in enumerate(zip(np.asarray(sensors.positions)[:, :2], np.asarray(sensors.radii))):
+            path = f"{prefix}/sensors/{k}"
+            meshcat.SetObject(path, Cylinder(max(float(r), 1e-3), 0.01), Rgba(*SENSOR_RGBA))
+            meshcat.SetTransform(path, RigidTransform([float(xy[0]), float(xy[1]), 0.02]))
+    plans = [e for e in events if len(e.route) >= 2]
+    for k, event in enumerate(plans):
+        xy = np.asarray(event.route, float)
+        vertices = np.vstack([xy.T, np.full(len(xy), _LINE_Z)])
+        meshcat.SetLine(f"{prefix}/plans/{k}/current", vertices, 4.0, Rgba(*PLAN_RGBA))
+        meshcat.SetLine(f"{prefix}/plans/{k}/old", vertices, 1.5, Rgba(*OLD_PLAN_RGBA))
+        if animation is None:  # a live view after the run: the last plan bright, the others grey
+            last = k == len(plans) - 1
+            meshcat.SetProperty(f"{prefix}/plans/{k}/current", "visible", last)
+            meshcat.SetProperty(f"{prefix}/plans/{k}/old", "visible", not last)
+            continue
+        made = animation.frame(float(event.time))
+        replaced = animation.frame(float(plans[k + 1].time)) if k + 1 < len(plans) else None
+        for part, shown in (("current", (made, replaced)), ("old", (replaced, None))):
+            path = f"{prefix}/plans/{k}/{part}"
+            animation.SetProperty(0, path, "visible", False)
+            if shown[0] is not None:
+                animation.SetProperty(shown[0], path, "visible", True)
+            if shown[1] is not None:
+                animation.SetProperty(shown[1], path, "visible", False)
+    return len(plans)
 
 
 _EXTERNAL = re.compile(

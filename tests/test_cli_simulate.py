@@ -59,6 +59,15 @@ def test_the_saved_page_draws_the_scene(run, tmp_path):
     # a few per cent of the view (measured 0.038), the moving obstacle is red (0.003).
     assert drawn_fraction(shot) > 0.02 and drawn_fraction(shot) > control + 0.02
     assert colour_fraction(shot, DYNAMIC_COLOR[:3]) > 0.001
+    # What the scene graph does not show, drawn on the page: the plan (orange), the sensors'
+    # coverage (translucent blue) and the goal (green).
+    from systems.meshcat_page import GOAL_RGBA, PLAN_RGBA, SENSOR_RGBA
+
+    found = {name: colour_fraction(shot, rgba[:3]) for name, rgba in
+             (("plan", PLAN_RGBA), ("sensors", SENSOR_RGBA), ("goal", GOAL_RGBA))}
+    # Measured with them 0.00075 / 0.033 / 0.00051; the same page without them (draw_run
+    # a no-op) 0.00031 / 0.00018 / 0: the thresholds sit between.
+    assert found["plan"] > 0.0005 and found["sensors"] > 0.005 and found["goal"] > 0.0002, found
 
 
 @pytest.mark.parametrize("args, message", [

@@ -259,3 +259,27 @@ def test_the_library_never_installs_packages():
     offenders = [f"{p.relative_to(root)}:{n}" for d in ("systems", "ptm_drake") for p in (root / d).rglob("*.py")
                  for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if call.search(line)]
     assert offenders == []
+
+
+def test_draw_run_adds_goal_sensors_and_each_plan_shown_from_its_time():
+    from pydrake.geometry import Meshcat, MeshcatAnimation
+
+    from ptm_drake.sensors import SensorField
+    from systems.irpa_planner import PlanEvent
+    from systems.meshcat_page import draw_run
+
+    meshcat = Meshcat()
+    events = [PlanEvent(0.0, "start", "exact_solution", 0.01, "refined", 5.0, 5.0, ((0.0, 0.0), (5.0, 0.0))),
+              PlanEvent(1.0, "blocked", "timeout", 0.01, "none", float("nan"), float("nan")),
+              PlanEvent(2.0, "blocked", "exact_solution", 0.01, "refined", 6.0, 6.0,
+                        ((1.0, 0.0), (3.0, 2.0), (5.0, 2.0)))]
+    sensors = SensorField([[1.0, 1.0], [4.0, 1.0]], [2.0, 2.5])
+    animation = MeshcatAnimation(frames_per_second=10)
+    assert draw_run(meshcat, events=events, goal=(5.0, 2.0), goal_radius=0.3, sensors=sensors,
+                    animation=animation) == 2  # the failed replan has no route
+    for path in ("/run/goal", "/run/sensors/0", "/run/sensors/1", "/run/plans/0/current", "/run/plans/0/old",
+                 "/run/plans/1/current"):
+        assert meshcat.HasPath(path), path
+    assert not meshcat.HasPath("/run/plans/2/current")
+    # A second draw without a recording (the live view after a run) keeps the same paths.
+    assert draw_run(Meshcat(), events=events, goal=(5.0, 2.0), goal_radius=0.3) == 2

@@ -570,17 +570,20 @@ class _Search:
         i = self._connect_start_tree(self.goal_tree.nodes[j_new])
         return None if i is None else self.finish_joined(i, j_new)
 
-    def _safety_step(self, x_from, target, radius: float):
-        """A step towards ``target`` within the safety circle: (x_next, length)."""
+    def _connect_step(self, x_from, target):
+        """A CONNECT step towards ``target``: (x_next, length). RRT-Connect's range (IRPA's
+        step_max); the safety circles certify it where they cover it (``_motion_free``).
+        Steps bounded by the clearance were tried first: in mazes and corridors they are
+        short and the escape crawled (maze-corridor-9x9, window-3d-double)."""
         d = target - x_from
         dist = math.sqrt(float(d @ d))
-        step = self._adaptive_step(radius, 0.0)
+        step = self.step_max if self.adaptive else self.step_fixed
         return (target.copy(), dist) if dist <= step else (x_from + d * (step / dist), step)
 
     def _goal_tree_step(self, j: int, target):
         """One goal-tree step from node j towards target: the new node's index, or None."""
         x = self.goal_tree.nodes[j]
-        x_next, length = self._safety_step(x, target, self.goal_radii[j])
+        x_next, length = self._connect_step(x, target)
         r_next = self._probe(x_next, 0.0)[0]
         if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
             return None
@@ -606,7 +609,7 @@ class _Search:
         i = self.tree.nearest(target)
         while not np.array_equal(self.tree.nodes[i], target):
             x = self.tree.nodes[i]
-            x_next, length = self._safety_step(x, target, self.radii[i])
+            x_next, length = self._connect_step(x, target)
             d_goal = math.dist(x_next, self.goal)
             r_next, phi_next, c_next = self._probe(x_next, d_goal)
             if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
