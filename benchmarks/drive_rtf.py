@@ -1,7 +1,7 @@
 """Real-time factor of the robot's closed-loop drive (plant + systems/ddr_drive.py, no Meshcat).
 
 Builds a discrete SAP MultibodyPlant + SceneGraph with the ddr_arm robot,
-:func:`systems.ddr_drive.add_robot_control`, a base reference that follows a
+:func:`ptm_drake.systems.ddr_drive.add_robot_control`, a base reference that follows a
 2 m circle at 0.8 m/s from rest (a 5-line LeafSystem, evaluated at the
 controller's 100 Hz) and the arm held folded, and simulates ``--duration``
 seconds ``--repeats`` times. Prints, for the best repeat, the real-time
@@ -26,8 +26,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
-from systems.robot import FOLDED_ARM, add_ddr_arm, base_position_indices, default_configuration
+from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
+from ptm_drake.systems.robot import FOLDED_ARM, add_ddr_arm, base_position_indices, default_configuration
 
 
 class CircleReference(LeafSystem):

@@ -1,7 +1,7 @@
 """Do the robot's claimed solutions hold? Planned paths re-checked densely.
 
 Plans ddr_arm with Drake's collision checker
-(``systems.scene.make_scenario_drake_problem``) for each scene, planner and
+(``ptm_drake.systems.scene.make_scenario_drake_problem``) for each scene, planner and
 seed, then re-checks every claimed solution independently of the planner:
 every segment with the problem's own motion validator, and points every
 ``--spacing`` (planning-space units) along each segment with the problem's
@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=0.01)
     args = ap.parse_args(argv)
 
-    from systems.scene import make_scenario_drake_problem
+    from ptm_drake.systems.scene import make_scenario_drake_problem
 
     rows = []
     jobs = [(s, p, k) for s in args.scenes for p in args.planners for k in range(args.seeds)]

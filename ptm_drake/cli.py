@@ -537,7 +537,7 @@ def cmd_bench(args) -> int:
 
 def build_parser(extensions=()) -> argparse.ArgumentParser:
     """The parser; each of ``extensions`` is called with the subparsers to add commands
-    (``systems.cli`` adds ``simulate``, so this package never imports ``systems``)."""
+    (``ptm_drake.systems.cli`` adds ``simulate``, so this module never imports ``ptm_drake.systems``)."""
     p = argparse.ArgumentParser(prog="ptm-drake", description="IRPA and RRT-family motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
     for extend in extensions:
@@ -624,7 +624,7 @@ class _Formatter(logging.Formatter):
         return f"ptm-drake: {record.levelname.lower()}{where}: {text}"
 
 
-_LIBRARY_LOGGERS = ("ptm_drake", "systems")
+_LIBRARY_LOGGERS = ("ptm_drake",)  # ptm_drake.systems' loggers too
 
 
 def _install_logging(args) -> list[tuple[logging.Logger, logging.Handler, int]]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ptm_drake.scenario import load_scenario
 from studies.dynamic_3d import study_config
-from systems.closed_loop import build_closed_loop, simulate
+from ptm_drake.systems.closed_loop import build_closed_loop, simulate
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "closed_loop_ablation"
 

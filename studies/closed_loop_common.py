@@ -144,7 +144,7 @@ def run_study(*, scenario, config, seeds, out: Path, title: str, notes: list[str
     ``scenario`` is in its own units; ``config.metres_per_unit`` scales it (once, in build_closed_loop)."""
     import dataclasses
 
-    from systems.closed_loop import build_closed_loop, simulate
+    from ptm_drake.systems.closed_loop import build_closed_loop, simulate
 
     meshcat = None
     if meshcat_live or record:

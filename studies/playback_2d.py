@@ -19,8 +19,8 @@ from pydrake.geometry import Meshcat
 from ptm_drake.planners import make_planner
 from ptm_drake.problem import TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
-from systems.playback import record_base_path
-from systems.spline_refinement import refine_path_with_spline
+from ptm_drake.systems.playback import record_base_path
+from ptm_drake.systems.spline_refinement import refine_path_with_spline
 
 
 def base_poses(xy: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ptm_drake.scenario import load_scenario
 from studies.closed_loop_common import run_study
-from systems.closed_loop import SimulationConfig
+from ptm_drake.systems.closed_loop import SimulationConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "sensor_deployment_200"
 METRES_PER_UNIT = 0.2

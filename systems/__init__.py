@@ -1,14 +1,14 @@
 """Drake systems of ptm-drake: the robot model, diagram builders and collision checking for ddr_arm.
 
 This package imports :mod:`ptm_drake` (never the reverse) and needs pydrake.
-:mod:`systems.robot` holds the robot's names, dimensions and plant helpers
-(:func:`~systems.robot.add_ddr_arm`, index look-ups by joint name);
-:mod:`systems.collision` builds the robot + scene :class:`RobotDiagram`,
+:mod:`ptm_drake.systems.robot` holds the robot's names, dimensions and plant helpers
+(:func:`~ptm_drake.systems.robot.add_ddr_arm`, index look-ups by joint name);
+:mod:`ptm_drake.systems.collision` builds the robot + scene :class:`RobotDiagram`,
 wraps Drake's :class:`SceneGraphCollisionChecker` as ptm_drake validity
 checker and motion validator, and makes planning problems on the robot.
 """
 
-from systems.collision import (
+from ptm_drake.systems.collision import (
     SCENE_URL,
     DrakeMotionValidator,
     DrakeValidityChecker,
@@ -18,7 +18,7 @@ from systems.collision import (
     make_drake_problem,
     motion_bound,
 )
-from systems.robot import (
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     BASE_JOINT,

@@ -17,8 +17,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
 
-from systems.collision import bounding_radius
-from systems.robot import ARM_ACTUATORS, ARM_JOINTS
+from ptm_drake.systems.collision import bounding_radius
+from ptm_drake.systems.robot import ARM_ACTUATORS, ARM_JOINTS
 
 __all__ = ["BarrierPenaltyTorque"]
 
@@ -140,7 +140,7 @@ class BarrierPenaltyTorque(LeafSystem):
             bodies moved by the arm joints (not the base, which the planner steers).
         filtered_obstacle_ids: obstacle geometries that collision filters hide
             from the scene-wide pairwise query (e.g. the moving obstacles of
-            ``systems.scene.DynamicObstacleGeometry``, filtered from contact);
+            ``ptm_drake.systems.scene.DynamicObstacleGeometry``, filtered from contact);
             they are queried pair by pair against the counted arm geometries,
             after a bounding-ball cull.
     """
@@ -217,7 +217,7 @@ class BarrierPenaltyTorque(LeafSystem):
         self._counted_names = tuple(plant.get_body(BodyIndex(b)).name() for b in sorted(counted))
 
         # Obstacles that collision filters hide from the pairwise query (the moving obstacles of
-        # systems.scene.DynamicObstacleGeometry): asked pair by pair, which ignores filters.
+        # ptm_drake.systems.scene.DynamicObstacleGeometry): asked pair by pair, which ignores filters.
         self._filtered = tuple(filtered_obstacle_ids)
         self._arm_ids = tuple(g for body in robot_bodies if int(body.index()) in counted
                               for g in plant.GetCollisionGeometriesForBody(body))

@@ -3,7 +3,7 @@
 Importing this module registers the scene kind ``robot`` with
 :mod:`ptm_drake.bench.scenes`, so experiment entries such as
 ``{scenario: paper-2d, robot: {joints: base}}`` plan the robot among the
-scenario's obstacles (:func:`systems.scene.make_scenario_drake_problem`).
+scenario's obstacles (:func:`ptm_drake.systems.scene.make_scenario_drake_problem`).
 The ``ptm-drake`` command imports it; library users import it before
 loading such an experiment.
 """
@@ -30,7 +30,7 @@ def _kwargs(params: dict) -> dict:
 
 def robot_problem(*, name: str, scenario: str, **params):
     """A fresh robot Problem for one run (its own checker, so no state is shared between runs)."""
-    from systems.scene import make_scenario_drake_problem
+    from ptm_drake.systems.scene import make_scenario_drake_problem
 
     problem = make_scenario_drake_problem(scenario, **_kwargs(params))
     problem.name = name
@@ -39,11 +39,11 @@ def robot_problem(*, name: str, scenario: str, **params):
 
 def robot_problem_check(*, scenario: str, **params) -> tuple[str, int]:
     """Build the problem once (start and goal are checked); the scene's default name and dimension."""
-    from systems.scene import make_scenario_drake_problem
+    from ptm_drake.systems.scene import make_scenario_drake_problem
 
     kwargs = _kwargs(params)
     problem = make_scenario_drake_problem(scenario, **kwargs)  # ValueError names what is wrong
     return problem.name, _DIMS[kwargs["joints"]]
 
 
-register_scene_kind("robot", "systems.bench:robot_problem")
+register_scene_kind("robot", "ptm_drake.systems.bench:robot_problem")

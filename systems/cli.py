@@ -2,7 +2,7 @@
 
 ``ptm-drake simulate SCENARIO|NAME [--meshcat] [--record OUT.html]
 [--config CONFIG.yaml] [--seed N] [--duration S] [--metres-per-unit F]
-[--json OUT.json]`` runs the closed loop of :mod:`systems.closed_loop`
+[--json OUT.json]`` runs the closed loop of :mod:`ptm_drake.systems.closed_loop`
 (ddr_arm, sensors, IRPA replanning, trackers) with a progress bar and
 prints what it measured. Every other command is :mod:`ptm_drake.cli`'s. Its output paths and the
 recording's page budget are checked before the run; errors are one line
@@ -16,7 +16,7 @@ import math
 import sys
 from pathlib import Path
 
-import systems.bench  # noqa: F401  (registers the robot scenes of `ptm-drake bench`)
+import ptm_drake.systems.bench  # noqa: F401  (registers the robot scenes of `ptm-drake bench`)
 from ptm_drake import cli as core
 from ptm_drake.config import ConfigError
 from ptm_drake.scenario import bundled_scenarios
@@ -41,10 +41,10 @@ def _add_simulate(sub) -> None:
 
 
 def _page_budget(loop, config, record: Path) -> None:
-    """Refuse, before the run, a recording whose page would exceed the budget (systems.meshcat_page)."""
+    """Refuse, before the run, a recording whose page would exceed the budget (ptm_drake.systems.meshcat_page)."""
     from pydrake.geometry import Role
 
-    from systems.meshcat_page import (DEFAULT_MAX_BYTES, estimate_page_bytes, publish_period_for_budget,
+    from ptm_drake.systems.meshcat_page import (DEFAULT_MAX_BYTES, estimate_page_bytes, publish_period_for_budget,
                                       recorded_frame_count)
 
     inspector = loop.scene_graph.model_inspector()
@@ -67,7 +67,7 @@ def _cmd_simulate(args) -> int:
     import dataclasses
 
     from ptm_drake.scenario import load_scenario
-    from systems.closed_loop import SimulationConfig, build_closed_loop, simulate
+    from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
 
     # Every argument and output path is checked before anything is built or run.
     if args.duration is not None:
@@ -113,7 +113,7 @@ def _cmd_simulate(args) -> int:
     result = simulate(loop, progress=not args.quiet, description=f"simulate {scenario.name}")
     page_error = None
     if record is not None:
-        from systems.meshcat_page import save_recording_page
+        from ptm_drake.systems.meshcat_page import save_recording_page
 
         try:
             save_recording_page(loop.meshcat, record)

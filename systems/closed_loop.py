@@ -6,20 +6,20 @@ metres by ``SimulationConfig.metres_per_unit``):
 * a discrete (SAP) :class:`MultibodyPlant` with the robot
   (``urdf/ddr_arm.urdf``) and the scenario's static obstacles on the world
   body, and a :class:`SceneGraph`;
-* :class:`~systems.scene.DynamicObstacleGeometry`: the moving obstacles as a
+* :class:`~ptm_drake.systems.scene.DynamicObstacleGeometry`: the moving obstacles as a
   geometry source, and the true obstacle set at time t;
-* :class:`~systems.sensor_map.SensorMapSystem`: what the deployed sensors
+* :class:`~ptm_drake.systems.sensor_map.SensorMapSystem`: what the deployed sensors
   (and the robot's onboard sensor) see;
-* :class:`~systems.irpa_planner.IrpaPlannerSystem`: replans on that map and
+* :class:`~ptm_drake.systems.irpa_planner.IrpaPlannerSystem`: replans on that map and
   outputs the base and arm references;
-* the trackers of :mod:`systems.ddr_drive` (DDR base controller to wheel
+* the trackers of :mod:`ptm_drake.systems.ddr_drive` (DDR base controller to wheel
   speeds, wheel-ground traction, arm PD with gravity compensation), with
-  :class:`~systems.barrier_torque.BarrierPenaltyTorque` added to the arm's
+  :class:`~ptm_drake.systems.barrier_torque.BarrierPenaltyTorque` added to the arm's
   actuation;
-* :class:`~systems.scene.RobotObstacleDistance` (Drake signed distances,
+* :class:`~ptm_drake.systems.scene.RobotObstacleDistance` (Drake signed distances,
   robot vs every obstacle) feeding the
-  :class:`~systems.safety.MarkovSafetyMonitorSystem`, and the
-  :class:`~systems.lstm_predictor.ClassificationLstmPredictor` on the robot's
+  :class:`~ptm_drake.systems.safety.MarkovSafetyMonitorSystem`, and the
+  :class:`~ptm_drake.systems.lstm_predictor.ClassificationLstmPredictor` on the robot's
   recent positions;
 * loggers of the base state and the monitors, and optionally a
   :class:`MeshcatVisualizer` (with a recording for a static HTML page).
@@ -53,14 +53,14 @@ from ptm_drake.config import load_config
 from ptm_drake.markov import MarkovSafetyParams
 from ptm_drake.scenario import Scenario, build_problem
 from ptm_drake.sensors import OccupancyGrid, SensorField
-from systems.barrier_torque import BarrierPenaltyTorque
-from systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
-from systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
-from systems.lstm_predictor import ClassificationLstmPredictor
-from systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
-from systems.safety import MarkovSafetyMonitorSystem
-from systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
-from systems.sensor_map import SensorMapSystem
+from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
+from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
+from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
+from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
+from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
+from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
+from ptm_drake.systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
+from ptm_drake.systems.sensor_map import SensorMapSystem
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ class SimulationConfig:
     """The robot's own sensor (m); 0 for the paper's fixed sensors only."""
     onboard_sensor_height: float = 0.5
     obstacle_pose_period: float = 0.01
-    """Moving obstacles' poses are sampled this often (s; zero-order hold, systems.scene)."""
+    """Moving obstacles' poses are sampled this often (s; zero-order hold, ptm_drake.systems.scene)."""
     planner: IrpaPlannerConfig = field(default_factory=IrpaPlannerConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
     barrier_gain: float = 20.0
@@ -358,7 +358,7 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         loop.visualizer.StopRecording()
         loop.visualizer.PublishRecording()
         if record_path is not None:
-            from systems.meshcat_page import save_recording_page
+            from ptm_drake.systems.meshcat_page import save_recording_page
 
             save_recording_page(loop.meshcat, record_path)
             recording = str(record_path)

@@ -1,6 +1,6 @@
 """Drake collision checking for the ddr_arm robot, behind ptm_drake's interfaces.
 
-The robot (``urdf/ddr_arm.urdf``, see :mod:`systems.robot` and
+The robot (``urdf/ddr_arm.urdf``, see :mod:`ptm_drake.systems.robot` and
 ``docs/robot.md``: a differential-drive base on a planar joint with two
 driven wheels, carrying a 6-DOF arm) and a scene (by default ``urdf/scene_paper2d.urdf``,
 the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
@@ -62,7 +62,7 @@ from ptm_drake.problem import Problem
 from ptm_drake.scenario import load_scenario
 from ptm_drake.sensors import SensorField
 from ptm_drake.space import ClearanceOracle, MotionValidator, RealVectorSpace, StateValidityChecker
-from systems.robot import (
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     BASE_JOINT,
@@ -83,7 +83,7 @@ from systems.robot import (
 )
 
 __all__ = [
-    # re-exported from systems.robot, for compatibility
+    # re-exported from ptm_drake.systems.robot, for compatibility
     "PACKAGE_XML",
     "ROBOT_URL",
     "BASE_JOINT",
@@ -132,7 +132,7 @@ def build_robot_diagram(
 
     The package map gets ``package_xml`` (``ptm_drake_models``), so models
     refer to each other by ``package://`` URIs only; the default robot is
-    loaded by :func:`systems.robot.add_ddr_arm`. The scene's frame
+    loaded by :func:`ptm_drake.systems.robot.add_ddr_arm`. The scene's frame
     ``scene_root`` is welded to the world; ``scene_url=None`` gives the robot alone.
     """
     builder = RobotDiagramBuilder(time_step=0.0)

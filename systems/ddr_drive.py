@@ -1,6 +1,6 @@
 """Low-level dynamics and trackers of the ddr_arm robot for the closed-loop simulation.
 
-The plant (``urdf/ddr_arm.urdf``, :mod:`systems.robot`) moves its base on a
+The plant (``urdf/ddr_arm.urdf``, :mod:`ptm_drake.systems.robot`) moves its base on a
 planar joint, which by itself would let the base slide sideways. What makes
 it a differential-drive robot (DDR) here is :class:`DdrTractionForces`, a
 linear tyre model at the two wheel-ground contacts: the ground pushes back
@@ -49,7 +49,7 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import Adder, MatrixGain, Multiplexer, ZeroOrderHold
 
-from systems.robot import (
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     BASE_LINK,
@@ -123,7 +123,7 @@ class DriveConfig:
     * ``gravity_compensation_period`` (s): how often the arm's gravity
       compensation is recomputed (and held in between; :class:`ArmController`).
 
-    Arm (the plant's implicit joint PD, in :data:`~systems.robot.ARM_JOINTS` order):
+    Arm (the plant's implicit joint PD, in :data:`~ptm_drake.systems.robot.ARM_JOINTS` order):
 
     * ``arm_kp`` (N m/rad), ``arm_kd`` (N m s/rad). Efforts saturate at the
       URDF limits (56, 56, 28, 12, 12, 12 N m).
@@ -482,7 +482,7 @@ class ArmController(Diagram):
         - actuation
 
     ``arm_reference`` (6, rad) and ``arm_torque_offset`` (6, N m) are in
-    :data:`~systems.robot.ARM_JOINTS` order; ``plant_state`` is the plant's
+    :data:`~ptm_drake.systems.robot.ARM_JOINTS` order; ``plant_state`` is the plant's
     full state. Both outputs are in the robot model instance's layout
     (actuators in JointActuatorIndex order), zero on the wheel motors:
     ``desired_state`` (2 nu: qd = ``arm_reference``, vd = 0) for the plant's

@@ -1,12 +1,12 @@
 """LeafSystem: IRPA in the loop - replans the base path on the sensor map.
 
 Every ``period`` seconds :class:`IrpaPlannerSystem` reads the occupancy map
-(:class:`systems.sensor_map.SensorMapSystem`) and the base's state. It plans
+(:class:`ptm_drake.systems.sensor_map.SensorMapSystem`) and the base's state. It plans
 when it has no trajectory yet, when the map now blocks the rest of the
 current trajectory, or when the base has strayed from its reference; the
 plan is IRPA (or any planner of :mod:`ptm_drake.planners`) on the map's
 footprint (:mod:`ptm_drake.occupancy`), refined into a timed B-spline by
-:func:`systems.spline_refinement.refine_base_trajectory` under the safety
+:func:`ptm_drake.systems.spline_refinement.refine_base_trajectory` under the safety
 curve constraint and the DDR limits. The trajectory lives in abstract state;
 the outputs are the base reference at the current time and the arm's
 reference (the carry pose).
@@ -433,7 +433,7 @@ class IrpaPlannerSystem(LeafSystem):
         space = RealVectorSpace(lower, upper)
         status = "off"
         if cfg.refine:
-            from systems.spline_refinement import refine_base_trajectory
+            from ptm_drake.systems.spline_refinement import refine_base_trajectory
 
             motion = GridMotionValidator(field_, space, inflation=keep)
             # The program uses obstacles within 1.5 m of the required clearance (its

@@ -21,8 +21,8 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.trajectories import PiecewisePolynomial
 
-from systems.collision import SCENE_ROOT, SCENE_URL
-from systems.robot import BASE_JOINT, FOLDED_ARM, add_ddr_arm, base_position_indices, default_configuration
+from ptm_drake.systems.collision import SCENE_ROOT, SCENE_URL
+from ptm_drake.systems.robot import BASE_JOINT, FOLDED_ARM, add_ddr_arm, base_position_indices, default_configuration
 
 __all__ = ["base_path_positions", "record_base_path"]
 

@@ -63,7 +63,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from ptm_drake.geometry import Box, Sphere
 from ptm_drake.scenario import Scenario
-from systems.collision import bounding_radius
+from ptm_drake.systems.collision import bounding_radius
 
 __all__ = [
     "STATIC_COLOR",
@@ -604,7 +604,7 @@ def make_scenario_drake_problem(
     obstacles, the dynamic ones frozen at ``time``
     (:func:`add_scenario_geometry`, ``include_dynamic=True``), go into a
     ``RobotDiagramBuilder``; Drake's ``SceneGraphCollisionChecker`` with the
-    wrappers of :mod:`systems.collision` answers validity and motion queries.
+    wrappers of :mod:`ptm_drake.systems.collision` answers validity and motion queries.
 
     ``joints``: ``"base"`` plans (x, y, theta) with the arm held at
     ``arm_configuration`` (default folded); ``"arm"`` plans the six arm
@@ -617,7 +617,7 @@ def make_scenario_drake_problem(
     limits. ``goal_tolerance`` defaults to the scenario's for ``"base"`` and
     0.1 otherwise. ``padding`` (m) is the robot-obstacle margin,
     ``edge_step_size`` the edge-check resolution (see
-    :func:`systems.collision.make_drake_problem`). ``sensors``: ``"scenario"``
+    :func:`ptm_drake.systems.collision.make_drake_problem`). ``sensors``: ``"scenario"``
     (default) attaches the scenario's visual sensors (its list, or its
     ``{count, radius}`` deployment on its own obstacle geometry) seeing the
     base position (x, y) when the base is planned, and none for ``"arm"``;
@@ -632,8 +632,8 @@ def make_scenario_drake_problem(
     from ptm_drake.problem import Problem
     from ptm_drake.scenario import load_scenario
     from ptm_drake.space import RealVectorSpace
-    from systems.collision import JointSubspace, make_collision_checker, robot_validators
-    from systems.robot import (
+    from ptm_drake.systems.collision import JointSubspace, make_collision_checker, robot_validators
+    from ptm_drake.systems.robot import (
         ARM_JOINTS,
         FOLDED_ARM,
         add_ddr_arm,

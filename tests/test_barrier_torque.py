@@ -14,8 +14,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 
 from ptm_drake.barrier import complex_obstacle_value
-from systems.barrier_torque import BarrierPenaltyTorque
-from systems.robot import (
+from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     BASE_JOINT,

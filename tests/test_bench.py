@@ -291,7 +291,7 @@ def test_a_dask_cluster_gives_the_same_records_as_local_workers(tmp_path):
 
 def test_robot_scenes_plan_ddr_arm_with_drake(tmp_path):
     pytest.importorskip("pydrake")
-    import systems.bench  # noqa: F401  (registers the robot scene kind)
+    import ptm_drake.systems.bench  # noqa: F401  (registers the robot scene kind)
 
     text = ("name: robot\nseed: 2\nruns: 1\ntermination: {max_iterations: 3000, time_limit: 60}\n"
             "scenarios: [{scenario: paper-2d, robot: {joints: base}}]\nplanners: [rrt_connect]\n")

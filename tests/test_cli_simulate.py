@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from conftest import needs_torch
-from systems.cli import main
+from ptm_drake.systems.cli import main
 
 ROOM = {  # as in test_closed_loop.py
     "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
@@ -45,8 +45,9 @@ def test_simulate_writes_the_figures_and_a_page(run):
 
 @needs_torch
 def test_the_saved_page_draws_the_scene(run, tmp_path):
-    from systems.meshcat_page import CHROMIUM_MISSING, colour_fraction, drawn_fraction, find_chromium, screenshot_page
-    from systems.scene import DYNAMIC_COLOR
+    from ptm_drake.systems.meshcat_page import (CHROMIUM_MISSING, colour_fraction, drawn_fraction, find_chromium,
+                                                screenshot_page)
+    from ptm_drake.systems.scene import DYNAMIC_COLOR
 
     _, page, _, _ = run
     if find_chromium() is None:
@@ -124,7 +125,7 @@ def test_a_page_over_the_budget_is_refused_before_the_run(tmp_path, capsys):
 
 
 def test_a_page_that_grows_over_the_budget_still_leaves_the_figures(tmp_path, capsys, monkeypatch):
-    import systems.meshcat_page as mp
+    import ptm_drake.systems.meshcat_page as mp
 
     def over_budget(meshcat, path, **kwargs):
         raise ValueError(f"Meshcat page for {path} would be 30,000,000 bytes, over max_bytes=25,000,000; record less")

@@ -9,8 +9,8 @@ from pydrake.systems.analysis import Simulator
 from conftest import needs_torch
 from ptm_drake.scenario import parse_scenario
 from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
-from systems.closed_loop import SimulationConfig, build_closed_loop, simulate
-from systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
+from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
+from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
 
 ROOM = {
     "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],

@@ -15,7 +15,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
-from systems.ddr_drive import (
+from ptm_drake.systems.ddr_drive import (
     ArmController,
     DdrBaseController,
     DdrTractionForces,
@@ -24,7 +24,7 @@ from systems.ddr_drive import (
     configure_robot_plant,
     wheel_speeds,
 )
-from systems.robot import (
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     FOLDED_ARM,

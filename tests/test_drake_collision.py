@@ -14,7 +14,7 @@ from ptm_drake.planners import make_planner
 from ptm_drake.problem import TimeLimit
 from ptm_drake.scenario import load_scenario
 from ptm_drake.space import ObstacleValidityChecker, RealVectorSpace
-from systems.collision import (
+from ptm_drake.systems.collision import (
     ARM_JOINTS,
     BASE_JOINT,
     FOLDED_ARM,
@@ -24,7 +24,7 @@ from systems.collision import (
     build_robot_diagram,
     make_drake_problem,
 )
-from systems.robot import arm_position_indices, base_position_indices, wheel_position_indices
+from ptm_drake.systems.robot import arm_position_indices, base_position_indices, wheel_position_indices
 
 # Footprint of the base seen from above (urdf/ddr_arm.urdf): x in [-0.40, 0.20],
 # y in [-0.25, 0.25] about base_link, with the folded arm inside it. It contains

@@ -15,7 +15,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ptm_drake.learning.features import LABELS, expansion_features
 from ptm_drake.learning.io import ModelFileError
 from ptm_drake.sensors import SensorField
-from systems.lstm_predictor import ClassificationLstmPredictor
+from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
 
 GOAL, LOWER, UPPER = [18.0, 10.0], [0.0, 0.0], [20.0, 20.0]
 

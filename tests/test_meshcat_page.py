@@ -15,9 +15,9 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.trajectories import PiecewisePolynomial
 
-import systems.meshcat_page as mp
-from systems.collision import PACKAGE_XML, ROBOT_URL, SCENE_ROOT, SCENE_URL
-from systems.meshcat_page import (
+import ptm_drake.systems.meshcat_page as mp
+from ptm_drake.systems.collision import PACKAGE_XML, ROBOT_URL, SCENE_ROOT, SCENE_URL
+from ptm_drake.systems.meshcat_page import (
     BYTES_PER_POSE,
     colour_fraction,
     CHROMIUM_MISSING,
@@ -31,7 +31,7 @@ from systems.meshcat_page import (
     save_recording_page,
     screenshot_page,
 )
-from systems.playback import base_path_positions
+from ptm_drake.systems.playback import base_path_positions
 
 RED, GREEN, ORANGE = (0.9, 0.1, 0.1), (0.1, 0.8, 0.2), (0.95, 0.55, 0.15)  # ORANGE: the robot's arm links
 CAMERA = (np.array([2.5, -3.0, 2.0]), np.array([0.8, 0.0, 0.3]))

@@ -100,10 +100,10 @@ def test_planners_and_plan_work_without_torch(tmp_path):
 
 
 def test_the_ptm_drake_command_plans_without_torch(tmp_path):
-    """``ptm-drake plan`` (systems.cli, with Drake loaded) needs no torch either."""
+    """``ptm-drake plan`` (ptm_drake.systems.cli, with Drake loaded) needs no torch either."""
     out = tmp_path / "plan.json"
     dut = run_python(f"""
-        from systems.cli import main
+        from ptm_drake.systems.cli import main
         code = main(["plan", "paper-2d", "--planner", "rrt_connect", "--json", {str(out)!r}])
         assert "torch" not in sys.modules
         sys.exit(code)
@@ -145,7 +145,7 @@ def test_the_closed_loop_without_the_predictor_needs_no_torch():
         import dataclasses
         from ptm_drake.learning import MissingDependencyError
         from ptm_drake.scenario import load_scenario
-        from systems.closed_loop import SimulationConfig, build_closed_loop
+        from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
 
         scenario = load_scenario("paper-2d")
         loop = build_closed_loop(scenario, config=SimulationConfig(predictor=False, map_resolution=0.5))

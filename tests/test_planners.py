@@ -219,7 +219,7 @@ def _assert_claims_valid(runs):
 def test_robot_base_solutions_pass_the_dense_recheck(scene):
     # The 40 runs: IRPA and RRT-Connect planning ddr_arm's base with
     # Drake's collision checker, seeds 0-9, on each paper map (20 per map).
-    from systems.scene import make_scenario_drake_problem
+    from ptm_drake.systems.scene import make_scenario_drake_problem
 
     runs = []
     for name in ("irpa", "rrt_connect"):
@@ -236,7 +236,7 @@ ARM_GOAL = np.array([-1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
 
 
 def _robot_problem(joints):
-    from systems.collision import make_drake_problem
+    from ptm_drake.systems.collision import make_drake_problem
 
     if joints == "base":
         return make_drake_problem(joints="base", start=[3.0, 8.0, 0.0], goal=[11.0, 16.0, 1.0])

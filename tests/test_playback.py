@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
-from systems.collision import build_robot_diagram
-from systems.playback import base_path_positions, record_base_path
-from systems.robot import FOLDED_ARM, arm_position_indices, wheel_position_indices
+from ptm_drake.systems.collision import build_robot_diagram
+from ptm_drake.systems.playback import base_path_positions, record_base_path
+from ptm_drake.systems.robot import FOLDED_ARM, arm_position_indices, wheel_position_indices
 
 
 def test_base_path_positions_put_the_base_where_asked():

@@ -27,13 +27,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from ptm_drake.geometry import ObstacleSet, Sphere
 from ptm_drake.scenario import parse_scenario
 from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
-from systems.barrier_torque import BarrierPenaltyTorque
-from systems.ddr_drive import DdrBaseController, DdrTractionForces, DriveConfig, configure_robot_plant
-from systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
-from systems.robot import add_ddr_arm
-from systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
-from systems.scene import DynamicObstacleGeometry, RobotObstacleDistance, add_dynamic_obstacles
-from systems.sensor_map import SensorMapSystem
+from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
+from ptm_drake.systems.ddr_drive import DdrBaseController, DdrTractionForces, DriveConfig, configure_robot_plant
+from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
+from ptm_drake.systems.robot import add_ddr_arm
+from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
+from ptm_drake.systems.scene import DynamicObstacleGeometry, RobotObstacleDistance, add_dynamic_obstacles
+from ptm_drake.systems.sensor_map import SensorMapSystem
 
 ROOM = {
     "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
@@ -118,7 +118,7 @@ def moving_scenario():
 
 def lstm_predictor():
     pytest.importorskip("torch")
-    from systems.lstm_predictor import ClassificationLstmPredictor
+    from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
 
     return ClassificationLstmPredictor(goal=[18.0, 10.0], lower=[0.0, 0.0], upper=[20.0, 20.0], step_max=0.2)
 
@@ -212,9 +212,9 @@ def test_docstring_lists_the_declared_ports(factory):
 def test_every_leaf_system_of_systems_is_covered():
     from pathlib import Path
 
-    import systems
+    import ptm_drake.systems
 
-    found = {match for path in sorted(Path(systems.__file__).parent.glob("*.py"))
+    found = {match for path in sorted(Path(ptm_drake.systems.__file__).parent.glob("*.py"))
              for match in re.findall(r"^class (\w+)\((?:\w+\.)*LeafSystem\)", path.read_text(), re.MULTILINE)}
     covered = set()
     for _, factory, _ in CASES:
@@ -293,7 +293,7 @@ def _find_cycle(edges: dict):
 
 @pytest.fixture(scope="module")
 def closed_loop():
-    from systems.closed_loop import SimulationConfig, build_closed_loop
+    from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
 
     config = dataclasses.replace(SimulationConfig(), duration=1.0, map_resolution=0.1,
                                  predictor=_has_torch())

@@ -11,8 +11,8 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import CalcSpatialInertia, JointActuatorIndex
 
-from systems.collision import build_robot_diagram, make_collision_checker
-from systems.robot import (
+from ptm_drake.systems.collision import build_robot_diagram, make_collision_checker
+from ptm_drake.systems.robot import (
     ARM_ACTUATORS,
     ARM_JOINTS,
     BASE_JOINT,

@@ -8,7 +8,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from ptm_drake.barrier import barrier_penalty
 from ptm_drake.markov import MarkovSafetyParams
-from systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
+from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
 
 
 def test_barrier_penalty_system_matches_the_algorithm():

@@ -26,8 +26,8 @@ from ptm_drake.geometry import Box, ObstacleSet, Sphere
 from ptm_drake.planners import make_planner
 from ptm_drake.problem import TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario, parse_scenario
-from systems.robot import FOLDED_ARM, add_ddr_arm, default_configuration
-from systems.scene import (
+from ptm_drake.systems.robot import FOLDED_ARM, add_ddr_arm, default_configuration
+from ptm_drake.systems.scene import (
     DYNAMIC_COLOR,
     FAR_DISTANCE,
     STATIC_COLOR,
@@ -539,7 +539,7 @@ def test_sampled_poses_hold_the_last_sample():
     from pydrake.systems.analysis import Simulator
 
     from ptm_drake.scenario import load_scenario
-    from systems.scene import DynamicObstacleGeometry
+    from ptm_drake.systems.scene import DynamicObstacleGeometry
 
     scenario = load_scenario("paper-3d")
     dut = DynamicObstacleGeometry(scene_graph=SceneGraph(), scenario=scenario, pose_period=0.1)
@@ -557,7 +557,7 @@ def test_sampled_poses_with_no_moving_obstacle():
     from pydrake.systems.analysis import Simulator
 
     from ptm_drake.scenario import load_scenario
-    from systems.scene import DynamicObstacleGeometry
+    from ptm_drake.systems.scene import DynamicObstacleGeometry
 
     dut = DynamicObstacleGeometry(scene_graph=SceneGraph(), scenario=load_scenario("paper-2d"), pose_period=0.1)
     simulator = Simulator(dut)

@@ -3,7 +3,7 @@ from pydrake.systems.analysis import Simulator
 
 from ptm_drake.geometry import ObstacleSet, Sphere
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, SensorField, sensed_map_update
-from systems.sensor_map import SensorMapSystem
+from ptm_drake.systems.sensor_map import SensorMapSystem
 
 
 def _grid():

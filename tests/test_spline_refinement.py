@@ -7,7 +7,7 @@ from ptm_drake.planners import make_planner
 from ptm_drake.postprocess import densify
 from ptm_drake.problem import TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
-from systems.spline_refinement import refine_path_with_spline
+from ptm_drake.systems.spline_refinement import refine_path_with_spline
 
 
 def _max_turn(points):
@@ -51,7 +51,7 @@ from pydrake.math import BsplineBasis, KnotVectorType  # noqa: E402
 from conftest import NoMotion, independent_clearance  # noqa: E402
 from ptm_drake.space import ObstacleMotionValidator, RealVectorSpace  # noqa: E402
 from ptm_drake.trajectory import DdrLimits  # noqa: E402
-from systems.spline_refinement import (  # noqa: E402
+from ptm_drake.systems.spline_refinement import (  # noqa: E402
     bspline_basis_matrix,
     obstacle_set_surface_query,
     refine_base_trajectory,

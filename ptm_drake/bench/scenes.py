@@ -3,8 +3,8 @@
 A :class:`SceneSpec` names a scene and says how to build its
 :class:`~ptm_drake.problem.Problem`: a scenario (file or bundled name), a
 MovingAI query, a ROS map with a start and goal, or a kind registered by a
-plugin (``systems`` registers ``robot``: ddr_arm planned with Drake's
-collision checker; this package never imports ``systems``). Specs hold plain
+plugin (``ptm_drake.systems`` registers ``robot``: ddr_arm planned with Drake's
+collision checker; this package never imports ``ptm_drake.systems``). Specs hold plain
 data only, so they travel to local worker processes and to Dask workers;
 :func:`problem_for` builds a new Problem per run (fresh query counters)
 from a per-process cache of what is expensive to load.
