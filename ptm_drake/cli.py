@@ -1,4 +1,13 @@
-"""The ``ptm-drake`` command line.
+"""The ``ptm-drake`` command line: the one parser of every command, and ``main``, the console
+script's entry point.
+
+The Drake commands are declared here like the others, but what they need of
+:mod:`ptm_drake.systems` (and so pydrake) is imported only when they run:
+``ptm-drake simulate`` imports :mod:`ptm_drake.systems.commands`, and
+``ptm-drake bench`` registers the ``robot`` scene kind as a plugin string
+(:data:`ROBOT_SCENES`) that only an experiment with robot scenes imports.
+``--help``, ``plan``, ``scenarios`` and the rest load no pydrake and no torch
+(tests/test_cli_imports.py; benchmarks/cli_import_time.py measures it).
 
 ``ptm-drake plan SCENARIO|NAME --planner NAME --seed N --time-limit S
 [--max-iterations N] [--json OUT] [--plot OUT.png] [--option KEY=VALUE ...]``
@@ -40,7 +49,7 @@ from ptm_drake.planners import PLANNERS, make_planner, parse_options
 from ptm_drake.problem import IterationLimit, TimeLimit
 from ptm_drake.scenario import build_problem, bundled_scenarios, load_scenario
 
-__all__ = ["main", "CliError", "check_outputs", "check_seconds"]
+__all__ = ["main", "build_parser", "CliError", "check_outputs", "check_seconds"]
 
 log = logging.getLogger("ptm_drake.cli")  # also when run as python -m ptm_drake.cli
 
@@ -495,9 +504,25 @@ def suite_experiment() -> Path:
     return Path(str(resources.files("ptm_drake") / "bench" / "suite" / "suite.yaml"))
 
 
+ROBOT_SCENES = "ptm_drake.systems.bench:robot_problem"
+"""The ``robot`` scene kind of ``ptm-drake bench`` (ddr_arm with Drake's collision checker), as a
+plugin string: its module, and pydrake, are imported only by an experiment with robot scenes."""
+
+
+def cmd_simulate(args) -> int:
+    """``ptm-drake simulate``: the Drake closed loop, imported (with pydrake) only now."""
+    from ptm_drake.systems.commands import cmd_simulate as simulate
+
+    return simulate(args)
+
+
 def cmd_bench(args) -> int:
     from ptm_drake.bench.experiment import ExperimentError, load_experiment
+    from ptm_drake.bench.scenes import SCENE_KINDS, register_scene_kind
     from ptm_drake.bench.sweep import BenchError, run_experiment
+
+    if "robot" not in SCENE_KINDS:
+        register_scene_kind("robot", ROBOT_SCENES)
 
     if args.target == "report":
         from ptm_drake.bench.report import write_report
@@ -535,13 +560,24 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def build_parser(extensions=()) -> argparse.ArgumentParser:
-    """The parser; each of ``extensions`` is called with the subparsers to add commands
-    (``ptm_drake.systems.cli`` adds ``simulate``, so this module never imports ``ptm_drake.systems``)."""
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command, the Drake ones included: declaring ``simulate`` imports
+    nothing of Drake (:func:`cmd_simulate` imports its implementation when it runs)."""
     p = argparse.ArgumentParser(prog="ptm-drake", description="IRPA and RRT-family motion planning.")
     sub = p.add_subparsers(dest="command", required=True)
-    for extend in extensions:
-        extend(sub)
+    sim = sub.add_parser("simulate", help="run the Drake closed loop (robot, sensors, IRPA, trackers)")
+    sim.add_argument("scenario", help=f"a scenario YAML file or a bundled name ({', '.join(bundled_scenarios())})")
+    sim.add_argument("--config", default=None, metavar="CONFIG.yaml",
+                     help="SimulationConfig overrides (systems/closed_loop.py; e.g. planner: {time_limit: 1.0})")
+    sim.add_argument("--seed", type=int, default=None, help="seed of the planner's random choices (default 0)")
+    sim.add_argument("--duration", type=float, default=None, help="simulated-time limit in s (default 60)")
+    sim.add_argument("--metres-per-unit", type=float, default=None,
+                     help="scale of the scenario's coordinates (default 1: the scenario is in metres)")
+    sim.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (prints the URL)")
+    sim.add_argument("--record", default=None, metavar="OUT.html",
+                     help="save the run as a self-contained Meshcat page")
+    sim.add_argument("--json", default=None, metavar="OUT.json", help="write the measured figures as JSON")
+    sim.set_defaults(func=cmd_simulate)
     plan = sub.add_parser("plan", help="plan on a scenario or a map and write the result JSON",
                           description="ptm-drake plan SCENARIO|NAME ... | plan MAP.map --scen MAP.map.scen "
                                       "--query K ... | plan MAP.map --start X Y --goal X Y ... | "
@@ -664,13 +700,13 @@ def _add_common_flags(parser: argparse.ArgumentParser, *, top: bool) -> None:
     group.add_argument("--debug", action="store_true", help="show the traceback of an error", **kw)
 
 
-def main(argv: list[str] | None = None, *, extensions=(), errors=()) -> int:
+def main(argv: list[str] | None = None) -> int:
     """Run the command line and return its exit status: 0 on success, 1 with one line
     ``ptm-drake: error: ...`` on stderr for any error (``--debug`` adds the traceback),
-    2 for arguments argparse rejects, 130 on Ctrl-C. ``errors`` are more exception types
-    reported as expected errors (the ConfigError family, CliError, a missing optional
-    dependency and OSError always are)."""
-    parser = build_parser(extensions)
+    2 for arguments argparse rejects, 130 on Ctrl-C. Expected errors (the ConfigError
+    family, CliError, a missing optional dependency, OSError) are reported without the
+    hint that an internal error gets."""
+    parser = build_parser()
     args = parser.parse_args(argv)
     debug = getattr(args, "debug", False)
     installed = _install_logging(args)
@@ -679,7 +715,7 @@ def main(argv: list[str] | None = None, *, extensions=(), errors=()) -> int:
     except KeyboardInterrupt:
         print("ptm-drake: interrupted", file=sys.stderr)
         return 130
-    except (CliError, ConfigError, MissingDependencyError, *errors) as exc:
+    except (CliError, ConfigError, MissingDependencyError) as exc:
         if debug:
             import traceback
 
@@ -710,4 +746,8 @@ def main(argv: list[str] | None = None, *, extensions=(), errors=()) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # python -m ptm_drake.cli: run the importable module's main, not this __main__ copy's, so
+    # that the CliError the Drake commands raise (ptm_drake.cli's) is the class main() catches.
+    from ptm_drake.cli import main as _main
+
+    sys.exit(_main())

@@ -1,12 +1,15 @@
 """``ptm-drake simulate``: the closed loop from the command line, its JSON, its Meshcat page."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
 
 from conftest import needs_torch
-from ptm_drake.systems.cli import main
+from ptm_drake.cli import main
 
 ROOM = {  # as in test_closed_loop.py
     "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
@@ -71,6 +74,15 @@ def test_bad_input_is_one_line_and_exit_1(args, message, capsys):
     assert main(args) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_python_m_ptm_drake_cli_reports_simulate_errors_in_one_line():
+    """simulate's errors come from ptm_drake.systems.commands; run as python -m ptm_drake.cli too,
+    they are the expected one-line error, not an internal one."""
+    dut = subprocess.run([sys.executable, "-m", "ptm_drake.cli", "simulate", "paper-2d", "--record", "out.png"],
+                         capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], timeout=300)
+    assert dut.returncode == 1
+    assert dut.stderr.strip().splitlines() == ["ptm-drake: error: --record out.png: the page must be an .html file"]
 
 
 def test_bad_config_names_file_and_key(tmp_path, capsys):

@@ -100,16 +100,18 @@ def test_planners_and_plan_work_without_torch(tmp_path):
 
 
 def test_the_ptm_drake_command_plans_without_torch(tmp_path):
-    """``ptm-drake plan`` (ptm_drake.systems.cli, with Drake loaded) needs no torch either."""
+    """The console script (``ptm-drake plan``) needs no torch either; nor does it load Drake."""
     out = tmp_path / "plan.json"
+    assert PROJECT["scripts"] == {"ptm-drake": "ptm_drake.cli:main"}
     dut = run_python(f"""
-        from ptm_drake.systems.cli import main
+        from ptm_drake.cli import main
         code = main(["plan", "paper-2d", "--planner", "rrt_connect", "--json", {str(out)!r}])
         assert "torch" not in sys.modules
+        assert "pydrake" not in sys.modules
         sys.exit(code)
     """)
     assert dut.returncode == 0, dut.stderr
-    assert '"drake"' in out.read_text()  # pydrake was loaded: its version is recorded
+    assert '"drake"' not in out.read_text()  # no pydrake in the process: no drake version recorded
 
 
 def test_what_needs_torch_says_so_in_one_line(tmp_path):
@@ -198,11 +200,11 @@ def test_importing_plotting_leaves_the_backend_alone(tmp_path):
 
 
 def test_the_library_logs_instead_of_printing():
-    """print() only in the two command-line modules (their user-facing output)."""
+    """print() only in the command line and the Drake commands it runs (their user-facing output)."""
     offenders = []
     for folder in ("ptm_drake", "systems"):
         for path in sorted((ROOT / folder).rglob("*.py")):
-            if path.name == "cli.py":
+            if path.relative_to(ROOT).as_posix() in ("ptm_drake/cli.py", "systems/commands.py"):
                 continue
             for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
                 if re.search(r"(^|[^\w.])print\(", line) and not line.lstrip().startswith("#"):

@@ -1,12 +1,12 @@
-"""The ``ptm-drake`` command line with the Drake closed loop: ``ptm-drake simulate``.
+"""The Drake commands of ``ptm-drake``: what ``ptm-drake simulate`` runs.
 
-``ptm-drake simulate SCENARIO|NAME [--meshcat] [--record OUT.html]
-[--config CONFIG.yaml] [--seed N] [--duration S] [--metres-per-unit F]
-[--json OUT.json]`` runs the closed loop of :mod:`ptm_drake.systems.closed_loop`
-(ddr_arm, sensors, IRPA replanning, trackers) with a progress bar and
-prints what it measured. Every other command is :mod:`ptm_drake.cli`'s. Its output paths and the
-recording's page budget are checked before the run; errors are one line
-(exit 1), as for every command.
+:mod:`ptm_drake.cli` is the command line (its one parser declares ``simulate``
+and its arguments); it imports this module, and with it pydrake, only when
+``simulate`` runs, so every other command starts without Drake.
+``cmd_simulate`` runs the closed loop of :mod:`ptm_drake.systems.closed_loop`
+(ddr_arm, sensors, IRPA replanning, trackers) with a progress bar and prints
+what it measured. Its output paths and the recording's page budget are
+checked before the run; errors are one line (exit 1), as for every command.
 """
 
 from __future__ import annotations
@@ -16,36 +16,17 @@ import math
 import sys
 from pathlib import Path
 
-import ptm_drake.systems.bench  # noqa: F401  (registers the robot scenes of `ptm-drake bench`)
 from ptm_drake import cli as core
-from ptm_drake.config import ConfigError
-from ptm_drake.scenario import bundled_scenarios
 
-__all__ = ["main"]
-
-
-def _add_simulate(sub) -> None:
-    sim = sub.add_parser("simulate", help="run the Drake closed loop (robot, sensors, IRPA, trackers)")
-    sim.add_argument("scenario", help=f"a scenario YAML file or a bundled name ({', '.join(bundled_scenarios())})")
-    sim.add_argument("--config", default=None, metavar="CONFIG.yaml",
-                     help="SimulationConfig overrides (systems/closed_loop.py; e.g. planner: {time_limit: 1.0})")
-    sim.add_argument("--seed", type=int, default=None, help="seed of the planner's random choices (default 0)")
-    sim.add_argument("--duration", type=float, default=None, help="simulated-time limit in s (default 60)")
-    sim.add_argument("--metres-per-unit", type=float, default=None,
-                     help="scale of the scenario's coordinates (default 1: the scenario is in metres)")
-    sim.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (prints the URL)")
-    sim.add_argument("--record", default=None, metavar="OUT.html",
-                     help="save the run as a self-contained Meshcat page")
-    sim.add_argument("--json", default=None, metavar="OUT.json", help="write the measured figures as JSON")
-    sim.set_defaults(func=_cmd_simulate)
+__all__ = ["cmd_simulate"]
 
 
 def _page_budget(loop, config, record: Path) -> None:
     """Refuse, before the run, a recording whose page would exceed the budget (ptm_drake.systems.meshcat_page)."""
     from pydrake.geometry import Role
 
-    from ptm_drake.systems.meshcat_page import (DEFAULT_MAX_BYTES, estimate_page_bytes, publish_period_for_budget,
-                                      recorded_frame_count)
+    from ptm_drake.systems.meshcat_page import (DEFAULT_MAX_BYTES, estimate_page_bytes,
+                                                publish_period_for_budget, recorded_frame_count)
 
     inspector = loop.scene_graph.model_inspector()
     frames = recorded_frame_count(loop.scene_graph)
@@ -63,7 +44,8 @@ def _page_budget(loop, config, record: Path) -> None:
                         f"{DEFAULT_MAX_BYTES / 1e6:.0f} MB budget; {advice}")
 
 
-def _cmd_simulate(args) -> int:
+def cmd_simulate(args) -> int:
+    """``ptm-drake simulate`` (arguments: :func:`ptm_drake.cli.build_parser`)."""
     import dataclasses
 
     from ptm_drake.scenario import load_scenario
@@ -142,10 +124,3 @@ def _cmd_simulate(args) -> int:
         raise core.CliError(f"--record {record}: no page written: {page_error}; {kept}")
     return 0
 
-
-def main(argv: list[str] | None = None) -> int:
-    return core.main(argv, extensions=(_add_simulate,), errors=(ConfigError,))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
