@@ -46,7 +46,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.ndimage import binary_dilation, distance_transform_edt
 
 from ptm_drake.geometry import segment_box_distance_pairs
 from ptm_drake.problem import Problem
@@ -142,6 +141,10 @@ class OccupancyDistanceField:
     # -- construction helpers -------------------------------------------------
     def _lattice_of(self, cells: np.ndarray, outside_closed: bool) -> np.ndarray:
         """Lattice points (spacing h/2) in a closed box of ``cells`` (and on the grid boundary)."""
+        # scipy.ndimage is imported where a field is built, not with the module: ptm-drake plan
+        # imports this module (through ptm_drake.maps) for every target, a map or not.
+        from scipy.ndimage import binary_dilation
+
         centres = np.zeros(self._lattice_shape, dtype=bool)
         centres[tuple(slice(1, None, 2) for _ in range(self.dim))] = cells
         lattice = binary_dilation(centres, structure=np.ones((3,) * self.dim, dtype=bool))
@@ -154,6 +157,8 @@ class OccupancyDistanceField:
 
     def _edt_of(self, target: np.ndarray):
         """Flat distances to the target lattice points and the nearest one's lattice coordinates."""
+        from scipy.ndimage import distance_transform_edt
+
         index_type = np.int16 if max(self._lattice_shape) < 2 ** 15 else np.int32
         dist, ind = distance_transform_edt(~target, sampling=self._spacing, return_indices=True)
         nearest = np.stack([i.ravel().astype(index_type) for i in ind], axis=1)

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from ptm_drake.space import StateValidityChecker
 
@@ -102,6 +101,46 @@ def _disc_kernel(radius: float, resolution: float, dim: int) -> np.ndarray:
     return (sum(m * m for m in mesh) <= radius * radius + 1e-9).astype(float)
 
 
+def _fast_length(n: int) -> int:
+    """The least 5-smooth number >= n (2^a 3^b 5^c: a size the FFT handles quickly)."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
+class _SameConvolution:
+    """``scipy.signal.fftconvolve(a, kernel, mode="same")`` for arrays of one shape, with numpy's
+    FFT and the kernel's transform computed once.
+
+    Not scipy.signal: importing it takes about half a second (it loads scipy.stats,
+    scipy.interpolate, ...), and every ``ptm-drake plan`` of a scenario with automatic sensors
+    deploys them (tests/test_cli_imports.py). The counts it gives are integers to well within
+    0.5, so ``np.rint`` of either is the same (tests/test_sensors.py compares the two)."""
+
+    def __init__(self, shape: tuple[int, ...], kernel: np.ndarray):
+        self.shape = tuple(int(n) for n in shape)
+        full = [n + int(k) - 1 for n, k in zip(self.shape, kernel.shape)]
+        self.fft_shape = [_fast_length(n) for n in full]
+        self.axes = tuple(range(len(self.shape)))
+        self.kernel_fft = np.fft.rfftn(kernel, self.fft_shape, axes=self.axes)
+        start = [(k - 1) // 2 for k in kernel.shape]  # the centre of the full result, as scipy's "same"
+        self.window = tuple(slice(s, s + n) for s, n in zip(start, self.shape))
+
+    def __call__(self, a: np.ndarray) -> np.ndarray:
+        spectrum = np.fft.rfftn(a, self.fft_shape, axes=self.axes) * self.kernel_fft
+        full = np.fft.irfftn(spectrum, self.fft_shape, axes=self.axes)
+        return full[self.window]
+
+
 def deploy_greedy(grid: OccupancyGrid, count: int, radius: float) -> SensorField:
     """Greedy max-coverage deployment of ``count`` sensors of ``radius``."""
     dim = len(grid.shape)
@@ -109,12 +148,13 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float) -> SensorField
     if count <= 0 or not grid.free.any():
         return SensorField(np.zeros((0, dim)), np.zeros(0))
     kernel = _disc_kernel(radius, grid.resolution, dim)
+    convolve = _SameConvolution(grid.shape, kernel)
     uncovered = grid.free.astype(float)
     chosen: list[int] = []
     free_flat = grid.free.ravel()
     for _ in range(count):
         # gain[c] = uncovered free cells inside the disc around cell c.
-        gain = np.rint(fftconvolve(uncovered, kernel, mode="same")).ravel()
+        gain = np.rint(convolve(uncovered)).ravel()
         gain[~free_flat] = -1.0
         if chosen:
             gain[chosen] = -1.0

@@ -205,6 +205,34 @@ def test_deploy_greedy_matches_brute_force_greedy():
         np.testing.assert_array_equal(dut.positions, _brute_force_greedy(grid, count, radius))
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 3), st.integers(0, 2**32 - 1), st.floats(0.3, 8.0), st.sampled_from([0.25, 0.5, 1.0]))
+def test_the_numpy_convolution_counts_as_scipy_fftconvolve_does(dim, seed, radius, resolution):
+    """deploy_greedy's convolution (numpy's FFT: no scipy.signal import) gives, rounded, the
+    counts of scipy.signal.fftconvolve(mode="same"), on any grid shape and disc."""
+    from scipy.signal import fftconvolve
+
+    from ptm_drake.sensors import _disc_kernel, _SameConvolution
+
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(n) for n in rng.integers(1, 40 if dim < 3 else 14, size=dim))
+    uncovered = (rng.random(shape) < 0.7).astype(float)
+    kernel = _disc_kernel(radius, resolution, dim)
+    dut = _SameConvolution(shape, kernel)(uncovered)
+    ref = fftconvolve(uncovered, kernel, mode="same")
+    assert dut.shape == ref.shape == shape
+    assert np.abs(dut - ref).max() < 1e-6
+    np.testing.assert_array_equal(np.rint(dut), np.rint(ref))
+
+
+def test_fft_lengths_are_5_smooth_and_least():
+    from scipy.fft import next_fast_len
+
+    from ptm_drake.sensors import _fast_length
+
+    assert [_fast_length(n) for n in range(1, 2000)] == [next_fast_len(n, real=True) for n in range(1, 2000)]
+
+
 def test_coverage_grows_with_count():
     _, grid = _map()
     fractions = [deploy_greedy(grid, k, 2.0).coverage_fraction(grid) for k in range(0, 15)]

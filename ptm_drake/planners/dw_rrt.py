@@ -63,7 +63,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_cdt
 
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
@@ -229,6 +228,10 @@ def _static_weights(dut: WeightMap, validity: StateValidityChecker, influence: f
             values[start:stop] = oracle.clearance(centers)
         else:
             values[start:stop] = validity.is_valid(centers)
+    # Imported here, not with the module: the planner registry imports every planner, and
+    # scipy.ndimage costs ``ptm-drake plan`` a quarter of a second even when DW-RRT never runs.
+    from scipy.ndimage import distance_transform_cdt
+
     valid = (values > 0.0).reshape(dut.shape)
     half_per_cell = 0.5 * float(dut.cell_size.max()) / influence
     if oracle is not None:
