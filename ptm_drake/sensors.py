@@ -95,7 +95,10 @@ class SensorField:
 
 
 def _disc_kernel(radius: float, resolution: float, dim: int) -> np.ndarray:
-    r = int(np.floor(radius / resolution))
+    # Wide enough for every offset the disc test below accepts (its tolerance included): with
+    # floor(radius / resolution) a radius just below a multiple of the resolution (6 - 1e-15 at
+    # 2.0) lost the cells at exactly the radius that the coverage update counts as covered.
+    r = int(np.floor(np.sqrt(radius * radius + 1e-9) / resolution))
     ax = np.arange(-r, r + 1) * resolution
     mesh = np.meshgrid(*([ax] * dim), indexing="ij")
     return (sum(m * m for m in mesh) <= radius * radius + 1e-9).astype(float)

@@ -267,6 +267,20 @@ def test_deploy_greedy_in_3d_matches_brute_force():
     assert np.all(validity.is_valid(dut.positions))
 
 
+def test_a_radius_just_below_a_multiple_of_the_resolution_still_reaches_those_cells():
+    """Found by the property test below: radius 6 - 1e-15 on a 2.0 grid covers the cells 6.0 away
+    (within the coverage test's tolerance), so their gain counts them."""
+    free = np.zeros((6, 2), dtype=bool)
+    free[0, 1] = free[1, 0] = free[4, 0] = True
+    grid = OccupancyGrid(np.array([-1.0, 2.0]), 2.0, free.shape, free)
+    radius = 5.999999999999999
+
+    dut = deploy_greedy(grid, 1, radius)
+
+    np.testing.assert_array_equal(dut.positions, _brute_force_greedy(grid, 1, radius))
+    np.testing.assert_array_equal(dut.positions, [[2.0, 3.0]])  # cell (1, 0): both others in reach
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     free=st.integers(2, 9).flatmap(
