@@ -71,6 +71,19 @@ def test_dependencies_are_ranges_and_torch_is_an_extra():
     assert all(u.startswith("https://github.com/ptm-drake/ptm-drake") for u in urls.values())
 
 
+def test_the_drake_systems_install_as_ptm_drake_systems_and_one_command():
+    """The folder systems/ is the package ptm_drake.systems, so no top-level ``systems`` is installed
+    (how a wheel, an editable install and a bare checkout each find it: ptm_drake/__init__.py),
+    and the console script is the one command line."""
+    setuptools = PYPROJECT["tool"]["setuptools"]
+    assert "ptm_drake.systems" in setuptools["packages"] and "systems" not in setuptools["packages"]
+    assert setuptools["package-dir"]["ptm_drake.systems"] == "systems"
+    assert not [p for p in setuptools["packages"] if not p.startswith(("ptm_drake.", "ptm_drake_models"))
+                and p != "ptm_drake"]
+    assert PROJECT["scripts"] == {"ptm-drake": "ptm_drake.cli:main"}
+    assert not (ROOT / "ptm_drake" / "systems").exists()  # it would shadow the mapping in the wheel
+
+
 def test_ci_installs_the_cpu_torch_first_and_chromium_only_when_it_can():
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     torch_at = ci.index("pip install -q torch==2.13.0")
