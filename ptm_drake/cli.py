@@ -201,13 +201,16 @@ def _map_kind(target: str) -> tuple[str | None, Path | None]:
     """("movingai", None) for a ``.map`` file, ("ros", its image file) for a YAML file with an
     ``image`` key, (None, None) for a scenario."""
     from ptm_drake.config import parse_yaml
-    from ptm_drake.maps import MAX_YAML_BYTES
 
     path = Path(target)
     if path.suffix.lower() == ".map":
         return "movingai", None
     try:
-        if not path.is_file() or path.stat().st_size > MAX_YAML_BYTES:
+        if not path.is_file():  # a bundled scenario name: no map module to load
+            return None, None
+        from ptm_drake.maps import MAX_YAML_BYTES
+
+        if path.stat().st_size > MAX_YAML_BYTES:
             return None, None
         doc = parse_yaml(path.read_text(encoding="utf-8"), str(path))
     except Exception:  # noqa: BLE001 - not readable YAML: the scenario loader reports it
