@@ -50,7 +50,7 @@ def test_importing_the_command_line_loads_nothing_heavy():
     ["plan", "paper-2d", "--planner", "irpa", "--seed", "0", "--max-iterations", "200"],
     ["plan", "paper-3d", "--planner", "dw_rrt", "--seed", "0", "--max-iterations", "100"],
 ])
-def test_commands_without_drake_import_neither_drake_nor_torch_nor_scipy_signal(argv, tmp_path):
+def test_commands_without_drake_import_neither_drake_nor_torch_nor_scipy_signal(argv):
     code, loaded, err = loaded_after(argv)
     assert code == 0, err
     assert loaded == [], f"ptm-drake {' '.join(argv)} imported {loaded}"
