@@ -1,12 +1,15 @@
 """``ptm-drake simulate``: the closed loop from the command line, its JSON, its Meshcat page."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import yaml
 
 from conftest import needs_torch
-from systems.cli import main
+from ptm_drake.cli import main
 
 ROOM = {  # as in test_closed_loop.py
     "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
@@ -45,8 +48,9 @@ def test_simulate_writes_the_figures_and_a_page(run):
 
 @needs_torch
 def test_the_saved_page_draws_the_scene(run, tmp_path):
-    from systems.meshcat_page import CHROMIUM_MISSING, colour_fraction, drawn_fraction, find_chromium, screenshot_page
-    from systems.scene import DYNAMIC_COLOR
+    from ptm_drake.systems.meshcat_page import (CHROMIUM_MISSING, colour_fraction, drawn_fraction, find_chromium,
+                                                screenshot_page)
+    from ptm_drake.systems.scene import DYNAMIC_COLOR
 
     _, page, _, _ = run
     if find_chromium() is None:
@@ -61,7 +65,7 @@ def test_the_saved_page_draws_the_scene(run, tmp_path):
     assert colour_fraction(shot, DYNAMIC_COLOR[:3]) > 0.001
     # What the scene graph does not show, drawn on the page: the plan (orange), the sensors'
     # coverage (translucent blue) and the goal (green).
-    from systems.meshcat_page import GOAL_RGBA, PLAN_RGBA, SENSOR_RGBA
+    from ptm_drake.systems.meshcat_page import GOAL_RGBA, PLAN_RGBA, SENSOR_RGBA
 
     found = {name: colour_fraction(shot, rgba[:3]) for name, rgba in
              (("plan", PLAN_RGBA), ("sensors", SENSOR_RGBA), ("goal", GOAL_RGBA))}
@@ -79,6 +83,15 @@ def test_bad_input_is_one_line_and_exit_1(args, message, capsys):
     assert main(args) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_python_m_ptm_drake_cli_reports_simulate_errors_in_one_line():
+    """simulate's errors come from ptm_drake.systems.commands; run as python -m ptm_drake.cli too,
+    they are the expected one-line error, not an internal one."""
+    dut = subprocess.run([sys.executable, "-m", "ptm_drake.cli", "simulate", "paper-2d", "--record", "out.png"],
+                         capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], timeout=300)
+    assert dut.returncode == 1
+    assert dut.stderr.strip().splitlines() == ["ptm-drake: error: --record out.png: the page must be an .html file"]
 
 
 def test_bad_config_names_file_and_key(tmp_path, capsys):
@@ -133,7 +146,7 @@ def test_a_page_over_the_budget_is_refused_before_the_run(tmp_path, capsys):
 
 
 def test_a_page_that_grows_over_the_budget_still_leaves_the_figures(tmp_path, capsys, monkeypatch):
-    import systems.meshcat_page as mp
+    import ptm_drake.systems.meshcat_page as mp
 
     def over_budget(meshcat, path, **kwargs):
         raise ValueError(f"Meshcat page for {path} would be 30,000,000 bytes, over max_bytes=25,000,000; record less")

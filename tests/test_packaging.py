@@ -71,6 +71,19 @@ def test_dependencies_are_ranges_and_torch_is_an_extra():
     assert all(u.startswith("https://github.com/ptm-drake/ptm-drake") for u in urls.values())
 
 
+def test_the_drake_systems_install_as_ptm_drake_systems_and_one_command():
+    """The folder systems/ is the package ptm_drake.systems, so no top-level ``systems`` is installed
+    (how a wheel, an editable install and a bare checkout each find it: ptm_drake/__init__.py),
+    and the console script is the one command line."""
+    setuptools = PYPROJECT["tool"]["setuptools"]
+    assert "ptm_drake.systems" in setuptools["packages"] and "systems" not in setuptools["packages"]
+    assert setuptools["package-dir"]["ptm_drake.systems"] == "systems"
+    assert not [p for p in setuptools["packages"] if not p.startswith(("ptm_drake.", "ptm_drake_models"))
+                and p != "ptm_drake"]
+    assert PROJECT["scripts"] == {"ptm-drake": "ptm_drake.cli:main"}
+    assert not (ROOT / "ptm_drake" / "systems").exists()  # it would shadow the mapping in the wheel
+
+
 def test_ci_installs_the_cpu_torch_first_and_chromium_only_when_it_can():
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     torch_at = ci.index("pip install -q torch==2.13.0")
@@ -100,16 +113,18 @@ def test_planners_and_plan_work_without_torch(tmp_path):
 
 
 def test_the_ptm_drake_command_plans_without_torch(tmp_path):
-    """``ptm-drake plan`` (systems.cli, with Drake loaded) needs no torch either."""
+    """The console script (``ptm-drake plan``) needs no torch either; nor does it load Drake."""
     out = tmp_path / "plan.json"
+    assert PROJECT["scripts"] == {"ptm-drake": "ptm_drake.cli:main"}
     dut = run_python(f"""
-        from systems.cli import main
+        from ptm_drake.cli import main
         code = main(["plan", "paper-2d", "--planner", "rrt_connect", "--json", {str(out)!r}])
         assert "torch" not in sys.modules
+        assert "pydrake" not in sys.modules
         sys.exit(code)
     """)
     assert dut.returncode == 0, dut.stderr
-    assert '"drake"' in out.read_text()  # pydrake was loaded: its version is recorded
+    assert '"drake"' not in out.read_text()  # no pydrake in the process: no drake version recorded
 
 
 def test_what_needs_torch_says_so_in_one_line(tmp_path):
@@ -145,7 +160,7 @@ def test_the_closed_loop_without_the_predictor_needs_no_torch():
         import dataclasses
         from ptm_drake.learning import MissingDependencyError
         from ptm_drake.scenario import load_scenario
-        from systems.closed_loop import SimulationConfig, build_closed_loop
+        from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
 
         scenario = load_scenario("paper-2d")
         loop = build_closed_loop(scenario, config=SimulationConfig(predictor=False, map_resolution=0.5))
@@ -198,11 +213,11 @@ def test_importing_plotting_leaves_the_backend_alone(tmp_path):
 
 
 def test_the_library_logs_instead_of_printing():
-    """print() only in the two command-line modules (their user-facing output)."""
+    """print() only in the command line and the Drake commands it runs (their user-facing output)."""
     offenders = []
     for folder in ("ptm_drake", "systems"):
         for path in sorted((ROOT / folder).rglob("*.py")):
-            if path.name == "cli.py":
+            if path.relative_to(ROOT).as_posix() in ("ptm_drake/cli.py", "systems/commands.py"):
                 continue
             for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
                 if re.search(r"(^|[^\w.])print\(", line) and not line.lstrip().startswith("#"):
