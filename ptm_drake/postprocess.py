@@ -34,6 +34,11 @@ __all__ = ["densify", "backtrack_marked", "simplify_dead_zones", "shortcut", "re
 
 Mask = Callable[[np.ndarray], np.ndarray]
 
+MAX_REFINE_POINTS = 2048
+"""Most points a refinement round resamples the path into: past ``MAX_REFINE_POINTS x
+backtrack_step`` of path the spacing grows (a map written in millimetres would otherwise
+resample a 60 m path into 300,000 points every round)."""
+
 
 def densify(path: np.ndarray, spacing: float) -> np.ndarray:
     """Insert points so consecutive waypoints are at most ``spacing`` apart."""
@@ -173,19 +178,27 @@ def refine(
     backtrack_step: float = 0.2,
     tolerance: float = 0.01,
     max_rounds: int = 20,
+    max_points: int = MAX_REFINE_POINTS,
+    should_stop: Callable[[], bool] | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     """Iterate backtracking and dead-zone simplification to a fixed point.
 
     ``covered(points)`` says which points a sensor sees; None means no
     sensors: nothing is marked and everything is a dead zone. Returns the
-    path and its length after each round.
+    path and its length after each round. A round resamples the path every
+    ``backtrack_step``, or every length / ``max_points`` when that is longer.
+    ``should_stop``, if given, is asked before every round: when it says stop,
+    the path of the last finished round is returned (a valid one).
     """
     path = np.asarray(path, float)
     lengths = [path_length(path)]
     if not (backtracking or dead_zone_simplification) or len(path) < 3:
         return path, lengths
     for _ in range(max_rounds):
-        dense, vertex_idx = _densify_with_vertices(path, backtrack_step)
+        if should_stop is not None and should_stop():
+            break
+        spacing = max(float(backtrack_step), lengths[-1] / max(int(max_points), 1))
+        dense, vertex_idx = _densify_with_vertices(path, spacing)
         seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
         if backtracking:
             keep_idx = _backtrack_indices(dense, seen, motion, vertex_idx)

@@ -6,7 +6,10 @@
 whose message names the file, the key (with list indices) and the reason.
 
 Extensions to the contract (all optional, so every valid file stays valid):
-``sensors.resolution`` (grid cell size for automatic deployment, default 1).
+``sensors.resolution`` (grid cell size for automatic deployment; default: from
+the scene, see :func:`ptm_drake.sensors.auto_resolution`, so a map written in
+millimetres deploys as the one in metres; an explicit one needing more than
+:data:`ptm_drake.sensors.MAX_GRID_CELLS` cells is refused).
 """
 
 from __future__ import annotations
@@ -62,7 +65,9 @@ class AutoSensorSpec:
 
     count: int
     radius: float
-    resolution: float = 1.0
+    resolution: float | None = None
+    """Cell size of the deployment grid; None: from the scene (the larger of the size that
+    tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and radius / 5)."""
 
 
 @dataclass
@@ -126,7 +131,8 @@ class Scenario:
 
         sensors = self.sensors
         if isinstance(sensors, AutoSensorSpec):
-            sensors = AutoSensorSpec(sensors.count, k * sensors.radius, k * sensors.resolution)
+            res = None if sensors.resolution is None else k * sensors.resolution
+            sensors = AutoSensorSpec(sensors.count, k * sensors.radius, res)
         elif sensors is not None:
             sensors = [SensorSpec(vec(s.position), k * s.radius) for s in sensors]
         return Scenario(
@@ -336,7 +342,9 @@ def _parse_sensors(r: _Reader, raw: Any, dim: int):
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             r.fail("sensors.count", f"expected a non-negative integer, got {short(count)}")
         radius = r.number(r.required(raw, "radius", "sensors"), "sensors.radius", nonnegative=True)
-        res = r.number(raw.get("resolution", 1.0), "sensors.resolution", positive=True)
+        res = raw.get("resolution")
+        if res is not None:
+            res = r.number(res, "sensors.resolution", positive=True)
         return AutoSensorSpec(count, radius, res)
     if not isinstance(raw, list):
         r.fail("sensors", "expected a list of {position, radius} or a mapping {count, radius}")
@@ -383,10 +391,12 @@ def build_problem(scenario: Scenario, time: float = 0.0):
 
     Sensors given explicitly are used as they are; an automatic deployment
     (``sensors: {count, radius}``) is computed here, greedily, on the
-    occupancy grid of the obstacles at ``time``.
+    occupancy grid of the obstacles at ``time`` (its cell size from the scene, or
+    ``sensors.resolution``). A resolution needing more cells than the budget, or more
+    sensors than the grid has free cells, raises :class:`ScenarioError`.
     """
     from ptm_drake.problem import Problem
-    from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
+    from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
     from ptm_drake.space import TimeIndexedValidityChecker
 
     env = scenario.environment()
@@ -394,7 +404,16 @@ def build_problem(scenario: Scenario, time: float = 0.0):
     sensors = None
     spec = scenario.sensors
     if isinstance(spec, AutoSensorSpec):
-        grid = occupancy_grid(validity, env.lower, env.upper, spec.resolution)
+        try:
+            grid = occupancy_grid(validity, env.lower, env.upper, spec.resolution, radius=spec.radius)
+        except GridBudgetError as exc:
+            raise ScenarioError(scenario.source, "sensors.resolution", str(exc)) from None
+        n_free = int(grid.free.sum())
+        if spec.count > n_free:
+            raise ScenarioError(scenario.source, "sensors.count",
+                                f"{spec.count} sensors, but the deployment grid ({' x '.join(map(str, grid.shape))} "
+                                f"cells of {grid.resolution:.4g}) has only {n_free} free cells, one sensor each; "
+                                f"give fewer sensors or a finer sensors.resolution")
         sensors = deploy_greedy(grid, spec.count, spec.radius)
         validity.state_checks = 0
     elif spec:

@@ -6,19 +6,114 @@ maximum coverage of the free cells of an occupancy grid: each step puts the
 next sensor on the free cell centre whose disc covers the most still-uncovered
 free cells (ties: lowest cell index), which is the classic (1 - 1/e)
 approximation of maximum coverage. It is deterministic.
+
+Grids are sized from the scene and a cell budget, never from a fixed unit: an
+automatic grid (``resolution=None``) has cells of the larger of the size that
+tiles the bounds in at most ``GRID_CELLS[dim]`` cells and ``radius /
+CELLS_PER_RADIUS`` (so a map written in millimetres gets the same grid as the
+one in metres), and an explicit resolution that would need more than
+``MAX_GRID_CELLS`` cells is refused with :class:`GridBudgetError`.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import fftconvolve
+from scipy.spatial import cKDTree
 
 from ptm_drake.space import StateValidityChecker
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
-           "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED"]
+           "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
+           "GRID_CELLS", "MAX_GRID_CELLS", "CELLS_PER_RADIUS", "grid_cells", "grid_shape", "auto_resolution",
+           "grid_resolution"]
+
+GRID_CELLS = {1: 1 << 12, 2: 1 << 16, 3: 1 << 18}
+"""Most cells of an automatic grid, by dimension: 256 x 256 in 2D, 64 x 64 x 64 in 3D (a
+higher dimension gets the 3D budget)."""
+MAX_GRID_CELLS = 1 << 20
+"""Most cells an explicit resolution may ask for (about 1000 x 1000 in 2D, 100^3 in 3D):
+past it the grid and the deployment's convolutions would take hundreds of MiB."""
+CELLS_PER_RADIUS = 5
+"""An automatic grid's cells are at least ``radius / CELLS_PER_RADIUS`` wide: a sensor's disc
+spans about 2 x 5 + 1 cells across, finer cells would not place sensors better."""
+
+
+class GridBudgetError(ValueError):
+    """A grid's resolution would need more cells than its budget allows."""
+
+
+def _extent(lower, upper) -> np.ndarray:
+    lower = np.asarray(lower, float)
+    upper = np.asarray(upper, float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ext = upper - lower
+    if lower.shape != upper.shape or lower.ndim != 1 or not np.all(np.isfinite(ext)) or np.any(ext < 0):
+        raise ValueError(f"bounds must be finite with lower <= upper, got {lower.tolist()} and {upper.tolist()}")
+    return ext
+
+
+def grid_cells(lower, upper, resolution: float) -> float:
+    """Cells of the grid of ``resolution`` over the bounds, as a float (it may be huge or inf)."""
+    ext = _extent(lower, upper)
+    with np.errstate(over="ignore"):
+        per_axis = np.maximum(1.0, np.ceil(ext / float(resolution) - 1e-9))
+        return float(np.prod(per_axis))
+
+
+def grid_shape(lower, upper, resolution: float) -> tuple[int, ...]:
+    """Cells per axis of the grid of ``resolution`` over the bounds (the last cell may stick out)."""
+    ext = _extent(lower, upper)
+    return tuple(int(max(1, math.ceil(e / resolution - 1e-9))) for e in ext)
+
+
+def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = None) -> float:
+    """The automatic cell size: the larger of the smallest size that tiles the bounds in at
+    most ``budget`` cells (default ``GRID_CELLS[dim]``) and ``radius / CELLS_PER_RADIUS``."""
+    ext = _extent(lower, upper)
+    dim = ext.size
+    budget = int(GRID_CELLS.get(dim, GRID_CELLS[3]) if budget is None else budget)
+    if budget < 1:
+        raise ValueError(f"budget must be >= 1, got {budget}")
+    positive = ext[ext > 0]
+    h = 0.0
+    if positive.size:
+        h = float(np.exp(np.log(positive).sum() / positive.size)) / budget ** (1.0 / positive.size)
+        for _ in range(200):  # each round grows h by at least the cells' excess: a few rounds
+            n = grid_cells(np.zeros(dim), ext, h)
+            if n <= budget:
+                break
+            h *= (n / budget) ** (1.0 / positive.size) * (1.0 + 1e-9)
+        else:
+            h = float(positive.max())  # one cell on the longest axis, at most budget in all
+    r = float(radius)
+    if math.isfinite(r) and r > 0:
+        h = max(h, r / CELLS_PER_RADIUS)
+    return h if h > 0 and math.isfinite(h) else 1.0  # bounds of no extent: one cell whatever h
+
+
+def grid_resolution(lower, upper, resolution: float | None = None, *, radius: float = 0.0,
+                    budget: int | None = None, max_cells: int = MAX_GRID_CELLS) -> float:
+    """``resolution`` checked against ``max_cells`` (:class:`GridBudgetError` past it), or
+    the automatic one (:func:`auto_resolution`) when it is None."""
+    if resolution is None:
+        return auto_resolution(lower, upper, radius=radius, budget=budget)
+    h = float(resolution)
+    if not (h > 0 and math.isfinite(h)):
+        raise ValueError(f"resolution must be a finite number > 0, got {resolution!r}")
+    n = grid_cells(lower, upper, h)
+    if n > max_cells:
+        auto = auto_resolution(lower, upper, radius=radius, budget=budget)
+        ext = _extent(lower, upper)
+        per_axis = " x ".join(f"{max(1.0, math.ceil(e / h - 1e-9)):.4g}" for e in ext)
+        raise GridBudgetError(
+            f"resolution {h:g} asks for {n:.4g} cells ({per_axis}), more than the {max_cells} allowed; "
+            f"leave it out for the automatic one ({auto:.4g} here) or give a coarser one")
+    return h
 
 
 @dataclass(frozen=True)
@@ -42,17 +137,39 @@ class OccupancyGrid:
         return tuple(idx.T)
 
 
-def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: float = 1.0) -> OccupancyGrid:
+def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: float | None = None, *,
+                   radius: float = 0.0, budget: int | None = None, max_cells: int = MAX_GRID_CELLS,
+                   should_stop: Callable[[], bool] | None = None, chunk: int = 1 << 14) -> OccupancyGrid | None:
+    """The free cells (valid centres) of a grid over the bounds.
+
+    ``resolution`` None: the automatic cell size of :func:`auto_resolution` (from the
+    bounds, the cell ``budget`` and the sensor ``radius``); an explicit one needing more
+    than ``max_cells`` cells raises :class:`GridBudgetError`. ``should_stop``, if given, is
+    asked between chunks of ``chunk`` centre queries; None is returned when it says stop.
+    """
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
-    shape = tuple(int(max(1, np.ceil((u - l) / resolution - 1e-9))) for l, u in zip(lower, upper))
-    grid = OccupancyGrid(lower, float(resolution), shape, np.zeros(shape, dtype=bool))
+    h = grid_resolution(lower, upper, resolution, radius=radius, budget=budget, max_cells=max_cells)
+    shape = grid_shape(lower, upper, h)
+    grid = OccupancyGrid(lower, h, shape, np.zeros(shape, dtype=bool))
     # A cell is free when its centre is a valid state: sensors are placed at
     # centres, so a partial last cell whose centre lies past ``upper`` is not
     # free (clipping the centre for the check put sensors outside the bounds).
     centers = grid.centers()
-    free = validity.is_valid(centers).reshape(shape)
-    return OccupancyGrid(lower, float(resolution), shape, free)
+    free = np.empty(len(centers), dtype=bool)
+    for start in range(0, len(centers), chunk):
+        if should_stop is not None and should_stop():
+            return None
+        free[start:start + chunk] = validity.is_valid(centers[start:start + chunk])
+    return OccupancyGrid(lower, h, shape, free.reshape(shape))
+
+
+_BRUTE_FORCE = 256
+"""Up to this many sensors, coverage compares every point with every sensor."""
+_PAIRS = 1 << 18
+"""Point-sensor pairs per chunk of a brute-force coverage query."""
+_MAX_GROUPS = 16
+"""More sensors than ``_BRUTE_FORCE`` in at most this many distinct radii: k-d trees."""
 
 
 class SensorField:
@@ -77,14 +194,41 @@ class SensorField:
         return int(self.radii.size)
 
     def covered(self, points) -> np.ndarray:
-        """S(x) > 0: the point is seen by at least one sensor, (N,)."""
-        p = np.atleast_2d(points)
+        """S(x) > 0: the point is seen by at least one sensor, (N,).
+
+        Memory stays bounded whatever the number of sensors: up to ``_BRUTE_FORCE``
+        sensors every point is compared with every sensor (in chunks of points), past it
+        each group of sensors of one radius answers from a k-d tree."""
+        p = np.atleast_2d(np.asarray(points, dtype=float))
         if self.axes is not None:
             p = p[:, self.axes]
         if len(self) == 0:
             return np.zeros(p.shape[0], dtype=bool)
-        d2 = ((p[:, None, :] - self.positions[None]) ** 2).sum(axis=2)
-        return np.any(d2 <= self.radii[None] ** 2, axis=1)
+        if len(self) > _BRUTE_FORCE and self._groups() is not None:
+            out = np.zeros(p.shape[0], dtype=bool)
+            for radius, tree in self._groups():
+                rest = np.nonzero(~out)[0]
+                if not rest.size:
+                    break
+                d, _ = tree.query(p[rest], k=1)
+                out[rest] = d * d <= radius * radius
+            return out
+        out = np.empty(p.shape[0], dtype=bool)
+        r2 = self.radii[None] ** 2
+        rows = max(1, _PAIRS // len(self))
+        for a in range(0, p.shape[0], rows):
+            d2 = ((p[a:a + rows, None, :] - self.positions[None]) ** 2).sum(axis=2)
+            out[a:a + rows] = np.any(d2 <= r2, axis=1)
+        return out
+
+    def _groups(self):
+        """[(radius, k-d tree of its sensors)] when few distinct radii, else None (cached)."""
+        if not hasattr(self, "_trees"):
+            radii = np.unique(self.radii)
+            self._trees = None
+            if radii.size <= _MAX_GROUPS:
+                self._trees = [(float(r), cKDTree(self.positions[self.radii == r])) for r in radii[::-1]]
+        return self._trees
 
     def dead_zone(self, points) -> np.ndarray:
         return ~self.covered(points)
@@ -95,36 +239,107 @@ class SensorField:
         return float(self.covered(c).mean()) if len(c) else 0.0
 
 
-def _disc_kernel(radius: float, resolution: float, dim: int) -> np.ndarray:
-    r = int(np.floor(radius / resolution))
-    ax = np.arange(-r, r + 1) * resolution
-    mesh = np.meshgrid(*([ax] * dim), indexing="ij")
+def _disc_kernel(radius: float, resolution: float, dim: int, shape=None) -> np.ndarray:
+    """1 where the cell offset's centre lies within ``radius``; at most ``shape - 1`` cells
+    each side (a larger offset never meets the grid)."""
+    r = int(min(np.floor(radius / resolution), 1 << 30))
+    rs = [r] * dim if shape is None else [min(r, int(n) - 1) for n in shape]
+    axes = [np.arange(-k, k + 1) * resolution for k in rs]
+    mesh = np.meshgrid(*axes, indexing="ij")
     return (sum(m * m for m in mesh) <= radius * radius + 1e-9).astype(float)
 
 
-def deploy_greedy(grid: OccupancyGrid, count: int, radius: float) -> SensorField:
-    """Greedy max-coverage deployment of ``count`` sensors of ``radius``."""
+def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
+                  should_stop: Callable[[], bool] | None = None) -> SensorField | None:
+    """Greedy max-coverage deployment of ``count`` sensors of ``radius``.
+
+    Each sensor goes to the free cell centre whose disc covers the most still-uncovered
+    free cells (ties: the lowest cell index); once every free cell is covered, the rest go
+    to the lowest-index free cells left. At most one sensor per free cell: a larger
+    ``count`` gives one per free cell. A radius smaller than the cells covers one cell.
+
+    The work is bounded by the grid, not by ``count``: the gains are one convolution, then
+    each sensor updates them only around itself, the best cell is found from per-row
+    maxima, and sensors past full coverage cost nothing. ``should_stop``, if given, is
+    asked between sensors; None is returned when it says stop.
+    """
     dim = len(grid.shape)
-    centers = grid.centers()
+    count = int(count)
     if count <= 0 or not grid.free.any():
         return SensorField(np.zeros((0, dim)), np.zeros(0))
-    kernel = _disc_kernel(radius, grid.resolution, dim)
-    uncovered = grid.free.astype(float)
+    h = float(grid.resolution)
+    kernel = _disc_kernel(radius, h, dim, grid.shape)
+    # Work in at least 2D (a 1D grid is one row), on the grid padded by the kernel's half
+    # width: a disc around any cell stays inside the array, so flat offsets never wrap.
+    free0 = grid.free if dim > 1 else grid.free[None, :]
+    kern = kernel if dim > 1 else kernel[None, :]
+    shape = np.asarray(free0.shape, dtype=np.int64)
+    half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
+    padded = tuple(int(n) for n in shape + 2 * half)
+    inner = tuple(slice(int(k), int(k + n)) for k, n in zip(half, shape))
+    strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
+    free = np.zeros(padded, dtype=bool)
+    free[inner] = free0
+    uncovered = free.ravel().copy()
+    left = int(uncovered.sum())
+    # score[c] = the uncovered free cells inside the disc around cell c while c is free and
+    # has no sensor; far below 0 otherwise (so later decrements keep it there).
+    unavailable = -(1 << 60)
+    score_grid = np.full(padded, unavailable, dtype=np.int64)
+    gains = np.rint(fftconvolve(free0.astype(float), kern, mode="same")).astype(np.int64)
+    score_grid[inner] = np.where(free0, gains, unavailable)
+    score = score_grid.ravel()
+    row_max = score_grid.max(axis=-1)  # the best cell is found row by row
+    offsets = (np.argwhere(kern > 0) - half) @ strides  # flat offsets of the disc's cells
+    n_disc = offsets.size
+    fft_cells = int(np.prod(4 * half + 1))
+    row_len = padded[-1]
     chosen: list[int] = []
-    free_flat = grid.free.ravel()
-    for _ in range(count):
-        # gain[c] = uncovered free cells inside the disc around cell c.
-        gain = np.rint(fftconvolve(uncovered, kernel, mode="same")).ravel()
-        gain[~free_flat] = -1.0
-        if chosen:
-            gain[chosen] = -1.0
-        best = int(np.argmax(gain))
-        if gain[best] < 0:
+    if n_disc == 1:  # a disc of one cell: every free cell gains 1, so they go in index order
+        chosen = np.flatnonzero(score >= 0)[:count].tolist()
+    while len(chosen) < count and n_disc > 1:
+        if should_stop is not None and should_stop():
+            return None
+        if left == 0:  # every gain is 0: the lowest free indices left, in order
+            rest = np.flatnonzero(score >= 0)[: count - len(chosen)]
+            chosen.extend(rest.tolist())
             break
-        chosen.append(best)
-        d2 = ((centers - centers[best]) ** 2).sum(axis=1)
-        uncovered.ravel()[d2 <= radius * radius + 1e-9] = 0.0
-    return SensorField(centers[chosen], np.full(len(chosen), float(radius)))
+        row = int(np.argmax(row_max))  # first best row, then first best cell: the lowest index
+        c = row * row_len + int(np.argmax(score[row * row_len:(row + 1) * row_len]))
+        if score[c] < 0:
+            break  # every free cell has a sensor
+        chosen.append(c)
+        score[c] = unavailable
+        new = c + offsets
+        new = new[uncovered[new]]
+        centre = np.array(np.unravel_index(c, padded), dtype=np.int64)
+        if new.size:
+            left -= int(new.size)
+            # The newly covered cells leave the gain of every cell whose disc holds them.
+            if new.size * n_disc <= 4 * fft_cells:
+                uncovered[new] = False
+                np.subtract.at(score, (new[:, None] + offsets[None, :]).ravel(), 1)
+            else:
+                window = tuple(slice(int(k - r), int(k + r + 1)) for k, r in zip(centre, half))
+                mask = np.zeros(padded, dtype=bool)  # the new cells, around the sensor
+                mask.ravel()[new] = True
+                uncovered[new] = False
+                delta = np.rint(fftconvolve(mask[window].astype(float), kern, mode="full")).astype(np.int64)
+                first = centre - 2 * half  # padded index of delta[0, ...]
+                dst, src = [], []
+                for a in range(len(padded)):
+                    g0, g1 = max(int(first[a]), 0), min(int(first[a]) + delta.shape[a], padded[a])
+                    dst.append(slice(g0, g1))
+                    src.append(slice(g0 - int(first[a]), g1 - int(first[a])))
+                score_grid[tuple(dst)] -= delta[tuple(src)]
+        # Every changed score lies within twice the kernel's half width of the sensor.
+        rows = tuple(slice(max(int(k - 2 * r), 0), int(k + 2 * r + 1)) for k, r in zip(centre[:-1], half[:-1]))
+        row_max[rows] = score_grid[rows].max(axis=-1)
+    cells = np.stack(np.unravel_index(np.asarray(chosen, dtype=np.int64), padded), axis=1) - half
+    if dim == 1:
+        cells = cells[:, 1:]
+    centers = grid.lower + (cells + 0.5) * h
+    return SensorField(centers.reshape(-1, dim), np.full(len(chosen), float(radius)))
 
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1

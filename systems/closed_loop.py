@@ -227,7 +227,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
 
         o = IRPAOptions()
         sensors = deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper,
-                                               o.auto_sensor_resolution), o.auto_sensor_count, o.auto_sensor_radius)
+                                               o.auto_sensor_resolution, radius=o.auto_sensor_radius),
+                                o.auto_sensor_count, o.auto_sensor_radius)
     grid = _grid(scenario, config.map_resolution)
     half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(

@@ -67,7 +67,7 @@ def test_paper_200_loads_with_the_papers_numbers():
     assert len(dut.dynamic_obstacles) > 0
     np.testing.assert_array_equal(dut.start, [20, 20])
     np.testing.assert_array_equal(dut.goal, [180, 180])
-    assert dut.sensors == AutoSensorSpec(count=30, radius=20.0)
+    assert dut.sensors == AutoSensorSpec(count=30, radius=20.0, resolution=1.0)
 
 
 def test_paper_3d_loads_with_the_papers_numbers():
@@ -430,7 +430,7 @@ def test_every_optional_key_in_3d_loads_unchanged(tmp_path):
     assert d[1].shape == Box((8.0, 8.0, 0.0), (9.0, 12.0, 4.0))
     assert d[2].shape == Sphere((4.0, 10.0, 6.0), 0.8)
     assert d[2].motion == WaypointMotion(((4.0, 10.0, 6.0), (16.0, 10.0, 6.0)), 2.0)
-    assert dut.sensors == AutoSensorSpec(count=7, radius=4.0, resolution=1.0)
+    assert dut.sensors == AutoSensorSpec(count=7, radius=4.0)  # resolution: from the scene
 
 
 def test_optional_keys_have_the_contract_defaults():

@@ -62,7 +62,7 @@ from ptm_drake.learning.features import LABELS, branch_sequence, expansion_featu
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, check_options
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
-from ptm_drake.sensors import SensorField, deploy_greedy, occupancy_grid
+from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
 from ptm_drake.space import ClearanceOracle
 
 __all__ = ["IRPA", "IRPAOptions"]
@@ -111,7 +111,11 @@ class IRPAOptions:
     """Use the visual sensors (the problem's, or an automatic deployment)."""
     auto_sensor_count: int = 12
     auto_sensor_radius: float = 5.0
-    auto_sensor_resolution: float = 1.0
+    auto_sensor_resolution: float | None = None
+    """Cell size of the automatic deployment's grid. None: from the scene, the larger of
+    the size that tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and
+    auto_sensor_radius / 5; an explicit one needing more than
+    ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused when planning."""
     backtracking: bool = True
     """Path-marking backtracking from sensor-marked waypoints."""
     dead_zone_simplification: bool = True
@@ -153,6 +157,13 @@ class IRPAOptions:
                 raise ValueError(f"IRPAOptions.{name} must be one of {', '.join(map(repr, allowed))}, "
                                  f"got {getattr(self, name)!r}")
         check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+
+
+def _out_of_time(termination: TerminationCondition, progress: Progress) -> bool:
+    """Whether ``termination`` would stop a search that had done nothing yet at this elapsed
+    time: the time budget alone. The refinement after a solution asks this, not the
+    condition itself, which a solution (ExactSolution) or the last iteration may satisfy."""
+    return termination(Progress(start_time=progress.start_time))
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,7 +214,8 @@ class IRPA(Planner):
 
             self.screener = load_screener(self.options.screening)
 
-    def _sensors(self, problem: Problem) -> SensorField | None:
+    def _sensors(self, problem: Problem, should_stop=None) -> SensorField | None | bool:
+        """The sensors IRPA uses; False when ``should_stop`` ended an automatic deployment."""
         o = self.options
         if not o.use_sensors:
             return None
@@ -212,11 +224,23 @@ class IRPA(Planner):
         if problem.space.dim > 3:
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
-        grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper, o.auto_sensor_resolution)
-        return deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius)
+        try:
+            grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
+                                  o.auto_sensor_resolution, radius=o.auto_sensor_radius, should_stop=should_stop)
+        except GridBudgetError as exc:
+            raise ValueError(f"IRPAOptions.auto_sensor_resolution: {exc}") from None
+        sensors = None if grid is None else deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius,
+                                                          should_stop=should_stop)
+        return False if sensors is None else sensors
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
-        search = _Search(self, problem, progress, self._sensors(problem))
+        sensors = self._sensors(problem, lambda: termination(progress))
+        if sensors is False:  # the time ran out while the sensors were being deployed
+            tree = Tree(problem.space.dim)
+            tree.add(problem.start, -1, 0.0)
+            return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed,
+                                 extra={"sensors": 0, "sensor_deployment": "interrupted"})
+        search = _Search(self, problem, progress, sensors, termination)
         outcome = search.direct()
         while outcome is None and not termination(progress):
             if progress.iterations:
@@ -235,8 +259,10 @@ class _Search:
     escape, the counters, and the steps of an iteration (propose, gate, decide, commit,
     finish)."""
 
-    def __init__(self, planner: IRPA, problem: Problem, progress: Progress, sensors: SensorField | None):
+    def __init__(self, planner: IRPA, problem: Problem, progress: Progress, sensors: SensorField | None,
+                 termination: TerminationCondition | None = None):
         o = self.o = planner.options
+        self.termination = termination
         self.planner, self.problem, self.progress, self.sensors = planner, problem, progress, sensors
         space = problem.space
         self.goal, self.motion = problem.goal, problem.motion
@@ -647,6 +673,7 @@ class _Search:
                 dead_zone_simplification=o.dead_zone_simplification,
                 backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
                 max_rounds=o.max_refine_rounds,
+                should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
             )
             self.extra["refine_lengths"] = lengths
         self.extra["sensors"] = 0 if sensors is None else len(sensors)

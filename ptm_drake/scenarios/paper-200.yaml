@@ -143,4 +143,6 @@ dynamic_obstacles:
   min: [105.7, 115.4]
   max: [122.1, 134.9]
   velocity: [0.65, 0.3]
-sensors: {count: 30, radius: 20}
+# resolution: the 1 m deployment grid these sensors were always placed on (without it the
+# grid comes from the scene: cells of radius / 5 here).
+sensors: {count: 30, radius: 20, resolution: 1}

@@ -73,4 +73,6 @@ dynamic_obstacles:
   - [16.0, 10.0, 6.0]
   - [16.0, 16.0, 4.0]
   speed: 1.0
-sensors: {count: 10, radius: 4}
+# resolution: the 1 m deployment grid these sensors were always placed on (without it the
+# grid comes from the scene: cells of radius / 5 here).
+sensors: {count: 10, radius: 4, resolution: 1}
