@@ -171,12 +171,47 @@ class ObstacleSet:
     def __init__(self, dim: int, spheres=(), boxes=(), safe_distance: float = 0.0):
         self.dim = int(dim)
         self.safe_distance = float(safe_distance)
-        self.spheres = tuple(spheres)
-        self.boxes = tuple(boxes)
-        self.centers = np.array([s.center for s in self.spheres], dtype=float).reshape(-1, self.dim)
-        self.radii = np.array([s.radius for s in self.spheres], dtype=float).reshape(-1)
-        self.lowers = np.array([b.lower for b in self.boxes], dtype=float).reshape(-1, self.dim)
-        self.uppers = np.array([b.upper for b in self.boxes], dtype=float).reshape(-1, self.dim)
+        self._spheres = tuple(spheres)
+        self._boxes = tuple(boxes)
+        self.centers = np.array([s.center for s in self._spheres], dtype=float).reshape(-1, self.dim)
+        self.radii = np.array([s.radius for s in self._spheres], dtype=float).reshape(-1)
+        self.lowers = np.array([b.lower for b in self._boxes], dtype=float).reshape(-1, self.dim)
+        self.uppers = np.array([b.upper for b in self._boxes], dtype=float).reshape(-1, self.dim)
+        self._derive()
+
+    @classmethod
+    def from_arrays(cls, dim: int, centers=None, radii=None, lowers=None, uppers=None,
+                    safe_distance: float = 0.0) -> "ObstacleSet":
+        """The set of spheres (``centers`` (S, d), ``radii`` (S,)) and boxes (``lowers``,
+        ``uppers`` (B, d)) given as arrays: no :class:`Sphere` or :class:`Box` is made until
+        :attr:`spheres` or :attr:`boxes` is read (for large generated sets)."""
+        self = object.__new__(cls)
+        self.dim = int(dim)
+        self.safe_distance = float(safe_distance)
+        self._spheres = self._boxes = None
+        empty = np.zeros((0, self.dim))
+        self.centers = np.array(empty if centers is None else centers, dtype=float).reshape(-1, self.dim)
+        self.radii = np.array(np.zeros(0) if radii is None else radii, dtype=float).reshape(-1)
+        self.lowers = np.array(empty if lowers is None else lowers, dtype=float).reshape(-1, self.dim)
+        self.uppers = np.array(empty if uppers is None else uppers, dtype=float).reshape(-1, self.dim)
+        if len(self.centers) != len(self.radii) or self.lowers.shape != self.uppers.shape:
+            raise ValueError("centers and radii, lowers and uppers must have matching lengths")
+        self._derive()
+        return self
+
+    @property
+    def spheres(self) -> tuple[Sphere, ...]:
+        if self._spheres is None:
+            self._spheres = tuple(Sphere(tuple(c), r) for c, r in zip(self.centers.tolist(), self.radii.tolist()))
+        return self._spheres
+
+    @property
+    def boxes(self) -> tuple[Box, ...]:
+        if self._boxes is None:
+            self._boxes = tuple(Box(tuple(lo), tuple(hi)) for lo, hi in zip(self.lowers.tolist(), self.uppers.tolist()))
+        return self._boxes
+
+    def _derive(self) -> None:
         # Inflated bounding boxes, for the pre-filter of segment checks. The
         # 1e-9 slack sends pairs that nearly touch to the exact test, so the
         # filter never disagrees with segment_clearance through rounding.
@@ -203,6 +238,9 @@ class ObstacleSet:
         return {k: v for k, v in self.__dict__.items() if k != "_kernels"}
 
     def __setstate__(self, state):
+        for name in ("spheres", "boxes"):  # pickled before they became lazy
+            if name in state:
+                state["_" + name] = state.pop(name)
         self.__dict__.update(state)
         self._kernels = self._build_kernels()
 
@@ -215,7 +253,7 @@ class ObstacleSet:
 
     @property
     def count(self) -> int:
-        return len(self.spheres) + len(self.boxes)
+        return len(self.radii) + len(self.lowers)
 
     def _as_points(self, points) -> np.ndarray:
         p = np.asarray(points, dtype=float)
@@ -302,9 +340,9 @@ class ObstacleSet:
         if self.count == 0:
             return np.full(a.shape[0], np.inf)
         parts = []
-        if len(self.spheres):
+        if len(self.radii):
             parts.append(segment_sphere_distance(a, b, self.centers, self.radii))
-        if len(self.boxes):
+        if len(self.lowers):
             parts.append(segment_box_distance(a, b, self.lowers, self.uppers))
         return np.concatenate(parts, axis=1).min(axis=1) - self.safe_distance
 
@@ -316,12 +354,12 @@ class ObstacleSet:
         seg_lo = np.minimum(a, b)[:, None, :]
         seg_hi = np.maximum(a, b)[:, None, :]
         d = self.safe_distance
-        if len(self.spheres):
+        if len(self.radii):
             rows, cols = np.nonzero(np.all((seg_lo <= self._sphere_hi) & (seg_hi >= self._sphere_lo), axis=2))
             if rows.size:
                 dist = segment_sphere_distance_pairs(a[rows], b[rows], self.centers[cols], self.radii[cols])
                 free[rows[dist <= d]] = False
-        if len(self.boxes):
+        if len(self.lowers):
             overlap = np.all((seg_lo <= self._box_hi) & (seg_hi >= self._box_lo), axis=2)
             overlap &= free[:, None]
             rows, cols = np.nonzero(overlap)

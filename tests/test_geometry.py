@@ -518,3 +518,20 @@ def test_a_segment_through_a_box_has_distance_zero_in_both_directions():
     assert segment_box_distance_pairs(b, a, lo, hi)[0] == 0.0
     dut = ObstacleSet(2, boxes=[Box((5.0, 5.0), (5.5, 9.0))])
     assert not dut.segments_free(a, b)[0] and not dut.segments_free(b, a)[0]
+
+
+def test_a_set_made_from_arrays_is_the_set_made_from_shapes():
+    rng = np.random.default_rng(7)
+    centres, radii = rng.uniform(0, 10, (80, 2)), rng.uniform(0.1, 1.0, 80)
+    lows = rng.uniform(0, 10, (90, 2))
+    highs = lows + rng.uniform(0.1, 1.0, (90, 2))
+    shapes = ObstacleSet(2, [Sphere(tuple(c), r) for c, r in zip(centres.tolist(), radii.tolist())],
+                         [Box(tuple(a), tuple(b)) for a, b in zip(lows.tolist(), highs.tolist())], 0.2)
+    dut = ObstacleSet.from_arrays(2, centres, radii, lows, highs, safe_distance=0.2)
+
+    assert dut.count == shapes.count == 170
+    assert dut.spheres == shapes.spheres and dut.boxes == shapes.boxes  # made when first read
+    a, b = rng.uniform(0, 10, (500, 2)), rng.uniform(0, 10, (500, 2))
+    np.testing.assert_array_equal(dut.segments_free(a, b), shapes.segments_free(a, b))
+    np.testing.assert_array_equal(dut.clearance(a), shapes.clearance(a))
+    assert ObstacleSet.from_arrays(3).count == 0

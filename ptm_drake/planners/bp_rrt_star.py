@@ -26,9 +26,10 @@ each part:
   envelope gets the exact motion check. Without obstacle information every
   segment goes to the problem's motion validator. Envelope-certified motions
   are not counted as collision checks; ``extra`` reports how many there were.
-  To keep the pre-test cheaper than the exact check, a lookup grid (cells of
-  side max(step, max_radius)) lists the envelopes near each cell, so a short
-  segment is tested against those few only.
+  The envelopes are built at once with numpy (milliseconds for thousands of
+  obstacles) into an :class:`~ptm_drake.geometry.ObstacleSet` of spheres, so
+  the pre-test runs on its compiled queries and bucket grid: a segment is
+  tested against the envelopes near it only, never against all of them.
 * Split sampling space. The bounds are cut into a grid of
   ``regions_per_axis`` cells per axis (fewer when the total would exceed
   ``max_regions``). A non-goal sample first picks a region, then a uniform
@@ -165,12 +166,12 @@ class SphereEnvelopes:
     (inside the bounds and farther than d_safe from every obstacle); False
     means "unknown", not "invalid".
 
-    A lookup grid (cells of side ``reach``, when there are at most
-    ``max_grid_cells``) records which envelopes come within ``reach`` of each
-    cell: a segment no longer than ``reach`` that starts in a cell no
-    envelope comes near misses them all without any geometry. Other segments
-    get the exact segment-sphere distance to the envelopes whose bounding
-    boxes meet the batch's.
+    The envelopes are an :class:`~ptm_drake.geometry.ObstacleSet` of spheres
+    (made from arrays, without per-sphere objects), so a segment is tested with
+    the set's compiled queries and, for a large set, its bucket grid: the work
+    per segment follows the envelopes near it, not all of them, and building
+    them is vectorised (milliseconds for thousands of obstacles).
+    ``reach`` and ``max_grid_cells`` are kept for compatibility and unused.
     """
 
     def __init__(self, obstacles: ObstacleSet, lower, upper, max_per_box: int = 32, *, reach: float = 1.0,
@@ -178,126 +179,74 @@ class SphereEnvelopes:
         self.lower = np.asarray(lower, float)
         self.upper = np.asarray(upper, float)
         dim = obstacles.dim
-        centers = [obstacles.centers]
-        radii = [obstacles.radii]
-        for lo, hi in zip(obstacles.lowers, obstacles.uppers):
-            c, r = self._cover_box(lo, hi, max_per_box)
-            centers.append(c)
-            radii.append(r)
-        self.centers = np.concatenate(centers).reshape(-1, dim)
-        # The slack sends segments that graze an envelope to the exact test.
-        self.radii = np.concatenate(radii) + obstacles.safe_distance + 1e-9
-        self._r2 = self.radii**2
-        self._lo = self.centers - self.radii[:, None]
-        self._hi = self.centers + self.radii[:, None]
+        box_centers, box_radii = self._cover_boxes(obstacles.lowers, obstacles.uppers, max_per_box)
+        self.centers = np.concatenate([obstacles.centers, box_centers]).reshape(-1, dim)
+        # The slack sends segments that graze an envelope to the exact test; it grows with
+        # the coordinates, whose rounding it must exceed.
+        scale = max(1.0, float(np.abs(np.concatenate([self.lower, self.upper])).max(initial=0.0)))
+        self.radii = np.concatenate([obstacles.radii, box_radii]) + obstacles.safe_distance + 1e-9 * scale
         self.reach = float(reach)
-        self._free_cells = None
-        span = self.upper - self.lower
-        if self.reach > 0.0 and np.all(span > 0.0):
-            shape = np.maximum(1, np.ceil(span / self.reach)).astype(int)
-            if int(np.prod(shape)) <= max_grid_cells:
-                self._shape = shape
-                self._strides = np.array([int(np.prod(shape[k + 1:])) for k in range(dim)])
-                self._build_grid(shape)
-
-    def _build_grid(self, shape) -> None:
-        """Per cell, the envelopes within ``reach`` of the cell's box."""
-        n_cells = int(np.prod(shape))
-        self._free_cells = np.ones(n_cells, dtype=bool)
-        # Plain-Python copies for single segments, where numpy's per-call cost dominates.
-        self._cell_envelopes = [[] for _ in range(n_cells)]
-        h = self.reach
-        for k, (c, r, r2) in enumerate(zip(self.centers, self.radii, self._r2.tolist())):
-            # Only the cells inside the envelope's bounding box grown by reach can be within reach.
-            first = np.clip(np.floor((c - r - h - self.lower) / h), 0, shape - 1).astype(int)
-            last = np.clip(np.floor((c + r + h - self.lower) / h), 0, shape - 1).astype(int)
-            axes = [np.arange(f, l + 1) for f, l in zip(first, last)]
-            idx = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, shape.size)
-            cell_lo = self.lower + idx * h
-            gap = np.maximum(np.maximum(cell_lo - c, c - (cell_lo + h)), 0.0)
-            cells = (idx[np.einsum("cd,cd->c", gap, gap) <= (r + h) ** 2] @ self._strides).tolist()
-            self._free_cells[cells] = False
-            entry = (tuple(c.tolist()), r2)
-            for cell in cells:
-                self._cell_envelopes[cell].append(entry)
+        self._set = ObstacleSet.from_arrays(dim, self.centers, self.radii)
         self._py_lower = self.lower.tolist()
         self._py_upper = self.upper.tolist()
-        self._py_shape = shape.tolist()
-        self._py_strides = self._strides.tolist()
 
     @property
     def count(self) -> int:
         return int(self.radii.size)
 
     @staticmethod
-    def _cover_box(lo, hi, max_cells):
-        extent = np.maximum(hi - lo, 0.0)
-        positive = extent[extent > 0.0]
-        side = float(positive.min()) if positive.size else 1.0
+    def _cover_boxes(lowers, uppers, max_cells: int):
+        """Circumscribed spheres of a grid of nearly cubic cells per box, all boxes at once:
+        (centres (E, d), radii (E,)). A box's cells have the side of its shortest positive
+        extent, grown by 1.25 until there are at most ``max_cells`` of them."""
+        lowers = np.asarray(lowers, float)
+        uppers = np.asarray(uppers, float)
+        n, dim = lowers.shape
+        if n == 0:
+            return np.zeros((0, dim)), np.zeros(0)
+        extent = np.maximum(uppers - lowers, 0.0)
+        positive = np.where(extent > 0.0, extent, np.inf)
+        side = positive.min(axis=1)
+        side = np.where(np.isfinite(side), side, 1.0)
         while True:
-            cells = np.maximum(1, np.ceil(extent / side - 1e-9)).astype(int)
-            if int(np.prod(cells)) <= max_cells:
+            with np.errstate(over="ignore"):
+                cells = np.maximum(1, np.ceil(extent / side[:, None] - 1e-9))
+            too_many = cells.prod(axis=1) > max_cells
+            if not too_many.any():
                 break
-            side *= 1.25
+            side[too_many] *= 1.25
+        cells = cells.astype(np.int64)
         size = extent / cells
-        axes = [lo[a] + size[a] * (np.arange(cells[a]) + 0.5) for a in range(lo.size)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lo.size)
-        return grid, np.full(len(grid), 0.5 * float(np.linalg.norm(size)))
+        radius = 0.5 * np.linalg.norm(size, axis=1)
+        centers, radii = [], []
+        # Boxes with the same cell counts share one set of unit offsets.
+        shapes, group = np.unique(cells, axis=0, return_inverse=True)
+        group = np.asarray(group).reshape(-1)
+        for g, shape in enumerate(shapes):
+            rows = np.nonzero(group == g)[0]
+            unit = np.stack(np.meshgrid(*[np.arange(k) + 0.5 for k in shape], indexing="ij"), axis=-1).reshape(-1, dim)
+            c = lowers[rows, None, :] + size[rows, None, :] * unit[None]  # (boxes, cells, d)
+            centers.append(c.reshape(-1, dim))
+            radii.append(np.repeat(radius[rows], len(unit)))
+        return np.concatenate(centers), np.concatenate(radii)
 
     def certify_one(self, a, b) -> bool:
-        """:meth:`certify` for one segment, in plain Python when the grid applies."""
-        if self._free_cells is None:
-            return bool(self.certify(a, b)[0])
-        al = a.tolist()
-        bl = b.tolist()
-        u = [y - x for x, y in zip(al, bl)]
-        uu = sum(v * v for v in u)
-        if uu > self.reach * self.reach:
-            return bool(self.certify(a, b)[0])
-        cell = 0
-        for x, y, lo, hi, n, stride in zip(al, bl, self._py_lower, self._py_upper, self._py_shape,
-                                           self._py_strides):
+        """:meth:`certify` for one segment."""
+        for x, y, lo, hi in zip(a.tolist(), b.tolist(), self._py_lower, self._py_upper):
             if not (lo <= x <= hi and lo <= y <= hi):
                 return False
-            cell += min(int((x - lo) / self.reach), n - 1) * stride
-        for c, r2 in self._cell_envelopes[cell]:
-            w = [ci - x for ci, x in zip(c, al)]
-            t = sum(wi * ui for wi, ui in zip(w, u)) / uu if uu > 0.0 else 0.0
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            if sum((wi - t * ui) ** 2 for wi, ui in zip(w, u)) <= r2:
-                return False
-        return True
+        return bool(self._set.segments_free(a, b)[0])
 
     def certify(self, a, b) -> np.ndarray:
         """Bool (N,): True where segment a -> b certainly misses every envelope."""
         a = np.atleast_2d(np.asarray(a, float))
         b = np.atleast_2d(np.asarray(b, float))
-        seg_lo = np.minimum(a, b)
-        seg_hi = np.maximum(a, b)
-        ok = ((seg_lo >= self.lower) & (seg_hi <= self.upper)).all(axis=1)
+        ok = ((np.minimum(a, b) >= self.lower) & (np.maximum(a, b) <= self.upper)).all(axis=1)
         if self.count == 0 or a.shape[0] == 0:
             return ok
-        u = b - a
-        uu = (u * u).sum(axis=1)
-        todo = ok
-        if self._free_cells is not None:
-            cell = np.minimum(((a - self.lower) / self.reach).astype(np.int64), self._shape - 1) @ self._strides
-            fast = ok & (uu <= self.reach * self.reach) & self._free_cells[cell]
-            todo = ok & ~fast
-            if not todo.any():
-                return ok
-        rows = todo.nonzero()[0]
-        a, u, uu = a[rows], u[rows], uu[rows]
-        # Only envelopes whose bounding boxes meet the remaining segments' can be hit.
-        near = ((self._lo <= seg_hi[rows].max(axis=0)) & (self._hi >= seg_lo[rows].min(axis=0))).all(axis=1)
-        near = near.nonzero()[0]
-        if near.size == 0:
-            return ok
-        uu = np.maximum(uu, 1e-300)  # a point segment has u = 0, so t = 0
-        w = self.centers[near][None, :, :] - a[:, None, :]
-        t = np.clip((w * u[:, None, :]).sum(axis=2) / uu[:, None], 0.0, 1.0)
-        diff = w - t[..., None] * u[:, None, :]
-        ok[rows] = ((diff * diff).sum(axis=2) > self._r2[near]).all(axis=1)
+        rows = ok.nonzero()[0]
+        if rows.size:
+            ok[rows] = self._set.segments_free(a[rows], b[rows])
         return ok
 
 
