@@ -33,6 +33,7 @@ __all__ = [
     "Status",
     "PlanResult",
     "path_length",
+    "in_chunks",
 ]
 
 
@@ -139,6 +140,29 @@ class Status(str, enum.Enum):
     INVALID_GOAL = "invalid_goal"
     NO_SOLUTION = "no_solution"
     ERROR = "error"
+
+
+def in_chunks(work, n: int, should_stop=None, *, target_seconds: float = 0.01, first: int = 64,
+              largest: int = 1 << 16) -> bool:
+    """Call ``work(start, stop)`` on consecutive ranges covering ``range(n)``, asking
+    ``should_stop()`` before each: False as soon as it says stop, True when all is done.
+
+    The ranges grow or shrink so that each takes about ``target_seconds`` (from the time
+    the previous ones took), so the stop is heard within about that long whatever one item
+    costs (a clearance query against 20 obstacles or against 20,000 in one place).
+    """
+    start, size = 0, max(1, int(first))
+    while start < n:
+        if should_stop is not None and should_stop():
+            return False
+        stop = min(n, start + size)
+        t = time.perf_counter()
+        work(start, stop)
+        spent = time.perf_counter() - t
+        per_item = spent / (stop - start)
+        size = int(min(largest, max(1, 4 * size if per_item <= 0 else target_seconds / per_item)))
+        start = stop
+    return True
 
 
 def path_length(path) -> float:

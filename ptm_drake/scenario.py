@@ -67,7 +67,7 @@ class AutoSensorSpec:
     radius: float
     resolution: float | None = None
     """Cell size of the deployment grid; None: from the scene (the larger of the size that
-    tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and radius / 5)."""
+    tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and radius / 5, at most 1/16 of the longest extent)."""
 
 
 @dataclass
@@ -250,6 +250,9 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
     r = _Reader(source)
     if data is None:
         r.fail("", "the file is empty")
+    if not isinstance(data, dict):
+        r.fail("", f"expected a mapping of the scenario's keys (dim, bounds, start, goal, ...), "
+                   f"got {type(data).__name__} {short(data)}")
     r.mapping(data, "", _TOP_KEYS)
     for k in _REQUIRED:
         r.required(data, k, "")
@@ -268,6 +271,12 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
         upper[i] = r.number(pair[1], f"bounds[{i}][1]")
         if lower[i] > upper[i]:
             r.fail(f"bounds[{i}]", f"min > max ({lower[i]:g} > {upper[i]:g})")
+    with np.errstate(over="ignore", invalid="ignore"):
+        diagonal = float(np.linalg.norm(upper - lower))
+    if not math.isfinite(diagonal):
+        r.fail("bounds", f"the bounds are too large: their diagonal overflows ({(upper - lower).tolist()} wide)")
+    if diagonal == 0.0:
+        r.fail("bounds", "the bounds enclose a single point (min == max on every axis): nothing to plan in")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         r.fail("name", "expected a non-empty string")

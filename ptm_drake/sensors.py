@@ -29,7 +29,7 @@ from ptm_drake.space import StateValidityChecker
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
            "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
-           "GRID_CELLS", "MAX_GRID_CELLS", "CELLS_PER_RADIUS", "grid_cells", "grid_shape", "auto_resolution",
+           "GRID_CELLS", "MAX_GRID_CELLS", "CELLS_PER_RADIUS", "MIN_CELLS_PER_AXIS", "grid_cells", "grid_shape", "auto_resolution",
            "grid_resolution"]
 
 GRID_CELLS = {1: 1 << 12, 2: 1 << 16, 3: 1 << 18}
@@ -41,6 +41,10 @@ past it the grid and the deployment's convolutions would take hundreds of MiB.""
 CELLS_PER_RADIUS = 5
 """An automatic grid's cells are at least ``radius / CELLS_PER_RADIUS`` wide: a sensor's disc
 spans about 2 x 5 + 1 cells across, finer cells would not place sensors better."""
+
+
+MIN_CELLS_PER_AXIS = 16
+"""The radius tie never makes an automatic grid coarser than this many cells on its longest axis."""
 
 
 class GridBudgetError(ValueError):
@@ -73,7 +77,8 @@ def grid_shape(lower, upper, resolution: float) -> tuple[int, ...]:
 
 def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = None) -> float:
     """The automatic cell size: the larger of the smallest size that tiles the bounds in at
-    most ``budget`` cells (default ``GRID_CELLS[dim]``) and ``radius / CELLS_PER_RADIUS``."""
+    most ``budget`` cells (default ``GRID_CELLS[dim]``) and ``radius / CELLS_PER_RADIUS``
+    (at most the longest extent / ``MIN_CELLS_PER_AXIS``)."""
     ext = _extent(lower, upper)
     dim = ext.size
     budget = int(GRID_CELLS.get(dim, GRID_CELLS[3]) if budget is None else budget)
@@ -91,8 +96,10 @@ def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = N
         else:
             h = float(positive.max())  # one cell on the longest axis, at most budget in all
     r = float(radius)
-    if math.isfinite(r) and r > 0:
-        h = max(h, r / CELLS_PER_RADIUS)
+    if math.isfinite(r) and r > 0 and positive.size:
+        # Tied to the radius, but never coarser than MIN_CELLS_PER_AXIS cells on the longest
+        # axis (a disc larger than the map would otherwise make one cell, maybe not free).
+        h = max(h, min(r / CELLS_PER_RADIUS, float(positive.max()) / MIN_CELLS_PER_AXIS))
     return h if h > 0 and math.isfinite(h) else 1.0  # bounds of no extent: one cell whatever h
 
 
@@ -139,14 +146,17 @@ class OccupancyGrid:
 
 def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: float | None = None, *,
                    radius: float = 0.0, budget: int | None = None, max_cells: int = MAX_GRID_CELLS,
-                   should_stop: Callable[[], bool] | None = None, chunk: int = 1 << 14) -> OccupancyGrid | None:
+                   should_stop: Callable[[], bool] | None = None) -> OccupancyGrid | None:
     """The free cells (valid centres) of a grid over the bounds.
 
     ``resolution`` None: the automatic cell size of :func:`auto_resolution` (from the
     bounds, the cell ``budget`` and the sensor ``radius``); an explicit one needing more
     than ``max_cells`` cells raises :class:`GridBudgetError`. ``should_stop``, if given, is
-    asked between chunks of ``chunk`` centre queries; None is returned when it says stop.
+    asked between chunks of centre queries (of about 10 ms each, see
+    :func:`ptm_drake.problem.in_chunks`); None is returned when it says stop.
     """
+    from ptm_drake.problem import in_chunks
+
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
     h = grid_resolution(lower, upper, resolution, radius=radius, budget=budget, max_cells=max_cells)
@@ -157,10 +167,12 @@ def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: flo
     # free (clipping the centre for the check put sensors outside the bounds).
     centers = grid.centers()
     free = np.empty(len(centers), dtype=bool)
-    for start in range(0, len(centers), chunk):
-        if should_stop is not None and should_stop():
-            return None
-        free[start:start + chunk] = validity.is_valid(centers[start:start + chunk])
+
+    def work(a: int, b: int) -> None:
+        free[a:b] = validity.is_valid(centers[a:b])
+
+    if not in_chunks(work, len(centers), should_stop, first=len(centers) if should_stop is None else 64):
+        return None
     return OccupancyGrid(lower, h, shape, free.reshape(shape))
 
 

@@ -66,7 +66,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_cdt
 
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
-from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+from ptm_drake.problem import Problem, Progress, Status, TerminationCondition, in_chunks
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
 
 __all__ = ["DWRRT", "DWRRTOptions", "WeightMap"]
@@ -216,19 +216,21 @@ class WeightMap:
 
 
 def _static_weights(dut: WeightMap, validity: StateValidityChecker, influence: float,
-                    termination: TerminationCondition, progress: Progress, chunk: int = 16384) -> bool:
-    """Fill ``dut.static``; False when the termination condition fired first."""
+                    termination: TerminationCondition, progress: Progress) -> bool:
+    """Fill ``dut.static``; False when the termination condition fired first (it is polled
+    between chunks of cell-centre queries of about 10 ms each, whatever a query costs)."""
     oracle = validity if isinstance(validity, ClearanceOracle) else None
     values = np.empty(dut.size)
-    for start in range(0, dut.size, chunk):
-        if termination(progress):
-            return False
-        stop = min(dut.size, start + chunk)
+
+    def work(start: int, stop: int) -> None:
         centers = dut.centers(start, stop)
         if oracle is not None:
             values[start:stop] = oracle.clearance(centers)
         else:
             values[start:stop] = validity.is_valid(centers)
+
+    if not in_chunks(work, dut.size, lambda: termination(progress)):
+        return False
     valid = (values > 0.0).reshape(dut.shape)
     half_per_cell = 0.5 * float(dut.cell_size.max()) / influence
     if oracle is not None:

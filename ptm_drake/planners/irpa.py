@@ -114,7 +114,7 @@ class IRPAOptions:
     auto_sensor_resolution: float | None = None
     """Cell size of the automatic deployment's grid. None: from the scene, the larger of
     the size that tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and
-    auto_sensor_radius / 5; an explicit one needing more than
+    auto_sensor_radius / 5 (at most 1/16 of the longest extent); an explicit one needing more than
     ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused when planning."""
     backtracking: bool = True
     """Path-marking backtracking from sensor-marked waypoints."""
