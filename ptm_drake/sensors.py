@@ -223,14 +223,16 @@ class SensorField:
                 if not rest.size:
                     break
                 d, _ = tree.query(p[rest], k=1)
-                out[rest] = d * d <= radius * radius
+                with np.errstate(over="ignore"):
+                    out[rest] = d * d <= radius * radius
             return out
         out = np.empty(p.shape[0], dtype=bool)
-        r2 = self.radii[None] ** 2
         rows = max(1, _PAIRS // len(self))
-        for a in range(0, p.shape[0], rows):
-            d2 = ((p[a:a + rows, None, :] - self.positions[None]) ** 2).sum(axis=2)
-            out[a:a + rows] = np.any(d2 <= r2, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # a radius of 1e200 covers all: inf
+            r2 = self.radii[None] ** 2
+            for a in range(0, p.shape[0], rows):
+                d2 = ((p[a:a + rows, None, :] - self.positions[None]) ** 2).sum(axis=2)
+                out[a:a + rows] = np.any(d2 <= r2, axis=1)
         return out
 
     def _groups(self):

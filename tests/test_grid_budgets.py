@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from ptm_drake.bench.fuzz import scale_tree
+from ptm_drake.config import ConfigError
 from ptm_drake.geometry import Box, ObstacleSet
 from ptm_drake.planners import make_planner
 from ptm_drake.planners.irpa import IRPAOptions
@@ -112,7 +113,7 @@ def test_irpa_refuses_an_auto_sensor_resolution_past_the_budget():
                       [1000, 1000], [40000, 1000], 500)
     planner = make_planner("irpa", rng=0, options=dataclasses.replace(IRPAOptions(), auto_sensor_resolution=1.0))
 
-    with pytest.raises(ValueError, match=r"IRPAOptions\.auto_sensor_resolution: resolution 1 asks for"):
+    with pytest.raises(ConfigError, match=r"^IRPAOptions: auto_sensor_resolution: resolution 1 asks for"):
         planner.solve(problem, TimeLimit(5.0))
     # The automatic one deploys (with the default radius of 5 units: cells from the budget).
     result = make_planner("irpa", rng=0).solve(problem, TimeLimit(5.0))

@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.config import ConfigError
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, check_options
 from ptm_drake.postprocess import refine
@@ -228,7 +229,8 @@ class IRPA(Planner):
             grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
                                   o.auto_sensor_resolution, radius=o.auto_sensor_radius, should_stop=should_stop)
         except GridBudgetError as exc:
-            raise ValueError(f"IRPAOptions.auto_sensor_resolution: {exc}") from None
+            # A ConfigError (a ValueError): the command line reports it as the user's error.
+            raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
         sensors = None if grid is None else deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius,
                                                           should_stop=should_stop)
         return False if sensors is None else sensors
