@@ -10,9 +10,11 @@ approximation of maximum coverage. It is deterministic.
 Grids are sized from the scene and a cell budget, never from a fixed unit: an
 automatic grid (``resolution=None``) has cells of the larger of the size that
 tiles the bounds in at most ``GRID_CELLS[dim]`` cells and ``radius /
-CELLS_PER_RADIUS`` (so a map written in millimetres gets the same grid as the
-one in metres), and an explicit resolution that would need more than
-``MAX_GRID_CELLS`` cells is refused with :class:`GridBudgetError`.
+CELLS_PER_RADIUS`` (at most the longest extent / ``MIN_CELLS_PER_AXIS``), so a
+map written in millimetres gets the same grid as the one in metres; an explicit
+resolution that would need more than ``MAX_GRID_CELLS`` cells is refused with
+:class:`GridBudgetError`. The deployment's work is bounded by the grid, not by
+the number of sensors.
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ from ptm_drake.space import StateValidityChecker
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
            "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
-           "GRID_CELLS", "MAX_GRID_CELLS", "CELLS_PER_RADIUS", "MIN_CELLS_PER_AXIS", "grid_cells", "grid_shape", "auto_resolution",
-           "grid_resolution"]
+           "GRID_CELLS", "MAX_GRID_CELLS", "CELLS_PER_RADIUS", "MIN_CELLS_PER_AXIS", "grid_cells", "grid_shape",
+           "auto_resolution", "grid_resolution"]
 
 GRID_CELLS = {1: 1 << 12, 2: 1 << 16, 3: 1 << 18}
 """Most cells of an automatic grid, by dimension: 256 x 256 in 2D, 64 x 64 x 64 in 3D (a
@@ -41,8 +43,6 @@ past it the grid and the deployment's convolutions would take hundreds of MiB.""
 CELLS_PER_RADIUS = 5
 """An automatic grid's cells are at least ``radius / CELLS_PER_RADIUS`` wide: a sensor's disc
 spans about 2 x 5 + 1 cells across, finer cells would not place sensors better."""
-
-
 MIN_CELLS_PER_AXIS = 16
 """The radius tie never makes an automatic grid coarser than this many cells on its longest axis."""
 
