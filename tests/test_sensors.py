@@ -208,21 +208,22 @@ def test_deploy_greedy_matches_brute_force_greedy():
 @settings(max_examples=200, deadline=None)
 @given(st.integers(1, 3), st.integers(0, 2**32 - 1), st.floats(0.3, 8.0), st.sampled_from([0.25, 0.5, 1.0]))
 def test_the_numpy_convolution_counts_as_scipy_fftconvolve_does(dim, seed, radius, resolution):
-    """deploy_greedy's convolution (numpy's FFT: no scipy.signal import) gives, rounded, the
-    counts of scipy.signal.fftconvolve(mode="same"), on any grid shape and disc."""
+    """deploy_greedy's convolutions (numpy's FFT: no scipy.signal import) give, rounded, the
+    counts of scipy.signal.fftconvolve (modes "same" and "full"), on any grid shape and disc."""
     from scipy.signal import fftconvolve
 
-    from ptm_drake.sensors import _disc_kernel, _SameConvolution
+    from ptm_drake.sensors import _disc_kernel, _fftconvolve
 
     rng = np.random.default_rng(seed)
     shape = tuple(int(n) for n in rng.integers(1, 40 if dim < 3 else 14, size=dim))
     uncovered = (rng.random(shape) < 0.7).astype(float)
     kernel = _disc_kernel(radius, resolution, dim)
-    dut = _SameConvolution(shape, kernel)(uncovered)
-    ref = fftconvolve(uncovered, kernel, mode="same")
-    assert dut.shape == ref.shape == shape
-    assert np.abs(dut - ref).max() < 1e-6
-    np.testing.assert_array_equal(np.rint(dut), np.rint(ref))
+    for mode in ("same", "full"):
+        dut = _fftconvolve(uncovered, kernel, mode)
+        ref = fftconvolve(uncovered, kernel, mode=mode)
+        assert dut.shape == ref.shape
+        assert np.abs(dut - ref).max() < 1e-6
+        np.testing.assert_array_equal(np.rint(dut), np.rint(ref))
 
 
 def test_fft_lengths_are_5_smooth_and_least():

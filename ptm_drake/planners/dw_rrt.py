@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
-from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+from ptm_drake.problem import Problem, Progress, Status, TerminationCondition, in_chunks
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
 
 __all__ = ["DWRRT", "DWRRTOptions", "WeightMap"]
@@ -215,19 +215,21 @@ class WeightMap:
 
 
 def _static_weights(dut: WeightMap, validity: StateValidityChecker, influence: float,
-                    termination: TerminationCondition, progress: Progress, chunk: int = 16384) -> bool:
-    """Fill ``dut.static``; False when the termination condition fired first."""
+                    termination: TerminationCondition, progress: Progress) -> bool:
+    """Fill ``dut.static``; False when the termination condition fired first (it is polled
+    between chunks of cell-centre queries of about 10 ms each, whatever a query costs)."""
     oracle = validity if isinstance(validity, ClearanceOracle) else None
     values = np.empty(dut.size)
-    for start in range(0, dut.size, chunk):
-        if termination(progress):
-            return False
-        stop = min(dut.size, start + chunk)
+
+    def work(start: int, stop: int) -> None:
         centers = dut.centers(start, stop)
         if oracle is not None:
             values[start:stop] = oracle.clearance(centers)
         else:
             values[start:stop] = validity.is_valid(centers)
+
+    if not in_chunks(work, dut.size, lambda: termination(progress)):
+        return False
     # Imported here, not with the module: the planner registry imports every planner, and
     # scipy.ndimage costs ``ptm-drake plan`` a quarter of a second even when DW-RRT never runs.
     from scipy.ndimage import distance_transform_cdt
