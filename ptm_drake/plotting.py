@@ -27,7 +27,12 @@ __all__ = ["draw_plan", "save_plan_figure", "draw_map_plan", "save_map_plan_figu
 
 
 def draw_plan(ax, obstacles: ObstacleSet, lower, upper, start, goal, result: PlanResult | None = None,
-              sensors: SensorField | None = None, title: str | None = None) -> None:
+              sensors: SensorField | None = None, title: str | None = None, *, unit: str = "map units") -> None:
+    """A plan among obstacles: obstacles and their extended areas, sensor coverage, the tree,
+    the path, start and goal, with a legend beside the axes and axis labels in ``unit``."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     d = obstacles.safe_distance
     if sensors is not None:
         for p, r in zip(sensors.positions, sensors.radii):
@@ -57,8 +62,24 @@ def draw_plan(ax, obstacles: ObstacleSet, lower, upper, start, goal, result: Pla
     ax.set_ylim(lower[1], upper[1])
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7)
+    ax.set_xlabel(f"x ({unit})", fontsize=8)
+    ax.set_ylabel(f"y ({unit})", fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
+    handles = []
+    if obstacles.count:
+        handles.append(Patch(facecolor="#808080", label="obstacle"))
+        if d > 0:
+            handles.append(Patch(facecolor="#d9d9d9", label=f"extended area (d_safe {d:g})"))
+    if sensors is not None and len(sensors):
+        handles.append(Patch(facecolor="#cfe3ff", edgecolor="#9bbce8", label=f"sensor coverage ({len(sensors)})"))
+    if result is not None and result.tree_nodes is not None and len(result.tree_nodes) > 1:
+        handles.append(Line2D([], [], color="#2ca02c", lw=0.8, label="tree"))
+    if result is not None and len(result.path):
+        handles.append(Line2D([], [], color="#d62728", lw=2.0, label="path"))
+    handles += [Line2D([], [], ls="none", marker="s", color="#1f3fbf", label="start"),
+                Line2D([], [], ls="none", marker="s", color="#1a9e1a", label="goal")]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
 
 
 def save_plan_figure(path: str | Path, obstacles, lower, upper, start, goal, result=None, sensors=None,
@@ -71,7 +92,8 @@ def save_plan_figure(path: str | Path, obstacles, lower, upper, start, goal, res
     draw_plan(ax, obstacles, lower, upper, start, goal, result, sensors, title)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, format="png")
+    # "tight": the legend beside the axes is kept
+    fig.savefig(path, dpi=120, format="png", bbox_inches="tight")
 
 
 _BLOCKED_COLOUR = "#808080"

@@ -402,3 +402,24 @@ def test_a_bug_in_a_planner_is_one_line_and_exit_1(monkeypatch, tmp_path, capsys
     assert err[0] == "Traceback (most recent call last):" and "1 / 0" in "\n".join(err)
     assert err[-1] == "ptm-drake: error: ZeroDivisionError: division by zero"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_plan_figure_has_axis_units_a_legend_and_the_sensors():
+    from matplotlib.figure import Figure
+
+    from ptm_drake.planners import make_planner
+    from ptm_drake.plotting import draw_plan
+    from ptm_drake.problem import TimeLimit
+    from ptm_drake.scenario import build_problem, load_scenario
+
+    scenario = load_scenario("paper-2d")
+    problem = build_problem(scenario)
+    result = make_planner("irpa", rng=np.random.default_rng(0)).solve(problem, TimeLimit(10.0))
+    ax = Figure().subplots()
+    draw_plan(ax, problem.validity.obstacles, scenario.lower, scenario.upper, scenario.start, scenario.goal,
+              result, problem.sensors, unit="m")
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[0] == "obstacle" and f"sensor coverage ({len(problem.sensors)})" in labels
+    assert {"tree", "path", "start", "goal"} <= set(labels)
+    assert ax.get_xlim() == (scenario.lower[0], scenario.upper[0])  # the whole map, unclipped
