@@ -75,8 +75,9 @@ def write_tables(rows: list[dict], out: Path, title: str, notes: list[str]) -> s
     return text
 
 
-def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -> None:
-    """Top view: obstacles (static grey; moving ones at ``snapshot_times``, red, fading) and each run's path."""
+def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=(), sensors=None) -> None:
+    """Top view: obstacles (static grey; moving ones at ``snapshot_times``, red, fading), the
+    sensors' coverage discs (``sensors``, a SensorField, if given) and each run's path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -103,6 +104,11 @@ def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -
             ax.add_patch(Rectangle(lo, *(hi - lo), color=colour, alpha=alpha, lw=1 if up else 0, fill=not up,
                                    ls="--"))
 
+    if sensors is not None and len(sensors):
+        for k, (xy, radius) in enumerate(zip(np.asarray(sensors.positions)[:, :2], sensors.radii)):
+            ax.add_patch(Circle(xy, radius, facecolor="#cfe3ff", edgecolor="#6f9ad8", lw=0.6, alpha=0.5,
+                                zorder=0, label=f"sensor coverage ({len(sensors)})" if k == 0 else None))
+        ax.plot(*np.asarray(sensors.positions)[:, :2].T, "+", color="#3060b0", ms=5, zorder=1, label="sensor")
     draw(env.static, "0.55", 0.9)
     times = list(snapshot_times) or [0.0]
     for k, t in enumerate(times):
@@ -113,8 +119,8 @@ def plot_runs(results, scenario, out_png: Path, title: str, snapshot_times=()) -
     for r in results:
         log = r.base_log
         ax.plot(log[:, 1], log[:, 2], lw=1.2, label=f"seed {r.seed}" + ("" if r.reached else " (not reached)"))
-    ax.plot(*scenario.start[:2], "go", ms=8)
-    ax.plot(*scenario.goal[:2], "r*", ms=12)
+    ax.plot(*scenario.start[:2], "go", ms=8, label="start")
+    ax.plot(*scenario.goal[:2], "r*", ms=12, label="goal")
     ax.set_xlim(scenario.lower[0], scenario.upper[0])
     ax.set_ylim(scenario.lower[1], scenario.upper[1])
     ax.set_aspect("equal")

@@ -50,11 +50,13 @@ def main(argv=None) -> int:
                "real-time factor = simulated time / wall-clock time of the whole run (planning included)"],
         meshcat_live=args.meshcat, record=args.record, snapshot_times=())
     horizon = max(r.sim_time for r in results)
+    from ptm_drake.scenario import build_problem
     from studies.closed_loop_common import metric_scenario, plot_runs
 
-    plot_runs(results, metric_scenario(scenario, study_config()), args.out / "runs.png",
+    metric = metric_scenario(scenario, study_config())
+    plot_runs(results, metric, args.out / "runs.png",
               "paper-200 (0.2 m per unit), the moving obstacles at 6 instants",
-              snapshot_times=[k * horizon / 5 for k in range(6)])
+              snapshot_times=[k * horizon / 5 for k in range(6)], sensors=build_problem(metric).sensors)
     return 0
 
 
