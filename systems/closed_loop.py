@@ -78,6 +78,10 @@ class SimulationConfig:
     sensor_period: float = 0.2
     onboard_sensor_radius: float = 3.0
     """The robot's own sensor (m); 0 for the paper's fixed sensors only."""
+    known_map: bool = True
+    """The scenario's static obstacles are known from the start (the sensor map's prior: their
+    cells OCCUPIED, the rest UNKNOWN until a sensor sees it), so the first plan avoids them;
+    False: the robot knows nothing until its sensors see (docs/simulation.md)."""
     onboard_sensor_height: float = 0.5
     obstacle_pose_period: float = 0.01
     """Moving obstacles' poses are sampled this often (s; zero-order hold, ptm_drake.systems.scene)."""
@@ -231,10 +235,16 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                 o.auto_sensor_count, o.auto_sensor_radius)
     grid = _grid(scenario, config.map_resolution)
     half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
+    prior = None
+    if config.known_map:
+        from ptm_drake.sensors import OCCUPIED, UNKNOWN, rasterize_obstacles
+
+        static = rasterize_obstacles(scenario.environment().static, grid, half_diagonal)
+        prior = np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(
         sensors=sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0)),
         grid=grid, period=config.sensor_period, cell_margin=half_diagonal,
-        onboard_radius=config.onboard_sensor_radius))
+        onboard_radius=config.onboard_sensor_radius, prior=prior))
     builder.Connect(obstacles.GetOutputPort("obstacles"), sensor_map.GetInputPort("obstacles"))
     if config.onboard_sensor_radius > 0:
         pairs = [(0, 0, 1.0), (1, 1, 1.0)]

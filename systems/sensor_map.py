@@ -54,10 +54,15 @@ class SensorMapSystem(LeafSystem):
     ``sensor_position`` input (the map's dimension; a ground robot in a 3D map
     passes its position at sensor height); without it (``onboard_radius`` 0)
     the system has no ``sensor_position`` port.
+
+    ``prior``, if given, is the map before any sensor has looked (e.g. the
+    scenario's static obstacles as OCCUPIED cells, the rest UNKNOWN): the
+    sensors then overwrite what they cover, and what they never cover keeps
+    its prior state.
     """
 
     def __init__(self, *, sensors: SensorField, grid: OccupancyGrid, period: float = 0.1,
-                 cell_margin: float = 0.0, onboard_radius: float = 0.0):
+                 cell_margin: float = 0.0, onboard_radius: float = 0.0, prior: np.ndarray | None = None):
         super().__init__()
         if not period > 0:
             raise ValueError("period must be > 0")
@@ -71,7 +76,14 @@ class SensorMapSystem(LeafSystem):
         self._obstacles = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make(ObstacleSet(dim)))
         self._position = (self.DeclareVectorInputPort("sensor_position", dim)
                           if self._onboard_radius > 0 else None)
-        self._map_index = self.DeclareAbstractState(AbstractValue.Make(np.full(grid.shape, UNKNOWN, dtype=np.int8)))
+        initial = np.full(grid.shape, UNKNOWN, dtype=np.int8)
+        if prior is not None:  # what the robot knows before any sensor sees the map
+            prior = np.asarray(prior)
+            if prior.shape != tuple(grid.shape) or not np.isin(prior, (UNKNOWN, 0, 1)).all():
+                raise ValueError(f"prior must be an int8 map of the grid's shape {tuple(grid.shape)} holding "
+                                 f"UNKNOWN/FREE/OCCUPIED, got shape {prior.shape}")
+            initial = prior.astype(np.int8)
+        self._map_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self._raster = self.DeclareCacheEntry(
             "cells covered by the obstacles",
             ValueProducer(allocate=lambda: AbstractValue.Make(_RasterMemo(grid.shape)), calc=self._calc_raster),

@@ -219,3 +219,22 @@ def test_same_seed_same_run_on_a_busy_machine():
     assert np.array_equal(idle.base_log, busy.base_log)
     assert [(e.reason, e.status, e.path_length, e.refined_length) for e in idle.events] == \
         [(e.reason, e.status, e.path_length, e.refined_length) for e in busy.events]
+
+
+def test_a_known_map_makes_the_first_plan_a_real_plan():
+    # Start and goal on either side of the circle at (4, 3): with the static obstacles known
+    # the first plan goes round it; knowing nothing, it is the straight line through it.
+    room = {**ROOM, "start": [1, 3], "goal": [9, 5], "sensors": [{"position": [9, 5], "radius": 1.0}]}
+    scenario = parse_scenario(room, "room")
+    plans = {}
+    for known in (True, False):
+        loop = build_closed_loop(scenario, config=_config(known_map=known, duration=0.5, predictor=False,
+                                                          onboard_sensor_radius=0.0))
+        context = loop.diagram.CreateDefaultContext()
+        initial = loop.sensor_map.GetOutputPort("occupancy_map").Eval(loop.sensor_map.GetMyContextFromRoot(context))
+        centre = loop.sensor_map.grid.index_of(np.array([4.0, 3.0]))
+        assert (initial[centre] == OCCUPIED) == known
+        plans[known] = simulate(loop, progress=False).planned_length
+    straight = float(np.hypot(8.0, 2.0))
+    assert plans[False] == pytest.approx(straight, abs=1e-3)  # the start is the base pose, as simulated
+    assert plans[True] > straight + 0.1
