@@ -22,7 +22,7 @@ top level, beside ``ptm_drake/``; pyproject.toml maps it to the import name
 
 The alternatives are worse: appending the repository root to ``__path__`` would
 make every top-level folder (tests, studies, urdf, ...) a subpackage of
-ptm_drake; a ``ptm_drake/systems`` stub or symlink in the source tree would
+ptm_drake; a ``ptm_drake/systems`` folder or symlink in the source tree would
 collide with the package-dir mapping when the wheel is built. Installing the
 finder imports nothing: importing ptm_drake still loads no pydrake.
 """

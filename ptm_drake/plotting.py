@@ -30,7 +30,6 @@ def draw_plan(ax, obstacles: ObstacleSet, lower, upper, start, goal, result: Pla
               sensors: SensorField | None = None, title: str | None = None, *, unit: str = "map units") -> None:
     """A plan among obstacles: obstacles and their extended areas, sensor coverage, the tree,
     the path, start and goal, with a legend beside the axes and axis labels in ``unit``."""
-    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     d = obstacles.safe_distance
@@ -73,13 +72,21 @@ def draw_plan(ax, obstacles: ObstacleSet, lower, upper, start, goal, result: Pla
             handles.append(Patch(facecolor="#d9d9d9", label=f"extended area (d_safe {d:g})"))
     if sensors is not None and len(sensors):
         handles.append(Patch(facecolor="#cfe3ff", edgecolor="#9bbce8", label=f"sensor coverage ({len(sensors)})"))
+    ax.legend(handles=handles + _plan_handles(result), loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7,
+              frameon=False)
+
+
+def _plan_handles(result: PlanResult | None) -> list:
+    """Legend entries of what :func:`draw_plan` draws for a plan: tree, path, start, goal."""
+    from matplotlib.lines import Line2D
+
+    handles = []
     if result is not None and result.tree_nodes is not None and len(result.tree_nodes) > 1:
         handles.append(Line2D([], [], color="#2ca02c", lw=0.8, label="tree"))
     if result is not None and len(result.path):
         handles.append(Line2D([], [], color="#d62728", lw=2.0, label="path"))
-    handles += [Line2D([], [], ls="none", marker="s", color="#1f3fbf", label="start"),
-                Line2D([], [], ls="none", marker="s", color="#1a9e1a", label="goal")]
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, frameon=False)
+    return handles + [Line2D([], [], ls="none", marker="s", color="#1f3fbf", label="start"),
+                      Line2D([], [], ls="none", marker="s", color="#1a9e1a", label="goal")]
 
 
 def save_plan_figure(path: str | Path, obstacles, lower, upper, start, goal, result=None, sensors=None,
@@ -114,7 +121,6 @@ def draw_map_plan(ax, occupancy, lower, resolution: float, start, goal, result: 
     (MovingAI maps, whose y is the row index down the file).
     """
     from matplotlib.colors import ListedColormap
-    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     from ptm_drake.sensors import OCCUPIED, UNKNOWN
@@ -139,12 +145,7 @@ def draw_map_plan(ax, occupancy, lower, resolution: float, start, goal, result: 
     if np.any(occ == UNKNOWN):
         handles.insert(1, Patch(facecolor=_UNKNOWN_COLOUR, label=unknown_label))
     draw_plan(ax, ObstacleSet(2), lower, upper, start, goal, result, None, title)
-    if result is not None and result.tree_nodes is not None and len(result.tree_nodes) > 1:
-        handles.append(Line2D([], [], color="#2ca02c", lw=0.8, label="tree"))
-    if result is not None and len(result.path):
-        handles.append(Line2D([], [], color="#d62728", lw=2.0, label="path"))
-    handles += [Line2D([], [], ls="none", marker="s", color="#1f3fbf", label="start"),
-                Line2D([], [], ls="none", marker="s", color="#1a9e1a", label="goal")]
+    handles += _plan_handles(result)
     if y_down:
         ax.invert_yaxis()
     ax.set_xlabel(xlabel, fontsize=8)

@@ -34,11 +34,16 @@ class CheckerError(RuntimeError):
     exception raised while planning is a bug and propagates."""
 
 
-def _checker_failure(checker, exc: Exception) -> CheckerError:
-    """What a checker's implementation raised, as a :class:`CheckerError` naming the checker.
-    (Callers wrap their call in try/except, which costs nothing until it raises: a context
-    manager would add a microsecond to every query.)"""
-    return CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}")
+def _ask(checker, query, *args):
+    """``query(*args)``, a checker's implementation; what it raises comes back as a
+    :class:`CheckerError` naming the checker. (A plain try/except costs nothing until it
+    raises: a context manager would add a microsecond to every query.)"""
+    try:
+        return query(*args)
+    except CheckerError:
+        raise
+    except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
+        raise CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}") from exc
 
 
 class RealVectorSpace:
@@ -82,12 +87,7 @@ class StateValidityChecker(ABC):
     def is_valid(self, states) -> np.ndarray:
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.state_checks += s.shape[0]
-        try:
-            return self._is_valid(s)
-        except CheckerError:
-            raise
-        except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._is_valid, s)
 
     @abstractmethod
     def _is_valid(self, states: np.ndarray) -> np.ndarray:
@@ -110,24 +110,14 @@ class MotionValidator(ABC):
         a = np.atleast_2d(np.asarray(a, dtype=float))
         b = np.atleast_2d(np.asarray(b, dtype=float))
         self.motion_checks += a.shape[0]
-        try:
-            return self._check_motions(a, b)
-        except CheckerError:
-            raise
-        except Exception as exc:  # re-raised, typed: the caller learns a checker failed, and why
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._check_motions, a, b)
 
     def check_motion(self, a, b) -> bool:
         """One segment a -> b (the planners' inner loop: no batching overhead)."""
         a = np.asarray(a, dtype=float).reshape(1, -1)
         b = np.asarray(b, dtype=float).reshape(1, -1)
         self.motion_checks += 1
-        try:
-            return self._check_motion(a, b)
-        except CheckerError:
-            raise
-        except Exception as exc:
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._check_motion, a, b)
 
     @abstractmethod
     def _check_motions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -153,23 +143,13 @@ class ClearanceOracle(ABC):
         """Distance to the nearest inflated obstacle, (N,); > 0 means valid."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        try:
-            return self._clearance(s)
-        except CheckerError:
-            raise
-        except Exception as exc:
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._clearance, s)
 
     def obstacle_clearances(self, states) -> np.ndarray:
         """Distance to each inflated obstacle's surface, (N, M)."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        try:
-            return self._obstacle_clearances(s)
-        except CheckerError:
-            raise
-        except Exception as exc:
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._obstacle_clearances, s)
 
     def clearance_and_inhibition(self, states, band: float) -> tuple[np.ndarray, np.ndarray]:
         """(clearance (N,), inhibition (N,)) with inhibition = sum_j max(0, band - c_j) over
@@ -177,12 +157,7 @@ class ClearanceOracle(ABC):
         which a checker may answer without the full (N, M) clearances."""
         s = np.atleast_2d(np.asarray(states, dtype=float))
         self.clearance_queries += s.shape[0]
-        try:
-            return self._clearance_and_inhibition(s, float(band))
-        except CheckerError:
-            raise
-        except Exception as exc:
-            raise _checker_failure(self, exc) from exc
+        return _ask(self, self._clearance_and_inhibition, s, float(band))
 
     def _clearance_and_inhibition(self, states: np.ndarray, band: float) -> tuple[np.ndarray, np.ndarray]:
         c = self._obstacle_clearances(states)

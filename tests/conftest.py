@@ -7,6 +7,16 @@ from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import MotionValidator, StateValidityChecker
 
 
+# A small room with a moving obstacle and two sensors: the closed-loop tests' scenario.
+ROOM = {
+    "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
+    "goal_tolerance": 0.3, "safe_distance": 0.1,
+    "obstacles": [{"type": "circle", "center": [4, 3], "radius": 0.8},
+                  {"type": "box", "min": [6.5, 0], "max": [7, 3]}],
+    "dynamic_obstacles": [{"type": "circle", "center": [2, 5], "radius": 0.3, "velocity": [0.0, -0.25]}],
+    "sensors": [{"position": [2, 2], "radius": 2.5}, {"position": [7, 4], "radius": 2.5}],
+}
+
 HAVE_TORCH = importlib.util.find_spec("torch") is not None
 needs_torch = pytest.mark.skipif(not HAVE_TORCH, reason="needs PyTorch, the learning extra: pip install "
                                                         "'ptm-drake[learning]'")

@@ -6,20 +6,12 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from conftest import needs_torch
+from conftest import ROOM, needs_torch
 from ptm_drake.scenario import parse_scenario
 from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
 from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
 
-ROOM = {
-    "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
-    "goal_tolerance": 0.3, "safe_distance": 0.1,
-    "obstacles": [{"type": "circle", "center": [4, 3], "radius": 0.8},
-                  {"type": "box", "min": [6.5, 0], "max": [7, 3]}],
-    "dynamic_obstacles": [{"type": "circle", "center": [2, 5], "radius": 0.3, "velocity": [0.0, -0.25]}],
-    "sensors": [{"position": [2, 2], "radius": 2.5}, {"position": [7, 4], "radius": 2.5}],
-}
 
 
 def _config(**kw):

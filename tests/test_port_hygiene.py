@@ -34,15 +34,8 @@ from ptm_drake.systems.robot import add_ddr_arm
 from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
 from ptm_drake.systems.scene import DynamicObstacleGeometry, RobotObstacleDistance, add_dynamic_obstacles
 from ptm_drake.systems.sensor_map import SensorMapSystem
+from conftest import ROOM
 
-ROOM = {
-    "name": "room", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 1], "goal": [9, 5],
-    "goal_tolerance": 0.3, "safe_distance": 0.1,
-    "obstacles": [{"type": "circle", "center": [4, 3], "radius": 0.8},
-                  {"type": "box", "min": [6.5, 0], "max": [7, 3]}],
-    "dynamic_obstacles": [{"type": "circle", "center": [2, 5], "radius": 0.3, "velocity": [0.0, -0.25]}],
-    "sensors": [{"position": [2, 2], "radius": 2.5}, {"position": [7, 4], "radius": 2.5}],
-}
 
 
 # --------------------------------------------------------------------------- helpers
