@@ -201,6 +201,29 @@ def _selector(rows: int, cols: int, pairs, offset=None) -> AffineSystem:
                         D=d, y0=np.zeros(rows) if offset is None else np.asarray(offset, float))
 
 
+def _deployed_sensors(scenario: Scenario) -> SensorField | None:
+    """The scenario's sensors (an automatic deployment is computed on the map at t = 0). A
+    scenario without sensors gets IRPA's own automatic deployment, once, here: the planner
+    would otherwise deploy it again at every replan."""
+    problem = build_problem(scenario)
+    if problem.sensors is not None:
+        return problem.sensors
+    from ptm_drake.planners.irpa import IRPAOptions
+    from ptm_drake.sensors import deploy_greedy, occupancy_grid
+
+    o = IRPAOptions()
+    return deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper, o.auto_sensor_resolution,
+                                        radius=o.auto_sensor_radius), o.auto_sensor_count, o.auto_sensor_radius)
+
+
+def _known_map(scenario: Scenario, grid: OccupancyGrid, margin: float) -> np.ndarray:
+    """The sensor map's prior: the scenario's static obstacles OCCUPIED, the rest UNKNOWN."""
+    from ptm_drake.sensors import OCCUPIED, UNKNOWN, rasterize_obstacles
+
+    static = rasterize_obstacles(scenario.environment().static, grid, margin)
+    return np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
+
+
 def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = SimulationConfig(),
                       meshcat: Meshcat | None = None, record: bool = False) -> ClosedLoop:
     """The closed-loop Diagram for ``scenario`` (see the module docstring)."""
@@ -220,27 +243,10 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       extrude_height=config.extrude_height,
                                       pose_period=config.obstacle_pose_period)
 
-    # Sensors: the scenario's (an automatic deployment is computed on the map at t = 0). A
-    # scenario without sensors gets IRPA's own automatic deployment, once, here: the planner
-    # would otherwise deploy it again at every replan.
-    problem = build_problem(scenario)
-    sensors = problem.sensors
-    if sensors is None:
-        from ptm_drake.planners.irpa import IRPAOptions
-        from ptm_drake.sensors import deploy_greedy, occupancy_grid
-
-        o = IRPAOptions()
-        sensors = deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper,
-                                               o.auto_sensor_resolution, radius=o.auto_sensor_radius),
-                                o.auto_sensor_count, o.auto_sensor_radius)
+    sensors = _deployed_sensors(scenario)
     grid = _grid(scenario, config.map_resolution)
     half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
-    prior = None
-    if config.known_map:
-        from ptm_drake.sensors import OCCUPIED, UNKNOWN, rasterize_obstacles
-
-        static = rasterize_obstacles(scenario.environment().static, grid, half_diagonal)
-        prior = np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
+    prior = _known_map(scenario, grid, half_diagonal) if config.known_map else None
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(
         sensors=sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0)),
         grid=grid, period=config.sensor_period, cell_margin=half_diagonal,
