@@ -579,6 +579,39 @@ def _collision_report(checker, q: np.ndarray, padding: float) -> str:
             f"(in collision below the padding, {padding:g} m)")
 
 
+def _checked_endpoint(label: str, value, *, space, names, subspace, checker, padding: float, where: str) -> np.ndarray:
+    """A start or goal as planning coordinates, refused (ValueError saying why) when it has the
+    wrong size, is not finite, lies outside the space or collides."""
+    p = np.asarray(value, dtype=float)
+    if p.shape != (space.dim,) or not np.isfinite(p).all():
+        raise ValueError(f"{label} must be {space.dim} finite numbers ({', '.join(names)}), got {value!r}")
+    if not space.contains(p[None])[0]:
+        raise ValueError(f"{label} {p.tolist()} lies outside the planning space "
+                         f"[{space.lower.tolist()}, {space.upper.tolist()}]")
+    q = subspace.full(p)[0]
+    if not checker.CheckConfigCollisionFree(q):
+        raise ValueError(f"{label} configuration {p.tolist()} collides with {where}: "
+                         f"{_collision_report(checker, q, padding)}")
+    return p
+
+
+def _checked_robot_arguments(joints, padding, arm_configuration, base_pose) -> tuple[np.ndarray, np.ndarray]:
+    """The arm configuration and base pose as arrays, once every argument is known to be sane."""
+    from ptm_drake.systems.robot import ARM_JOINTS
+
+    if joints not in ("base", "arm", "all"):
+        raise ValueError(f"joints must be 'base', 'arm' or 'all', got {joints!r}")
+    if not (math.isfinite(padding) and padding >= 0.0):
+        raise ValueError(f"padding must be a finite number >= 0, got {padding!r}")
+    arm_q = np.asarray(arm_configuration, dtype=float)
+    if arm_q.shape != (len(ARM_JOINTS),) or not np.isfinite(arm_q).all():
+        raise ValueError(f"arm_configuration must be {len(ARM_JOINTS)} finite joint angles, got {arm_configuration!r}")
+    pose = np.asarray(base_pose, dtype=float)
+    if pose.shape != (3,) or not np.isfinite(pose).all():
+        raise ValueError(f"base_pose must be 3 finite numbers (x, y, theta), got {base_pose!r}")
+    return arm_q, pose
+
+
 def make_scenario_drake_problem(
     scenario: Scenario | str,
     *,
@@ -644,18 +677,10 @@ def make_scenario_drake_problem(
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    if joints not in ("base", "arm", "all"):
-        raise ValueError(f"joints must be 'base', 'arm' or 'all', got {joints!r}")
-    if not (math.isfinite(padding) and padding >= 0.0):
-        raise ValueError(f"padding must be a finite number >= 0, got {padding!r}")
-    arm_q = np.asarray(FOLDED_ARM if arm_configuration is None else arm_configuration, dtype=float)
-    if arm_q.shape != (len(ARM_JOINTS),) or not np.isfinite(arm_q).all():
-        raise ValueError(f"arm_configuration must be {len(ARM_JOINTS)} finite joint angles, got {arm_configuration!r}")
     start_pose = np.array([scenario.start[0], scenario.start[1], 0.0])
     goal_pose = np.array([scenario.goal[0], scenario.goal[1], 0.0])
-    pose = start_pose if base_pose is None else np.asarray(base_pose, dtype=float)
-    if pose.shape != (3,) or not np.isfinite(pose).all():
-        raise ValueError(f"base_pose must be 3 finite numbers (x, y, theta), got {base_pose!r}")
+    arm_q, pose = _checked_robot_arguments(joints, padding, FOLDED_ARM if arm_configuration is None
+                                           else arm_configuration, start_pose if base_pose is None else base_pose)
 
     builder = RobotDiagramBuilder(time_step=0.0)
     plant = builder.plant()
@@ -695,32 +720,27 @@ def make_scenario_drake_problem(
         if default_goal is None:
             raise ValueError("goal is required for joints='arm' (the six arm joint angles)")
         goal = default_goal
-    endpoints = {}
-    for label, value in (("start", start), ("goal", goal)):
-        p = np.asarray(value, dtype=float)
-        if p.shape != (space.dim,) or not np.isfinite(p).all():
-            raise ValueError(f"{label} must be {space.dim} finite numbers ({', '.join(names)}), got {value!r}")
-        if not space.contains(p[None])[0]:
-            raise ValueError(f"{label} {p.tolist()} lies outside the planning space "
-                             f"[{lower.tolist()}, {upper.tolist()}]")
-        q = subspace.full(p)[0]
-        if not checker.CheckConfigCollisionFree(q):
-            raise ValueError(f"{label} configuration {p.tolist()} collides with scenario {scenario.name!r} "
-                             f"at t = {time:g}: {_collision_report(checker, q, padding)}")
-        endpoints[label] = p
+    where = f"scenario {scenario.name!r} at t = {time:g}"
+    endpoints = {label: _checked_endpoint(label, value, space=space, names=names, subspace=subspace,
+                                          checker=checker, padding=padding, where=where)
+                 for label, value in (("start", start), ("goal", goal))}
     if goal_tolerance is None:
         goal_tolerance = scenario.goal_tolerance if joints == "base" else 0.1
     if isinstance(sensors, str):
-        if sensors != "scenario":
-            raise ValueError(f"sensors must be 'scenario', a SensorField or None, got {sensors!r}")
-        sensors = _scenario_sensors(scenario, time) if joints != "arm" else None
+        sensors = _scenario_sensors(scenario, time, sensors, joints)
     return Problem(space, validity, motion, endpoints["start"], endpoints["goal"], goal_tolerance,
                    sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}")
 
 
-def _scenario_sensors(scenario: Scenario, time: float):
-    """The scenario's sensors (as its toy problem deploys them) seeing the base's (x, y)."""
+def _scenario_sensors(scenario: Scenario, time: float, spec: str, joints: str):
+    """The scenario's sensors (as its toy problem deploys them) seeing the base's (x, y); none
+    when only the arm is planned."""
     from ptm_drake.scenario import build_problem
+
+    if spec != "scenario":
+        raise ValueError(f"sensors must be 'scenario', a SensorField or None, got {spec!r}")
+    if joints == "arm":
+        return None
     from ptm_drake.sensors import SensorField
 
     field = build_problem(scenario, time).sensors
