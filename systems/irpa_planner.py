@@ -57,6 +57,7 @@ from ptm_drake.occupancy import (
 from ptm_drake.planners import make_planner, parse_options
 from ptm_drake.problem import IterationLimit, TimeLimit
 from ptm_drake.sensors import OccupancyGrid, SensorField
+from ptm_drake.simplify import simplify_path
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
 __all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem", "trajectory_keeps"]
@@ -117,6 +118,10 @@ class IrpaPlannerConfig:
     unknown_is_occupied: bool = False
     z_band: tuple[float, float] = (0.0, 1.0)
     """Height band of a 3D map that the ground robot occupies (m)."""
+    simplify: bool = False
+    """Shorten the planner's path with the common simplifier (ptm_drake.simplify, the fair
+    benchmark's) before refinement: for baselines whose raw paths IRPA's post-processing
+    would otherwise outclass. IRPA's own paths are post-processed already."""
     refine: bool = True
     """Refine the planner's polyline into a B-spline (else track the polyline)."""
     refine_rounds: int = 4
@@ -402,6 +407,10 @@ class IrpaPlannerSystem(LeafSystem):
             status = result.status.value
             if result.success:
                 path = np.asarray(result.path, dtype=float)
+                if cfg.simplify:
+                    simplified = simplify_path(path, problem.motion)
+                    if simplified.valid:
+                        path = simplified.path
                 path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
                 trajectory, inflation, refinement, refined_length = self._trajectory(
                     path, pose, speed, field_, problem, inflation, lower, upper)

@@ -84,6 +84,26 @@ def test_planner_system_plans_then_replans_when_the_map_blocks_its_path():
     assert np.allclose(dut.GetOutputPort("arm_reference").Eval(context), [0.0, -1.0, 2.6, 0.0, 0.0, 0.0])
 
 
+def _first_plan_length(**kw) -> float:
+    dut, grid = _planner(**kw)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    free = np.full(grid.shape, FREE, dtype=np.int8)
+    free[30:40, 0:45] = OCCUPIED  # a wall with a gap at the top: the raw RRT-Connect path zigzags
+    dut.GetInputPort("occupancy_map").FixValue(context, free)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    simulator.AdvanceTo(0.1)
+    (event,) = dut.GetOutputPort("planner_state").Eval(context).events
+    assert event.status == "exact_solution"
+    return event.path_length
+
+
+def test_the_common_simplifier_shortens_a_baseline_path_in_the_loop():
+    raw = _first_plan_length(planner="rrt_connect", seed=4)
+    simplified = _first_plan_length(planner="rrt_connect", seed=4, simplify=True)
+    assert simplified < 0.95 * raw
+
+
 def test_planner_system_holds_when_the_goal_is_walled_off():
     dut, grid = _planner(max_iterations=400)
     simulator = Simulator(dut)
