@@ -301,6 +301,92 @@ def refine_base_trajectory(path, *, surface_query: SurfaceQuery, motion_validato
     ``max_rounds``, and the shortest valid one is returned.
     """
     path = np.asarray(path, dtype=float)
+    lower, upper, safe_distance = _checked_refinement_arguments(
+        path, surface_query, motion_validator, lower, upper, safe_distance, limits, degree,
+        control_point_spacing=control_point_spacing, sample_spacing=sample_spacing, time_factor=time_factor,
+        check_spacing=check_spacing, time_growth=time_growth, polygon_sides=polygon_sides)
+    poly_len = float(path_length(path))
+    unrefined = BaseTrajectory(path, limits, start_speed=start_speed, start_heading=start_heading,
+                               max_deviation=0.0)
+
+    def fallback(status, rounds, solve_time, message):
+        _, clear, _, _ = _dense_check(unrefined, surface_query, motion_validator, lower, upper, safe_distance,
+                                      check_spacing)
+        return TrajectoryRefinement(status, unrefined, path.copy(), np.zeros((0, 2)), poly_len, unrefined.length,
+                                    clear, rounds, solve_time, message)
+
+    if poly_len < 1e-9:
+        return fallback("unrefined_invalid", 0, 0.0, "the path has zero length")
+    k = int(num_control_points) if num_control_points is not None else \
+        int(np.clip(math.ceil(poly_len / control_point_spacing) + degree, degree + 2, 120))
+    if k < degree + 1:
+        raise ValueError(f"num_control_points must be >= degree + 1 = {degree + 1}, got {k}")
+    spline = _SplineProgram.make(k, degree, polygon_sides, length_weight, limits)
+    n_samples = max(50, int(math.ceil(poly_len / sample_spacing)))
+    params = np.linspace(0.0, 1.0, n_samples)
+    basis = spline.basis_at(params)
+    current = spline.initial_control_points(path, poly_len)
+    duration = time_factor * poly_len / limits.v_max
+    growths, rounds, solve_time = 0, 0, 0.0
+    active: set[tuple[int, int]] = set()
+    best = None  # (length, traj, samples, control points, clearance, T)
+    lengths: list[float] = []
+    message = ""
+    solver_failed = False
+    while rounds < max_rounds:
+        rounds += 1
+        p = basis @ current
+        dist, surf, normal = surface_query(p)
+        if dist.shape[1]:
+            rows, cols = np.nonzero(dist - safe_distance < influence)
+            active |= set(zip(rows.tolist(), cols.tolist()))
+        safety = _safety_rows(basis, active, surf, normal, safe_distance, margin)
+        result, cp, elapsed = spline.solve(path, lower, upper, duration, safety, start_heading, start_tangent_min)
+        solve_time += elapsed
+        if not result.is_success():
+            if growths < max_time_growths:
+                growths += 1
+                duration *= time_growth
+                rounds -= 1  # the same round again, with more time
+                continue
+            message = (f"round {rounds}: {result.get_solver_id().name()} returned "
+                       f"{result.get_solution_result().name} (T = {duration:.3g} s after {growths} increases)")
+            solver_failed = True
+            break
+        current = result.GetSolution(cp)
+        curve, curve_u = spline.arc_length_samples(current, path, n_samples, check_spacing)
+        traj = BaseTrajectory(curve, limits, start_speed=start_speed, start_heading=start_heading,
+                              max_deviation=fillet_deviation)
+        ok, clear, s_chk, bad = _dense_check(traj, surface_query, motion_validator, lower, upper, safe_distance,
+                                             check_spacing)
+        problems = _trajectory_problems(traj, ok, clear, bad)
+        if problems:
+            message = f"round {rounds}: " + "; ".join(problems)
+            if bad.any():  # the failing places join the program's samples
+                curve_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
+                params = np.unique(np.concatenate([params, np.interp(s_chk[bad], curve_arc, curve_u)]))
+                basis = spline.basis_at(params)
+                active = set()  # sample indices changed; rebuilt from the current curve next round
+            continue
+        lengths.append(traj.length)
+        if best is not None and traj.length >= best[0]:
+            break
+        previous = best[0] if best is not None else None
+        best = (traj.length, traj, curve, current.copy(), clear, duration)
+        if previous is not None and previous - traj.length < converge_tol * previous:
+            break
+    if best is None:
+        status = "unrefined_solver_failed" if solver_failed else "unrefined_invalid"
+        return fallback(status, rounds, solve_time, message or "no valid curve")
+    length, traj, curve, ctrl, clear, dur = best
+    return TrajectoryRefinement("refined", traj, curve, ctrl, poly_len, length, clear, rounds, solve_time,
+                                f"refined in {rounds} round(s); length {poly_len:.4g} -> {length:.4g}",
+                                spline_duration=dur, lengths=tuple(lengths))
+
+
+def _checked_refinement_arguments(path, surface_query, motion_validator, lower, upper, safe_distance, limits,
+                                  degree, *, time_growth, polygon_sides, **positive):
+    """(lower, upper, safe_distance) as arrays and a float, or a ValueError naming the argument."""
     if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
         raise ValueError(f"path must be an (N >= 2, 2) array, got shape {path.shape}")
     if not np.all(np.isfinite(path)):
@@ -321,157 +407,124 @@ def refine_base_trajectory(path, *, surface_query: SurfaceQuery, motion_validato
         raise ValueError(f"safe_distance must be finite and >= 0, got {safe_distance!r}")
     if degree < 2:
         raise ValueError(f"degree must be >= 2 (acceleration bounds need it), got {degree}")
-    for name, value in (("control_point_spacing", control_point_spacing), ("sample_spacing", sample_spacing),
-                        ("time_factor", time_factor), ("check_spacing", check_spacing)):
+    for name, value in positive.items():
         if not value > 0:
             raise ValueError(f"{name} must be > 0, got {value!r}")
     if time_growth <= 1.0:
         raise ValueError(f"time_growth must be > 1, got {time_growth!r}")
     if polygon_sides < 3:
         raise ValueError(f"polygon_sides must be >= 3, got {polygon_sides}")
+    return lower, upper, safe_distance
 
-    poly_len = float(path_length(path))
-    unrefined = BaseTrajectory(path, limits, start_speed=start_speed, start_heading=start_heading,
-                               max_deviation=0.0)
 
-    def fallback(status, rounds, solve_time, message):
-        _, clear, _, _ = _dense_check(unrefined, surface_query, motion_validator, lower, upper, safe_distance,
-                                      check_spacing)
-        return TrajectoryRefinement(status, unrefined, path.copy(), np.zeros((0, 2)), poly_len, unrefined.length,
-                                    clear, rounds, solve_time, message)
+def _safety_rows(basis, active, surf, normal, safe_distance, margin):
+    """The linearised safety half-planes n . p(u_s) >= n . o + d_safe + margin of the ``active`` (sample, feature)
+    pairs, as (A, lb) over the flattened control points; None when no pair is active."""
+    if not active:
+        return None
+    pairs = np.array(sorted(active))
+    n = normal[pairs[:, 0], pairs[:, 1]]
+    a_mat = (basis[pairs[:, 0]][:, :, None] * n[:, None, :]).reshape(len(pairs), -1)
+    return a_mat, (n * surf[pairs[:, 0], pairs[:, 1]]).sum(axis=1) + safe_distance + margin
 
-    if poly_len < 1e-9:
-        return fallback("unrefined_invalid", 0, 0.0, "the path has zero length")
 
-    k = int(num_control_points) if num_control_points is not None else \
-        int(np.clip(math.ceil(poly_len / control_point_spacing) + degree, degree + 2, 120))
-    if k < degree + 1:
-        raise ValueError(f"num_control_points must be >= degree + 1 = {degree + 1}, got {k}")
-    knots = np.array(BsplineBasis(degree + 1, k, KnotVectorType.kClampedUniform, 0.0, 1.0).knots())
-    n_samples = max(50, int(math.ceil(poly_len / sample_spacing)))
-    params = np.linspace(0.0, 1.0, n_samples)
-    basis = bspline_basis_matrix(knots, degree, params)
+def _trajectory_problems(traj: BaseTrajectory, ok: bool, clear: float, bad: np.ndarray) -> list[str]:
+    """Why a refined trajectory is refused (empty when it passes)."""
+    problems = []
+    if not ok:
+        problems.append(f"{int(bad.sum())} of {len(bad)} dense points invalid (min clearance {clear:.4g})")
+    if not traj.within_limits():
+        problems.append(f"limits exceeded {traj.limit_maxima()}")
+    if traj.spins:
+        problems.append(f"{traj.spins} turn(s) in place")
+    return problems
 
-    # Derivative control points on [0, 1]: V = Dv P (velocity / T), A = Da P (acceleration / T^2).
-    dv = np.zeros((k - 1, k))
-    for i in range(k - 1):
-        alpha = degree / (knots[i + degree + 1] - knots[i + 1])
-        dv[i, i], dv[i, i + 1] = -alpha, alpha
-    dd = np.zeros((k - 2, k - 1))
-    for i in range(k - 2):
-        beta = (degree - 1) / (knots[i + degree + 1] - knots[i + 2])
-        dd[i, i], dd[i, i + 1] = -beta, beta
-    da = dd @ dv
-    vel_rows = _polygon_rows(dv, polygon_sides)
-    acc_rows = _polygon_rows(da, polygon_sides)
-    shrink = math.cos(math.pi / polygon_sides)  # the inscribed polygon's apothem / radius
-    a_bound = min(limits.a_max, limits.a_lat_max)
 
-    # Cost 0.5 x' H x over x = P flattened row-major (index i * 2 + j).
-    d2 = np.diff(np.eye(k), n=2, axis=0)
-    d1 = np.diff(np.eye(k), n=1, axis=0)
-    hess = np.kron(2.0 * (d2.T @ d2 + length_weight * d1.T @ d1), np.eye(2))
+@dataclass(frozen=True)
+class _SplineProgram:
+    """What every round's program shares: the knots, the derivative polygons and the cost."""
 
-    # Initial guess: the polyline at the Greville abscissae by arc length (a uniform-speed spline).
-    dense = densify(path, poly_len / (8 * k) + 1e-9)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
-    greville = np.array([knots[i + 1:i + degree + 1].mean() for i in range(k)])
-    current = np.column_stack([np.interp(greville * arc[-1], arc, dense[:, j]) for j in range(2)])
+    knots: np.ndarray
+    degree: int
+    vel_rows: np.ndarray
+    """Velocity control points (V = Dv P, velocity / T) inside the inscribed polygon: rows over P."""
+    acc_rows: np.ndarray
+    """The same for the acceleration control points (A = Da P, acceleration / T^2)."""
+    shrink: float
+    """The inscribed polygon's apothem / radius."""
+    hessian: np.ndarray
+    """Cost 0.5 x' H x over x = P flattened row-major (index i * 2 + j)."""
+    v_max: float
+    a_bound: float
 
-    duration = time_factor * poly_len / limits.v_max
-    growths = 0
-    active: set[tuple[int, int]] = set()
-    solve_time = 0.0
-    best = None  # (length, traj, samples, control points, clearance, T)
-    lengths: list[float] = []
-    message = ""
-    solver_failed = False
-    rounds = 0
-    while rounds < max_rounds:
-        rounds += 1
-        p = basis @ current
-        dist, surf, normal = surface_query(p)
-        if dist.shape[1]:
-            rows, cols = np.nonzero(dist - safe_distance < influence)
-            active |= set(zip(rows.tolist(), cols.tolist()))
+    @classmethod
+    def make(cls, k: int, degree: int, sides: int, length_weight: float, limits: DdrLimits) -> "_SplineProgram":
+        knots = np.array(BsplineBasis(degree + 1, k, KnotVectorType.kClampedUniform, 0.0, 1.0).knots())
+        dv = np.zeros((k - 1, k))
+        for i in range(k - 1):
+            alpha = degree / (knots[i + degree + 1] - knots[i + 1])
+            dv[i, i], dv[i, i + 1] = -alpha, alpha
+        dd = np.zeros((k - 2, k - 1))
+        for i in range(k - 2):
+            beta = (degree - 1) / (knots[i + degree + 1] - knots[i + 2])
+            dd[i, i], dd[i, i + 1] = -beta, beta
+        d2 = np.diff(np.eye(k), n=2, axis=0)
+        d1 = np.diff(np.eye(k), n=1, axis=0)
+        return cls(knots=knots, degree=degree, vel_rows=_polygon_rows(dv, sides),
+                   acc_rows=_polygon_rows(dd @ dv, sides), shrink=math.cos(math.pi / sides),
+                   hessian=np.kron(2.0 * (d2.T @ d2 + length_weight * d1.T @ d1), np.eye(2)),
+                   v_max=limits.v_max, a_bound=min(limits.a_max, limits.a_lat_max))
+
+    @property
+    def k(self) -> int:
+        return len(self.knots) - self.degree - 1
+
+    def basis_at(self, params) -> np.ndarray:
+        return bspline_basis_matrix(self.knots, self.degree, params)
+
+    def initial_control_points(self, path, poly_len: float) -> np.ndarray:
+        """The polyline at the Greville abscissae by arc length (a uniform-speed spline)."""
+        k, degree = self.k, self.degree
+        dense = densify(path, poly_len / (8 * k) + 1e-9)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+        greville = np.array([self.knots[i + 1:i + degree + 1].mean() for i in range(k)])
+        return np.column_stack([np.interp(greville * arc[-1], arc, dense[:, j]) for j in range(2)])
+
+    def solve(self, path, lower, upper, duration: float, safety, start_heading, start_tangent_min):
+        """One round's program over [0, ``duration``]: (result, control-point variables, solve seconds)."""
+        k = self.k
         prog = MathematicalProgram()
         cp = prog.NewContinuousVariables(k, 2, "P")
         x = cp.flatten()
-        prog.AddQuadraticCost(hess, np.zeros(2 * k), x, is_convex=True)
+        prog.AddQuadraticCost(self.hessian, np.zeros(2 * k), x, is_convex=True)
         for j in range(2):
             prog.AddLinearEqualityConstraint(cp[0, j] == path[0, j])
             prog.AddLinearEqualityConstraint(cp[-1, j] == path[-1, j])
         prog.AddBoundingBoxConstraint(np.tile(lower, k), np.tile(upper, k), x)
-        prog.AddLinearConstraint(vel_rows, np.full(len(vel_rows), -np.inf),
-                                 np.full(len(vel_rows), limits.v_max * duration * shrink), x)
-        prog.AddLinearConstraint(acc_rows, np.full(len(acc_rows), -np.inf),
-                                 np.full(len(acc_rows), a_bound * duration ** 2 * shrink), x)
+        prog.AddLinearConstraint(self.vel_rows, np.full(len(self.vel_rows), -np.inf),
+                                 np.full(len(self.vel_rows), self.v_max * duration * self.shrink), x)
+        prog.AddLinearConstraint(self.acc_rows, np.full(len(self.acc_rows), -np.inf),
+                                 np.full(len(self.acc_rows), self.a_bound * duration ** 2 * self.shrink), x)
         if start_heading is not None:
             u = np.array([math.cos(start_heading), math.sin(start_heading)])
             # (P1 - P0) x u = 0 and (P1 - P0) . u >= start_tangent_min.
             prog.AddLinearEqualityConstraint(-u[1] * (cp[1, 0] - cp[0, 0]) + u[0] * (cp[1, 1] - cp[0, 1]) == 0.0)
             prog.AddLinearConstraint(u[0] * (cp[1, 0] - cp[0, 0]) + u[1] * (cp[1, 1] - cp[0, 1]) >= start_tangent_min)
-        if active:
-            pairs = np.array(sorted(active))
-            n = normal[pairs[:, 0], pairs[:, 1]]
-            a_mat = (basis[pairs[:, 0]][:, :, None] * n[:, None, :]).reshape(len(pairs), 2 * k)
-            lb = (n * surf[pairs[:, 0], pairs[:, 1]]).sum(axis=1) + safe_distance + margin
-            prog.AddLinearConstraint(a_mat, lb, np.full(len(pairs), np.inf), x)
-        t0 = time.perf_counter()
+        if safety is not None:
+            a_mat, lb = safety
+            prog.AddLinearConstraint(a_mat, lb, np.full(len(lb), np.inf), x)
+        tic = time.perf_counter()
         result = Solve(prog)
-        solve_time += time.perf_counter() - t0
-        if not result.is_success():
-            if growths < max_time_growths:
-                growths += 1
-                duration *= time_growth
-                rounds -= 1  # the same round again, with more time
-                continue
-            message = (f"round {rounds}: {result.get_solver_id().name()} returned "
-                       f"{result.get_solution_result().name} (T = {duration:.3g} s after {growths} increases)")
-            solver_failed = True
-            break
-        current = result.GetSolution(cp)
-        # Sample uniformly in arc length for the timed trajectory.
+        return result, cp, time.perf_counter() - tic
+
+    def arc_length_samples(self, control_points, path, n_samples: int, spacing: float):
+        """The spline sampled uniformly in arc length, ``spacing`` apart, its ends exactly the path's:
+        (points, their spline parameters)."""
         fine_u = np.linspace(0.0, 1.0, 20 * n_samples)
-        fine = bspline_basis_matrix(knots, degree, fine_u) @ current
+        fine = self.basis_at(fine_u) @ control_points
         fine_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(fine, axis=0), axis=1))])
-        m = max(2, int(math.ceil(fine_arc[-1] / check_spacing)) + 1)
+        m = max(2, int(math.ceil(fine_arc[-1] / spacing)) + 1)
         curve_u = np.interp(np.linspace(0.0, fine_arc[-1], m), fine_arc, fine_u)
-        curve = bspline_basis_matrix(knots, degree, curve_u) @ current
+        curve = self.basis_at(curve_u) @ control_points
         curve[0], curve[-1] = path[0], path[-1]
-        traj = BaseTrajectory(curve, limits, start_speed=start_speed, start_heading=start_heading,
-                              max_deviation=fillet_deviation)
-        ok, clear, s_chk, bad = _dense_check(traj, surface_query, motion_validator, lower, upper, safe_distance,
-                                             check_spacing)
-        problems = []
-        if not ok:
-            problems.append(f"{int(bad.sum())} of {len(bad)} dense points invalid (min clearance {clear:.4g})")
-        if not traj.within_limits():
-            problems.append(f"limits exceeded {traj.limit_maxima()}")
-        if traj.spins:
-            problems.append(f"{traj.spins} turn(s) in place")
-        if problems:
-            message = f"round {rounds}: " + "; ".join(problems)
-            if bad.any():  # the failing places join the program's samples
-                curve_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
-                extra = np.interp(s_chk[bad], curve_arc, curve_u)
-                params = np.unique(np.concatenate([params, extra]))
-                basis = bspline_basis_matrix(knots, degree, params)
-                active = set()  # sample indices changed; rebuilt from the current curve next round
-            continue
-        lengths.append(traj.length)
-        improved = best is None or traj.length < best[0]
-        if improved:
-            previous = best[0] if best is not None else None
-            best = (traj.length, traj, curve, current.copy(), clear, duration)
-            if previous is not None and previous - traj.length < converge_tol * previous:
-                break
-        else:
-            break
-    if best is None:
-        status = "unrefined_solver_failed" if solver_failed else "unrefined_invalid"
-        return fallback(status, rounds, solve_time, message or "no valid curve")
-    length, traj, curve, ctrl, clear, dur = best
-    return TrajectoryRefinement("refined", traj, curve, ctrl, poly_len, length, clear, rounds, solve_time,
-                                f"refined in {rounds} round(s); length {poly_len:.4g} -> {length:.4g}",
-                                spline_duration=dur, lengths=tuple(lengths))
+        return curve, curve_u
