@@ -125,6 +125,61 @@ def _wrap(a):
     return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def _checked_trajectory_arguments(points, limits, start_speed, start_heading, max_deviation, heading_tolerance,
+                                  ds):
+    """(points array, start_speed, max_deviation, heading_tolerance, ds), or a ValueError naming the argument."""
+    if not isinstance(limits, DdrLimits):
+        raise ValueError(f"limits must be a DdrLimits, got {type(limits).__name__}")
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
+        raise ValueError(f"points must be an (N >= 1, 2) array, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points must be finite")
+    start_speed = float(start_speed)
+    if not math.isfinite(start_speed) or start_speed < 0.0:
+        raise ValueError(f"start_speed must be finite and >= 0, got {start_speed!r}")
+    if start_heading is not None and not math.isfinite(float(start_heading)):
+        raise ValueError(f"start_heading must be finite or None, got {start_heading!r}")
+    max_deviation = float(max_deviation)
+    if not math.isfinite(max_deviation) or max_deviation < 0.0:
+        raise ValueError(f"max_deviation must be finite and >= 0, got {max_deviation!r}")
+    heading_tolerance = float(heading_tolerance)
+    if not heading_tolerance >= 0.0:
+        raise ValueError(f"heading_tolerance must be >= 0, got {heading_tolerance!r}")
+    return pts, start_speed, max_deviation, heading_tolerance, _positive("ds", ds)
+
+
+def _fillet_tangents(ell, delta, n_points: int, max_deviation: float):
+    """Fillet tangent lengths c at the vertices (0 at the ends) and the vertices that turn in place
+    (a turn where no fillet fits within ``max_deviation`` of the corner)."""
+    c = np.zeros(n_points)
+    spin_at = np.zeros(n_points, dtype=bool)
+    if len(ell) >= 2:
+        d = np.abs(delta)
+        turn = d >= 1e-12
+        cj = np.zeros(len(d))
+        if max_deviation > 0.0:
+            ok = turn & (d < np.pi - 1e-3)
+            with np.errstate(divide="ignore"):
+                cj = np.where(ok, np.minimum(np.minimum(0.5 * ell[:-1], 0.5 * ell[1:]),
+                                             max_deviation / np.tan(0.25 * np.maximum(d, 1e-300))), 0.0)
+        spin_at[1:-1] = turn & (cj < 1e-9)
+        c[1:-1] = np.where(turn & (cj >= 1e-9), cj, 0.0)
+    return c, spin_at
+
+
+def _nearest_nodes(node_s: np.ndarray, s) -> np.ndarray:
+    """Index of the node nearest to each s. A spin lies on a piece boundary, which is a node, but
+    its s (a running sum over all pieces) and the node's (the piece's start) can differ by
+    rounding: the nearest node, not the next one, is the boundary."""
+    s = np.asarray(s, dtype=float)
+    if not s.size:
+        return np.zeros(0, dtype=int)
+    right = np.minimum(np.searchsorted(node_s, s), len(node_s) - 1)
+    left = np.maximum(right - 1, 0)
+    return np.where(np.abs(node_s[left] - s) < np.abs(node_s[right] - s), left, right)
+
+
 class BaseTrajectory:
     """Timed DDR reference along the G1 curve through ``points`` (see the module docstring).
 
@@ -134,59 +189,43 @@ class BaseTrajectory:
 
     def __init__(self, points, limits: DdrLimits, *, start_speed: float = 0.0, start_heading: float | None = None,
                  max_deviation: float = 0.01, heading_tolerance: float = 0.05, ds: float = 0.05):
-        if not isinstance(limits, DdrLimits):
-            raise ValueError(f"limits must be a DdrLimits, got {type(limits).__name__}")
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
-            raise ValueError(f"points must be an (N >= 1, 2) array, got shape {pts.shape}")
-        if not np.all(np.isfinite(pts)):
-            raise ValueError("points must be finite")
-        start_speed = float(start_speed)
-        if not math.isfinite(start_speed) or start_speed < 0.0:
-            raise ValueError(f"start_speed must be finite and >= 0, got {start_speed!r}")
-        if start_heading is not None and not math.isfinite(float(start_heading)):
-            raise ValueError(f"start_heading must be finite or None, got {start_heading!r}")
-        max_deviation = float(max_deviation)
-        if not math.isfinite(max_deviation) or max_deviation < 0.0:
-            raise ValueError(f"max_deviation must be finite and >= 0, got {max_deviation!r}")
-        heading_tolerance = float(heading_tolerance)
-        if not heading_tolerance >= 0.0:
-            raise ValueError(f"heading_tolerance must be >= 0, got {heading_tolerance!r}")
-        ds = _positive("ds", ds)
+        pts, start_speed, max_deviation, heading_tolerance, ds = _checked_trajectory_arguments(
+            points, limits, start_speed, start_heading, max_deviation, heading_tolerance, ds)
         self.limits = limits
         self.curve_points = pts.copy()
         self.max_deviation = max_deviation
-
         # Drop repeated points.
         keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])
         q = pts[keep]
         seg = np.diff(q, axis=0)
-        ell = np.linalg.norm(seg, axis=1)
-        unit = seg / np.maximum(ell, 1e-300)[:, None]
         raw = np.arctan2(seg[:, 1], seg[:, 0])
         ref = float(start_heading) if start_heading is not None else (float(raw[0]) if len(raw) else 0.0)
         if len(raw):  # unwrap, the first heading relative to the start heading
             phi = (ref + _wrap(raw[0] - ref)) + np.concatenate([[0.0], np.cumsum(_wrap(np.diff(raw)))])
         else:
             phi = np.zeros(0)
+        s_end, spin_at = self._build_pieces(q, seg, phi, max_deviation)
+        # Spins: (s, theta_from, theta_to); at the start, then at vertices (after the line of segment j - 1).
+        spins: list[tuple[float, float, float]] = []
+        heading0 = float(phi[0]) if len(phi) else ref
+        if start_heading is not None and abs(heading0 - ref) > heading_tolerance:
+            spins.append((0.0, ref, heading0))
+            start_speed = 0.0
+        for j in np.nonzero(spin_at)[0]:
+            spins.append((float(s_end[2 * (j - 1)]), float(phi[j - 1]), float(phi[j])))
+        self._end_xy = q[-1].copy()
+        self._end_theta = float(phi[-1]) if len(phi) else ref
+        node_s, step_piece, spin_nodes, v = self._speed_profile(spins, start_speed, ds)
+        self._build_timing(node_s, step_piece, spin_nodes, v, spins)
+
+    def _build_pieces(self, q, seg, phi, max_deviation: float):
+        """The curve's pieces (lines and fillet arcs, the empty ones dropped) into the piece tables;
+        returns (s at the end of every line and arc piece, empty ones included; vertices that spin)."""
+        ell = np.linalg.norm(seg, axis=1)
+        unit = seg / np.maximum(ell, 1e-300)[:, None]
         delta = np.diff(phi)  # turning angle at interior vertex j = 1 .. n - 2 (delta[j - 1])
         n_seg = len(seg)
-
-        # Fillet tangent lengths c at the vertices (0 at the ends); spins where no fillet fits.
-        c = np.zeros(len(q))
-        spin_at = np.zeros(len(q), dtype=bool)
-        if n_seg >= 2:
-            d = np.abs(delta)
-            turn = d >= 1e-12
-            cj = np.zeros(len(d))
-            if max_deviation > 0.0:
-                ok = turn & (d < np.pi - 1e-3)
-                with np.errstate(divide="ignore"):
-                    cj = np.where(ok, np.minimum(np.minimum(0.5 * ell[:-1], 0.5 * ell[1:]),
-                                                 max_deviation / np.tan(0.25 * np.maximum(d, 1e-300))), 0.0)
-            spin_at[1:-1] = turn & (cj < 1e-9)
-            c[1:-1] = np.where(turn & (cj >= 1e-9), cj, 0.0)
-
+        c, spin_at = _fillet_tangents(ell, delta, len(q), max_deviation)
         # Pieces, interleaved: line of segment i, then the fillet arc at vertex i + 1.
         line_len = ell - c[:-1] - c[1:]
         line_xy = q[:-1] + c[:-1, None] * unit
@@ -200,52 +239,40 @@ class BaseTrajectory:
             arc_len[:-1] = np.where(fil, radius * np.abs(delta), 0.0)
             arc_k[:-1] = np.where(fil, delta / np.where(fil, arc_len[:-1], 1.0), 0.0)
         arc_xy = q[1:] - c[1:, None] * unit
-        all_len = np.column_stack([line_len, arc_len]).reshape(-1)
+        all_len = np.maximum(np.column_stack([line_len, arc_len]).reshape(-1), 0.0)
         all_xy = np.stack([line_xy, arc_xy], axis=1).reshape(-1, 2)
-        all_th = np.repeat(phi, 2)
         all_k = np.column_stack([np.zeros(n_seg), arc_k]).reshape(-1)
-        all_len = np.maximum(all_len, 0.0)
         s_end = np.cumsum(all_len)  # s at the end of each (possibly empty) piece
         real = all_len > 1e-12
         self._len = all_len[real]
         self._s0 = (s_end - all_len)[real]
         self._xy = all_xy[real].reshape(-1, 2)
-        self._th = all_th[real]
+        self._th = np.repeat(phi, 2)[real]
         self._k = all_k[real]
         self.length = float(s_end[-1]) if len(s_end) else 0.0
+        return s_end, spin_at
 
-        # Spins: (s, theta_from, theta_to); at the start, then at vertices (after the line of segment j - 1).
-        spins: list[tuple[float, float, float]] = []
-        heading0 = float(phi[0]) if len(phi) else ref
-        if start_heading is not None and abs(heading0 - ref) > heading_tolerance:
-            spins.append((0.0, ref, heading0))
-            start_speed = 0.0
-        for j in np.nonzero(spin_at)[0]:
-            spins.append((float(s_end[2 * (j - 1)]), float(phi[j - 1]), float(phi[j])))
-        self._end_xy = q[-1].copy()
-        self._end_theta = float(phi[-1]) if len(phi) else ref
-
-        # Grid nodes in s: every piece subdivided into >= 2 steps (a middle node with v > 0) of <= ds.
+    def _speed_profile(self, spins, start_speed: float, ds: float):
+        """Grid nodes in s (every piece in >= 2 steps of <= ds, so a middle node has v > 0), the
+        piece of each step, the node of each spin, and the node speeds (forward-backward pass)."""
+        limits = self.limits
         n_steps = np.maximum(2, np.ceil(self._len / ds).astype(int)) if len(self._len) else np.zeros(0, dtype=int)
         step_piece = np.repeat(np.arange(len(self._len)), n_steps)
         first = np.concatenate([[0], np.cumsum(n_steps)[:-1]]) if len(n_steps) else np.zeros(0, dtype=int)
         local = np.arange(len(step_piece)) - np.repeat(first, n_steps)
         node_s = np.concatenate([self._s0[step_piece] + self._len[step_piece] * local / n_steps[step_piece],
                                  [self.length]])
-        cap_piece = limits.speed_cap(self._k)
-        step_cap = cap_piece[step_piece]
+        step_cap = limits.speed_cap(self._k)[step_piece]
         cap = np.empty(len(node_s))
         cap[:-1] = step_cap
         if len(step_cap) > 1:
             cap[1:-1] = np.minimum(cap[1:-1], step_cap[:-1])
         cap[-1] = 0.0  # end at rest
-        spin_nodes = np.minimum(np.searchsorted(node_s, [sp[0] for sp in spins]), len(node_s) - 1) \
-            if spins else np.zeros(0, dtype=int)
+        spin_nodes = _nearest_nodes(node_s, [sp[0] for sp in spins])
         cap[spin_nodes] = 0.0
         v = cap.tolist()
         v[0] = min(start_speed, v[0])
-        dsn = np.diff(node_s)
-        two_a_ds = (2.0 * limits.a_max * dsn).tolist()
+        two_a_ds = (2.0 * limits.a_max * np.diff(node_s)).tolist()
         sqrt = math.sqrt
         for k in range(len(two_a_ds)):
             v[k + 1] = min(v[k + 1], sqrt(v[k] * v[k] + two_a_ds[k]))
@@ -253,11 +280,14 @@ class BaseTrajectory:
             v[k] = min(v[k], sqrt(v[k + 1] * v[k + 1] + two_a_ds[k]))
         v = np.array(v)
         self.start_speed = float(v[0])
+        return node_s, step_piece, spin_nodes, v
 
-        # Time intervals: one move per grid step, spins at their nodes (before the move from there).
+    def _build_timing(self, node_s, step_piece, spin_nodes, v, spins) -> None:
+        """The time intervals: one move per grid step, spins at their nodes (before the move from there)."""
+        dsn = np.diff(node_s)
         vk, vn = v[:-1], v[1:]
         n_move = len(dsn)
-        rate = limits.spin_rate
+        rate = self.limits.spin_rate
         sp_th0 = np.array([sp[1] for sp in spins], dtype=float)
         sp_dth = np.array([sp[2] - sp[1] for sp in spins], dtype=float)
         turning = np.abs(sp_dth) > 1e-12
@@ -266,12 +296,11 @@ class BaseTrajectory:
         order = np.argsort(key, kind="stable")
         with np.errstate(divide="ignore", invalid="ignore"):
             move_dur = 2.0 * dsn / (vk + vn)  # vk + vn > 0: inner nodes of a piece have v > 0
+            acc = (vn * vn - vk * vk) / (2.0 * dsn)
         self._kind = np.concatenate([np.zeros(n_move, dtype=int), np.ones(len(sp_nodes), dtype=int)])[order]
         dur = np.concatenate([move_dur, np.abs(sp_dth) / rate])[order]
         self._i_s0 = np.concatenate([node_s[:-1], node_s[sp_nodes]])[order]
         self._i_v0 = np.concatenate([vk, np.zeros(len(sp_nodes))])[order]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            acc = (vn * vn - vk * vk) / (2.0 * dsn)
         self._i_acc = np.concatenate([acc, np.zeros(len(sp_nodes))])[order]
         self._i_piece = np.concatenate([step_piece, np.full(len(sp_nodes), -1)])[order]
         self._i_th0 = np.concatenate([np.zeros(n_move), sp_th0])[order]

@@ -200,3 +200,18 @@ def test_at_scalar_matches_at():
             vec = np.stack(dut.at(ts), axis=1)
             sca = np.array([dut.at_scalar(t) for t in ts])
             assert np.allclose(vec, sca, atol=1e-9), (pts.shape, kw)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_every_turn_in_place_happens_at_a_vertex_and_the_duration_is_finite(seed):
+    # Short zigzags where the running sum of piece lengths and a piece's start differ by rounding:
+    # a spin once landed on the next piece's middle node, which could then hold v = 0 at both ends
+    # of a grid step (an infinite duration).
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.normal(size=(int(rng.integers(3, 9)), 2)) * rng.choice([0.01, 1.0]), axis=0)
+    traj = BaseTrajectory(pts, LIMITS, start_speed=float(rng.choice([0.0, 2.0])), max_deviation=0.0, ds=0.2)
+    assert np.isfinite(traj.duration)
+    spin_starts = traj._t0[traj._kind == 1]
+    x, y, _, _, _ = traj.at(spin_starts)
+    for p in np.column_stack([x, y]):
+        assert np.linalg.norm(pts - p, axis=1).min() < 1e-9
