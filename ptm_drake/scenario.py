@@ -25,6 +25,7 @@ import numpy as np
 
 from ptm_drake.config import ConfigError, parse_yaml, read_yaml_file, short
 from ptm_drake.environment import DynamicObstacle, Environment, LinearMotion, WaypointMotion
+from ptm_drake.formats import SCENARIO, Context
 from ptm_drake.geometry import Box, ObstacleSet, Sphere, point_box_distance, point_sphere_distance
 
 log = logging.getLogger(__name__)
@@ -39,12 +40,6 @@ __all__ = [
     "bundled_scenarios",
 ]
 
-_TOP_KEYS = {
-    "name", "description", "dim", "bounds", "start", "goal", "goal_tolerance",
-    "safe_distance", "obstacles", "dynamic_obstacles", "sensors",
-}
-_REQUIRED = ("dim", "bounds", "start", "goal")
-_SPHERE_WORDS = ("circle", "sphere")
 
 
 class ScenarioError(ConfigError):
@@ -144,185 +139,78 @@ class Scenario:
         )
 
 
-class _Reader:
-    """Typed access to the YAML tree that reports errors with their key path."""
-
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, reason: str):
-        raise ScenarioError(self.source, key, reason)
-
-    def number(self, value: Any, key: str, *, positive=False, nonnegative=False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"expected a number, got {type(value).__name__} {short(value)}")
-        try:
-            x = float(value)
-        except OverflowError:
-            x = math.inf  # an integer too large for a float
-        if not math.isfinite(x):
-            self.fail(key, f"expected a finite number, got {short(value)}")
-        if positive and x <= 0.0:
-            self.fail(key, f"must be > 0, got {short(value)}")
-        if nonnegative and x < 0.0:
-            self.fail(key, f"must be >= 0, got {short(value)}")
-        return x
-
-    def vector(self, value: Any, key: str, dim: int) -> np.ndarray:
-        if not isinstance(value, (list, tuple)):
-            self.fail(key, f"expected a list of {dim} numbers, got {type(value).__name__}")
-        if len(value) != dim:
-            self.fail(key, f"expected {dim} coordinates (dim is {dim}), got {len(value)}")
-        return np.array([self.number(v, f"{key}[{i}]") for i, v in enumerate(value)], dtype=float)
-
-    def mapping(self, value: Any, key: str, allowed: set[str]) -> dict:
-        if not isinstance(value, dict):
-            self.fail(key, f"expected a mapping, got {type(value).__name__}")
-        for k in value:
-            if k not in allowed:
-                self.fail(f"{key}.{k}" if key else str(k), f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        return value
-
-    def required(self, m: dict, k: str, key: str):
-        if k not in m:
-            self.fail(f"{key}.{k}" if key else k, "missing required key")
-        return m[k]
+def _build(shape: dict, center=None) -> Sphere | Box:
+    """A checked obstacle mapping as a shape (a sphere at ``center`` when given)."""
+    if "radius" in shape:
+        c = shape["center"] if center is None else center
+        return Sphere(tuple(map(float, c)), float(shape["radius"]))
+    return Box(tuple(map(float, shape["min"])), tuple(map(float, shape["max"])))
 
 
-def _parse_shape(r: _Reader, item: Any, key: str, dim: int, dynamic: bool):
-    if not isinstance(item, dict):
-        r.fail(key, f"expected a mapping, got {type(item).__name__}")
-    kind = r.required(item, "type", key)
-    motion_keys = {"velocity", "waypoints", "speed"} if dynamic else set()
-    if kind in _SPHERE_WORDS:
-        r.mapping(item, key, {"type", "center", "radius"} | motion_keys)
-        radius = r.number(r.required(item, "radius", key), f"{key}.radius", nonnegative=True)
-        if dynamic and "waypoints" in item and "center" in item:
-            r.fail(f"{key}.center", "give either center or waypoints, not both")
-        if dynamic and "waypoints" in item:
-            center = None
-        else:
-            center = r.vector(r.required(item, "center", key), f"{key}.center", dim)
-        shape = ("sphere", center, radius)
-    elif kind == "box":
-        r.mapping(item, key, {"type", "min", "max"} | motion_keys)
-        lo = r.vector(r.required(item, "min", key), f"{key}.min", dim)
-        hi = r.vector(r.required(item, "max", key), f"{key}.max", dim)
-        bad = np.nonzero(lo > hi)[0]
+def _check_box(fail, shape: dict, key: str) -> None:
+    if "min" in shape:
+        bad = np.nonzero(shape["min"] > shape["max"])[0]
         if bad.size:
             i = int(bad[0])
-            r.fail(f"{key}.min[{i}]", f"min > max ({lo[i]:g} > {hi[i]:g})")
-        shape = ("box", lo, hi)
-    else:
-        r.fail(f"{key}.type", f"unknown obstacle type {short(kind)} (expected circle, sphere or box)")
-    return shape
-
-
-def _parse_motion(r: _Reader, item: dict, key: str, dim: int):
-    has_v = "velocity" in item
-    has_w = "waypoints" in item
-    if has_v and has_w:
-        r.fail(f"{key}.velocity", "give either velocity or waypoints, not both")
-    if not has_v and not has_w:
-        r.fail(key, "a dynamic obstacle needs velocity or waypoints")
-    if has_v:
-        if "speed" in item:
-            r.fail(f"{key}.speed", "speed goes with waypoints, not with velocity")
-        return LinearMotion(tuple(r.vector(item["velocity"], f"{key}.velocity", dim)))
-    wps = item["waypoints"]
-    if not isinstance(wps, list) or not wps:
-        r.fail(f"{key}.waypoints", "expected a non-empty list of points")
-    pts = tuple(tuple(r.vector(w, f"{key}.waypoints[{i}]", dim)) for i, w in enumerate(wps))
-    speed = r.number(r.required(item, "speed", key), f"{key}.speed", nonnegative=True)
-    return WaypointMotion(pts, speed)
-
-
-def _build(shape, center_override=None):
-    kind, a, b = shape
-    if kind == "sphere":
-        c = a if center_override is None else center_override
-        return Sphere(tuple(map(float, c)), float(b))
-    return Box(tuple(map(float, a)), tuple(map(float, b)))
+            fail(f"{key}.min[{i}]", f"min > max ({shape['min'][i]:g} > {shape['max'][i]:g})")
 
 
 def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
-    """Validate a parsed YAML tree and build a :class:`Scenario`."""
-    r = _Reader(source)
+    """Validate a parsed YAML tree and build a :class:`Scenario`.
+
+    The keys, types, lengths and ranges are :data:`ptm_drake.formats.SCENARIO` (the definition
+    the JSON Schema is written from); what follows it here is what a schema cannot say:
+    boxes' min <= max, bounds that span something, start and goal inside the bounds and
+    outside every inflated obstacle.
+    """
+    def fail(key: str, reason: str):
+        raise ScenarioError(source, key, reason)
+
     if data is None:
-        r.fail("", "the file is empty")
+        fail("", "the file is empty")
     if not isinstance(data, dict):
-        r.fail("", f"expected a mapping of the scenario's keys (dim, bounds, start, goal, ...), "
-                   f"got {type(data).__name__} {short(data)}")
-    r.mapping(data, "", _TOP_KEYS)
-    for k in _REQUIRED:
-        r.required(data, k, "")
-    dim = data["dim"]
-    if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
-        r.fail("dim", f"must be 2 or 3, got {short(dim)}")
-    bounds = data["bounds"]
-    if not isinstance(bounds, list) or len(bounds) != dim:
-        r.fail("bounds", f"expected {dim} [min, max] pairs (dim is {dim})")
-    lower = np.empty(dim)
-    upper = np.empty(dim)
-    for i, pair in enumerate(bounds):
-        if not isinstance(pair, list) or len(pair) != 2:
-            r.fail(f"bounds[{i}]", "expected a [min, max] pair")
-        lower[i] = r.number(pair[0], f"bounds[{i}][0]")
-        upper[i] = r.number(pair[1], f"bounds[{i}][1]")
-        if lower[i] > upper[i]:
-            r.fail(f"bounds[{i}]", f"min > max ({lower[i]:g} > {upper[i]:g})")
+        fail("", f"expected a mapping of the scenario's keys (dim, bounds, start, goal, ...), "
+                 f"got {type(data).__name__} {short(data)}")
+    tree = SCENARIO.check(data, "", Context(fail))
+    dim = tree["dim"]
+    lower, upper = tree["bounds"][:, 0].copy(), tree["bounds"][:, 1].copy()
     with np.errstate(over="ignore", invalid="ignore"):
         diagonal = float(np.linalg.norm(upper - lower))
     if not math.isfinite(diagonal):
-        r.fail("bounds", f"the bounds are too large: their diagonal overflows ({(upper - lower).tolist()} wide)")
+        fail("bounds", f"the bounds are too large: their diagonal overflows ({(upper - lower).tolist()} wide)")
     if diagonal == 0.0:
-        r.fail("bounds", "the bounds enclose a single point (min == max on every axis): nothing to plan in")
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        r.fail("name", "expected a non-empty string")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        r.fail("description", "expected a string")
-    start = r.vector(data["start"], "start", dim)
-    goal = r.vector(data["goal"], "goal", dim)
-    tol = r.number(data.get("goal_tolerance", 0.5), "goal_tolerance", nonnegative=True)
-    safe = r.number(data.get("safe_distance", 0.0), "safe_distance", nonnegative=True)
+        fail("bounds", "the bounds enclose a single point (min == max on every axis): nothing to plan in")
+    name = tree.get("name", Path(source).stem)
+    start, goal = tree["start"], tree["goal"]
+    safe = tree["safe_distance"]
 
     obstacles: list[Sphere | Box] = []
-    raw = data.get("obstacles")
-    raw = [] if raw is None else raw
-    if not isinstance(raw, list):
-        r.fail("obstacles", "expected a list")
-    for i, item in enumerate(raw):
-        obstacles.append(_build(_parse_shape(r, item, f"obstacles[{i}]", dim, dynamic=False)))
+    for i, item in enumerate(tree["obstacles"]):
+        _check_box(fail, item, f"obstacles[{i}]")
+        obstacles.append(_build(item))
 
     dynamic: list[DynamicObstacle] = []
-    raw = data.get("dynamic_obstacles")
-    raw = [] if raw is None else raw
-    if not isinstance(raw, list):
-        r.fail("dynamic_obstacles", "expected a list")
-    for i, item in enumerate(raw):
-        key = f"dynamic_obstacles[{i}]"
-        shape = _parse_shape(r, item, key, dim, dynamic=True)
-        motion = _parse_motion(r, item, key, dim)
-        override = None
-        if isinstance(motion, WaypointMotion):
-            override = np.asarray(motion.waypoints[0])
-            if shape[0] == "box":
-                lo, hi = shape[1], shape[2]
-                half = 0.5 * (hi - lo)
-                shape = ("box", override - half, override + half)
-        dynamic.append(DynamicObstacle(_build(shape, override), motion))
+    for i, item in enumerate(tree["dynamic_obstacles"]):
+        _check_box(fail, item, f"dynamic_obstacles[{i}]")
+        if "velocity" in item:
+            dynamic.append(DynamicObstacle(_build(item), LinearMotion(tuple(item["velocity"]))))
+            continue
+        motion = WaypointMotion(tuple(tuple(w) for w in item["waypoints"]), item["speed"])
+        first = np.asarray(motion.waypoints[0])
+        if "min" in item:  # a box keeps its size, centred on the first waypoint
+            half = 0.5 * (item["max"] - item["min"])
+            item = {"min": first - half, "max": first + half}
+        dynamic.append(DynamicObstacle(_build(item, first), motion))
 
-    sensors = _parse_sensors(r, data.get("sensors"), dim)
+    sensors = _sensors(tree.get("sensors"))
 
     for label, point in (("start", start), ("goal", goal)):
         if np.any(point < lower) or np.any(point > upper):
-            r.fail(label, f"{point.tolist()} lies outside bounds {np.stack([lower, upper], 1).tolist()}")
+            fail(label, f"{point.tolist()} lies outside bounds {np.stack([lower, upper], 1).tolist()}")
     sc = Scenario(
         name=name, dim=dim, lower=lower, upper=upper, start=start, goal=goal,
-        goal_tolerance=tol, safe_distance=safe, obstacles=obstacles,
-        dynamic_obstacles=dynamic, sensors=sensors, description=description, source=source,
+        goal_tolerance=tree["goal_tolerance"], safe_distance=safe, obstacles=obstacles,
+        dynamic_obstacles=dynamic, sensors=sensors, description=tree["description"], source=source,
     )
     named = [(f"obstacles[{i}]", o) for i, o in enumerate(obstacles)]
     named += [(f"dynamic_obstacles[{i}]", d.shape_at(0.0, lower, upper)) for i, d in enumerate(dynamic)]
@@ -330,8 +218,8 @@ def parse_scenario(data: Any, source: str = "<string>") -> Scenario:
         for key, shape in named:
             d = _shape_distance(point, shape)
             if d <= safe:
-                r.fail(label, f"{point.tolist()} lies inside the inflated obstacle {key} "
-                              f"(distance {d:.3g} <= safe_distance {safe:g})")
+                fail(label, f"{point.tolist()} lies inside the inflated obstacle {key} "
+                            f"(distance {d:.3g} <= safe_distance {safe:g})")
     return sc
 
 
@@ -342,29 +230,12 @@ def _shape_distance(point: np.ndarray, shape: Sphere | Box) -> float:
     return float(point_box_distance(p, np.array([shape.lower]), np.array([shape.upper]))[0, 0])
 
 
-def _parse_sensors(r: _Reader, raw: Any, dim: int):
-    if raw is None:
+def _sensors(spec):
+    if spec is None:
         return None
-    if isinstance(raw, dict):
-        r.mapping(raw, "sensors", {"count", "radius", "resolution"})
-        count = r.required(raw, "count", "sensors")
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            r.fail("sensors.count", f"expected a non-negative integer, got {short(count)}")
-        radius = r.number(r.required(raw, "radius", "sensors"), "sensors.radius", nonnegative=True)
-        res = raw.get("resolution")
-        if res is not None:
-            res = r.number(res, "sensors.resolution", positive=True)
-        return AutoSensorSpec(count, radius, res)
-    if not isinstance(raw, list):
-        r.fail("sensors", "expected a list of {position, radius} or a mapping {count, radius}")
-    out = []
-    for i, item in enumerate(raw):
-        key = f"sensors[{i}]"
-        r.mapping(item, key, {"position", "radius"})
-        pos = r.vector(r.required(item, "position", key), f"{key}.position", dim)
-        rad = r.number(r.required(item, "radius", key), f"{key}.radius", nonnegative=True)
-        out.append(SensorSpec(tuple(map(float, pos)), rad))
-    return out
+    if isinstance(spec, dict):
+        return AutoSensorSpec(spec["count"], spec["radius"], spec.get("resolution"))
+    return [SensorSpec(tuple(map(float, s["position"])), s["radius"]) for s in spec]
 
 
 def bundled_scenarios() -> list[str]:
