@@ -11,10 +11,11 @@ loading such an experiment.
 from __future__ import annotations
 
 from ptm_drake.bench.scenes import register_scene_kind
+from ptm_drake.formats import ROBOT_SCENE
 
 __all__ = ["robot_problem", "robot_problem_check"]
 
-_KEYS = {"joints", "start", "goal", "base_pose", "arm_configuration", "padding", "edge_step_size", "goal_tolerance"}
+_KEYS = set(ROBOT_SCENE.keys)  # the experiment format's robot entry (ptm_drake.formats)
 _DIMS = {"base": 3, "arm": 6, "all": 9}
 
 

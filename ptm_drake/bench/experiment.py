@@ -11,22 +11,20 @@ naming the file, the key and the reason, before any planning.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ptm_drake.bench.scenes import SceneSpec, resolve_scenes
-from ptm_drake.config import ConfigError, parse_yaml, short
+from ptm_drake.config import ConfigError, parse_yaml
+from ptm_drake.formats import EXPERIMENT, Context
 from ptm_drake.planners import parse_options
 
 __all__ = ["ExperimentError", "PlannerSpec", "Experiment", "load_experiment", "parse_experiment", "MODES",
            "options_dict"]
 
-MODES = ("first_solution", "anytime")
-_TOP_KEYS = {"name", "seed", "runs", "mode", "times", "termination", "scenarios", "planners", "description"}
+MODES = EXPERIMENT.keys["mode"].node.values
 _MAX_FILE_BYTES = 1 << 20
-_MAX_RUNS = 1_000_000
 
 
 class ExperimentError(ConfigError):
@@ -77,32 +75,6 @@ def options_dict(options) -> dict[str, Any]:
     return out
 
 
-def _short(value: Any, limit: int = 60) -> str:
-    return short(value, limit)  # bounded work: a YAML alias bomb is not expanded
-
-
-class _Reader:
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, key: str, reason: str):
-        raise ExperimentError(self.source, key, reason)
-
-    def integer(self, value, key: str, low: int, high: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(key, f"expected an integer, got {_short(value)}")
-        if value < low or (high is not None and value > high):
-            self.fail(key, f"must be in [{low}, {high if high is not None else 'inf'}], got {value}")
-        return int(value)
-
-    def seconds(self, value, key: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"expected a number of seconds, got {_short(value)}")
-        if not (math.isfinite(value) and value > 0):
-            self.fail(key, f"must be a finite number of seconds > 0, got {value}")
-        return float(value)
-
-
 def load_experiment(path) -> Experiment:
     """Read, check and resolve an experiment file (paths in it are relative to it)."""
     path = Path(path)
@@ -124,101 +96,56 @@ def load_experiment(path) -> Experiment:
 
 
 def parse_experiment(data: Any, *, source: str = "<experiment>", base: Path | str = ".") -> Experiment:
-    r = _Reader(source)
+    """Check an experiment's parsed YAML tree and resolve its scenes and planners.
+
+    The keys, types and ranges are :data:`ptm_drake.formats.EXPERIMENT` (the definition the
+    JSON Schema is written from); what follows it here needs more than the file: the
+    scenes (files that exist and load), the planners' options (their dataclasses' checks),
+    increasing instants within the time limit, unique scene names and labels.
+    """
+    def fail(key: str, reason: str):
+        raise ExperimentError(source, key, reason)
+
     if not isinstance(data, dict):
-        r.fail("", f"expected a mapping at the top level, got {type(data).__name__}")
-    unknown = sorted(set(map(str, data)) - _TOP_KEYS)
-    if unknown:
-        r.fail(unknown[0], f"unknown key (keys: {', '.join(sorted(_TOP_KEYS))})")
-    for key in ("name", "seed", "runs", "scenarios", "planners"):
-        if key not in data:
-            r.fail(key, "required key is missing")
-    name = data["name"]
-    if not isinstance(name, str) or not name.strip() or len(name) > 200:
-        r.fail("name", f"expected a non-empty string of at most 200 characters, got {_short(name)}")
-    seed = r.integer(data["seed"], "seed", 0, 2**63 - 1)
-    runs = r.integer(data["runs"], "runs", 1, _MAX_RUNS)
-    mode = data.get("mode", "first_solution")
-    if mode not in MODES:
-        r.fail("mode", f"must be one of {', '.join(MODES)}, got {_short(mode)}")
+        fail("", f"expected a mapping at the top level, got {type(data).__name__}")
+    tree = EXPERIMENT.check(data, "", Context(fail))
+    term = tree["termination"]
+    time_limit, max_iterations = term.get("time_limit"), term.get("max_iterations")
+    times: tuple[float, ...] = tuple(tree.get("times", ()))
+    if any(b <= a for a, b in zip(times, times[1:])):
+        fail("times", "the instants must increase")
+    if times and time_limit is not None and times[-1] > time_limit:
+        fail("times", f"the last instant {times[-1]:g} s exceeds the time limit {time_limit:g} s")
 
-    term = data.get("termination")
-    if not isinstance(term, dict) or not term:
-        r.fail("termination", "required: a mapping with time_limit (s) and/or max_iterations")
-    bad = sorted(set(map(str, term)) - {"time_limit", "max_iterations"})
-    if bad:
-        r.fail(f"termination.{bad[0]}", "unknown key (keys: time_limit, max_iterations)")
-    time_limit = r.seconds(term["time_limit"], "termination.time_limit") if "time_limit" in term else None
-    max_iterations = (r.integer(term["max_iterations"], "termination.max_iterations", 1, 10**12)
-                      if "max_iterations" in term else None)
-    if time_limit is None and max_iterations is None:
-        r.fail("termination", "needs time_limit and/or max_iterations")
-
-    times: tuple[float, ...] = ()
-    if mode == "anytime":
-        raw = data.get("times")
-        if not isinstance(raw, list) or not raw or len(raw) > 100:
-            r.fail("times", "anytime mode needs a list of 1 to 100 instants (s)")
-        times = tuple(r.seconds(t, f"times[{i}]") for i, t in enumerate(raw))
-        if any(b <= a for a, b in zip(times, times[1:])):
-            r.fail("times", "the instants must increase")
-        if time_limit is not None and times[-1] > time_limit:
-            r.fail("times", f"the last instant {times[-1]:g} s exceeds the time limit {time_limit:g} s")
-    elif "times" in data:
-        r.fail("times", "only anytime mode records lengths at fixed times")
-
-    scen = data["scenarios"]
-    if not isinstance(scen, list) or not scen:
-        r.fail("scenarios", "expected a non-empty list")
     scenes: list[SceneSpec] = []
-    for i, entry in enumerate(scen):
-        scenes.extend(resolve_scenes(entry, key=f"scenarios[{i}]", source=source, base=Path(base),
-                                     fail=r.fail))
-    seen: dict[str, int] = {}
+    for i, entry in enumerate(data["scenarios"]):
+        scenes.extend(resolve_scenes(entry, key=f"scenarios[{i}]", source=source, base=Path(base), fail=fail))
+    seen: set[str] = set()
     for s in scenes:
         if s.name in seen:
-            r.fail("scenarios", f"two scenes are named {s.name!r}: give one a different name")
-        seen[s.name] = 1
+            fail("scenarios", f"two scenes are named {s.name!r}: give one a different name")
+        seen.add(s.name)
 
-    plans = data["planners"]
-    if not isinstance(plans, list) or not plans:
-        r.fail("planners", "expected a non-empty list")
-    planners = [_planner(r, entry, f"planners[{i}]") for i, entry in enumerate(plans)]
+    planners = [_planner(fail, entry, f"planners[{i}]") for i, entry in enumerate(tree["planners"])]
     labels = [p.label for p in planners]
     for label in labels:
         if labels.count(label) > 1:
-            r.fail("planners", f"the label {label!r} is used twice: labels must be unique")
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        r.fail("description", "expected a string")
-    return Experiment(name=name.strip(), source=source, seed=seed, runs=runs, mode=mode, times=times,
-                      time_limit=time_limit, max_iterations=max_iterations, scenes=tuple(scenes),
-                      planners=tuple(planners), description=description)
+            fail("planners", f"the label {label!r} is used twice: labels must be unique")
+    return Experiment(name=tree["name"].strip(), source=source, seed=tree["seed"], runs=tree["runs"],
+                      mode=tree["mode"], times=times, time_limit=time_limit, max_iterations=max_iterations,
+                      scenes=tuple(scenes), planners=tuple(planners), description=tree["description"])
 
 
-def _planner(r: _Reader, entry: Any, key: str) -> PlannerSpec:
+def _planner(fail, entry: Any, key: str) -> PlannerSpec:
+    """A checked planner entry (a name, or {name, label, options}) with its full options."""
     if isinstance(entry, str):
-        name, label, overrides = entry, entry, {}
-    elif isinstance(entry, dict):
-        bad = sorted(set(map(str, entry)) - {"name", "label", "options"})
-        if bad:
-            r.fail(f"{key}.{bad[0]}", "unknown key (keys: name, label, options)")
-        if "name" not in entry:
-            r.fail(f"{key}.name", "required key is missing")
-        name = entry["name"]
-        label = entry.get("label", name)
-        overrides = entry.get("options", {}) or {}
-        if not isinstance(overrides, dict):
-            r.fail(f"{key}.options", f"expected a mapping of option names to values, got {_short(overrides)}")
-    else:
-        r.fail(key, f"expected a planner name or a mapping with name, label, options; got {_short(entry)}")
-    if not isinstance(name, str) or not name:
-        r.fail(f"{key}.name", f"expected a planner name, got {_short(name)}")
-    if not isinstance(label, str) or not label.strip() or len(label) > 100 or "\n" in label:
-        r.fail(f"{key}.label", f"expected a one-line label of at most 100 characters, got {_short(label)}")
+        entry = {"name": entry, "options": {}}
+    name = entry["name"]
+    label = entry.get("label", name)
+    overrides = entry["options"]
     try:
         options = parse_options(name, {str(k): v for k, v in overrides.items()})
     except (ValueError, TypeError) as exc:
-        r.fail(key, str(exc))
+        fail(key, str(exc))
     return PlannerSpec(name=name, label=label.strip(), options=options_dict(options),
                        explicit=tuple(str(k) for k in overrides))
