@@ -9,6 +9,9 @@ The Drake commands are declared here like the others, but what they need of
 ``--help``, ``plan``, ``scenarios`` and the rest load no pydrake and no torch
 (tests/test_cli_imports.py; benchmarks/cli_import_time.py measures it).
 
+````ptm-drake schema scenario|experiment [--out FILE.json]`` prints the
+formats' JSON Schema (:mod:`ptm_drake.formats`).
+
 ``ptm-drake plan SCENARIO|NAME --planner NAME --seed N --time-limit S
 [--max-iterations N] [--json OUT] [--plot OUT.png] [--option KEY=VALUE ...]``
 writes the plan-result JSON of ``docs/scenario-format.md`` (without
@@ -404,6 +407,31 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    """``ptm-drake schema scenario|experiment [--out FILE.json]``: the format's JSON Schema
+    (draft 2020-12), written from the definition the loaders check with (ptm_drake.formats)."""
+    from ptm_drake.formats import json_schema
+
+    text = json.dumps(json_schema(args.format), indent=2) + "\n"
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    out = Path(args.out)
+    _check_output(out, "--out", (".json",))
+    check_outputs([("--out", out)])
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    try:
+        _atomic_write(out, write)
+    except OSError as exc:
+        raise CliError(f"--out {out}: cannot write it ({_os_error(exc)})") from None
+    print(f"the {args.format} schema written to {out}")
+    return 0
+
+
 def cmd_train(args) -> int:
     import math
 
@@ -616,6 +644,13 @@ def build_parser() -> argparse.ArgumentParser:
     plan.set_defaults(func=cmd_plan)
     sc = sub.add_parser("scenarios", help="list the bundled scenarios")
     sc.set_defaults(func=cmd_scenarios)
+    sch = sub.add_parser("schema", help="print the JSON Schema of scenario or experiment files",
+                         description="ptm-drake schema scenario|experiment [--out FILE.json]: the JSON Schema "
+                                     "(draft 2020-12) of the format, from the definition the loaders check with "
+                                     "(docs/scenario-format.md)")
+    sch.add_argument("format", choices=("scenario", "experiment"), help="which file format")
+    sch.add_argument("--out", default=None, metavar="FILE.json", help="write it here instead of stdout")
+    sch.set_defaults(func=cmd_schema)
     tr = sub.add_parser("train", help="train the Classification LSTM on a dataset directory")
     tr.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json + data.npz)")
     tr.add_argument("--out", required=True, metavar="MODEL_PATH",

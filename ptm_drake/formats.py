@@ -22,6 +22,7 @@ pydantic.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -30,7 +31,7 @@ from ptm_drake.config import short
 
 __all__ = ["Node", "Number", "Integer", "Text", "Choice", "Dim", "Point", "Numbers", "Bounds", "ListOf", "Key",
            "Record", "Tagged", "ByType", "ByKey", "Mapping", "Rule", "Context", "SCENARIO", "EXPERIMENT",
-           "json_schema", "ROBOT_SCENE", "FORMATS", "schema_keys", "SCHEMA_DIALECT"]
+           "json_schema", "ROBOT_SCENE", "FORMATS", "schema_keys", "key_table", "SCHEMA_DIALECT"]
 
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -193,7 +194,7 @@ class Dim(Node):
         return value
 
     def schema(self, dim):
-        return self._doc({"enum": [2, 3] if dim is None else [dim]})
+        return self._doc({"enum": [2, 3]})
 
 
 @dataclass
@@ -533,18 +534,21 @@ _RADIUS = Number(minimum=0.0, unit=_LENGTH, doc="radius (>= 0)")
 def _shape(kind: str, dynamic: bool) -> Record:
     keys: dict[str, Key] = {"type": Key(Text(), required=True, doc="circle or sphere (either word in 2D and 3D), or box")}
     if kind == "sphere":
-        keys["center"] = Key(Point(doc="centre, dim numbers" + ("; with waypoints, the first waypoint" if dynamic
-                                                                  else "")), required=not dynamic)
+        keys["center"] = Key(Point(doc="centre, dim numbers"), required=not dynamic,
+                             default_doc="the first waypoint (required with velocity)" if dynamic else "")
         keys["radius"] = Key(_RADIUS, required=True)
     else:
         keys["min"] = Key(Point(doc="lowest corner, dim numbers (min <= max on every axis)"), required=True)
         keys["max"] = Key(Point(doc="highest corner, dim numbers"), required=True)
     rules: list[Rule] = []
     if dynamic:
-        keys["velocity"] = Key(Point(doc="linear motion (units/s), reflected off the bounds"))
+        keys["velocity"] = Key(Point(doc="linear motion (units/s), reflected off the bounds"),
+                               default_doc="none (give velocity or waypoints)")
         keys["waypoints"] = Key(ListOf(Point(), min_items=1, what="expected a non-empty list of points",
-                                       doc="piecewise-linear path, looped; the shape starts at the first point"))
-        keys["speed"] = Key(Number(minimum=0.0, unit=f"{_LENGTH}/s", doc="speed along the waypoints (>= 0)"))
+                                       doc="piecewise-linear path, looped; the shape starts at the first point"),
+                                default_doc="none (give velocity or waypoints)")
+        keys["speed"] = Key(Number(minimum=0.0, unit=f"{_LENGTH}/s", doc="speed along the waypoints (>= 0)"),
+                            default_doc="required with waypoints")
         rules += [Rule("exclusive", "velocity", "waypoints"),
                   Rule("needs_one", "velocity", "waypoints", reason="a dynamic obstacle needs velocity or waypoints"),
                   Rule("exclusive", "speed", "velocity", reason="speed goes with waypoints, not with velocity"),
@@ -682,11 +686,13 @@ ROBOT_SCENE = Record({
     "start": Key(Numbers(doc="start configuration (3, 6 or 9 numbers by joints)"),
                  default_doc="the scenario's start"),
     "goal": Key(Numbers(doc="goal configuration (3, 6 or 9 numbers by joints)"), default_doc="the scenario's goal"),
-    "base_pose": Key(Point(length=3, doc="the parked base's x, y, yaw (joints: arm)")),
-    "arm_configuration": Key(Point(length=6, doc="the arm's joints while the base moves (joints: base)")),
-    "padding": Key(Number(minimum=0.0, unit="m", doc="collision padding")),
-    "edge_step_size": Key(Number(above=0.0, doc="the checker's edge step")),
-    "goal_tolerance": Key(Number(minimum=0.0, doc="goal tolerance in configuration space")),
+    "base_pose": Key(Point(length=3, doc="the held base's x, y, heading (joints: arm)"),
+                     default_doc="the scenario's start, heading 0"),
+    "arm_configuration": Key(Point(length=6, doc="the held arm's joints (joints: base)"), default_doc="folded"),
+    "padding": Key(Number(minimum=0.0, unit="m", doc="robot-obstacle margin"), default=0.05),
+    "edge_step_size": Key(Number(above=0.0, doc="the edge-check resolution"), default=0.05),
+    "goal_tolerance": Key(Number(minimum=0.0, doc="goal tolerance in configuration space"),
+                          default_doc="the scenario's (base), 0.1 (arm, all)"),
 }, doc="ddr_arm planned with Drake's collision checker (docs/benchmarking.md)", sorted_unknown=True)
 
 _SCENE = ByType(
@@ -712,7 +718,7 @@ _SCENE = ByType(
         ("scenario", Record({
             "scenario": Key(_SCENARIO_REF, required=True),
             "name": Key(_SCENE_NAME, default_doc="the scenario's name"),
-            "robot": Key(ROBOT_SCENE, nullable=True),
+            "robot": Key(ROBOT_SCENE, nullable=True, default_doc="none: the scenario's point robot"),
         }, sorted_unknown=True, extra_keys=_plugin_kinds, doc="a scenario, optionally with the robot")),
     ), what="expected one of the keys scenario, movingai, ros_map"),
     what="expected a scenario name or file, or a mapping",
@@ -733,14 +739,16 @@ EXPERIMENT = Record(
         "mode": Key(Choice(("first_solution", "anytime")), default="first_solution",
                     doc="stop at the first solution, or run to the limit recording lengths at times"),
         "termination": Key(Record({
-            "time_limit": Key(_SECONDS, doc="seconds per run"),
-            "max_iterations": Key(Integer(minimum=1, maximum=10**12), doc="iterations per run"),
+            "time_limit": Key(_SECONDS, doc="seconds per run", default_doc="none (give it or max_iterations)"),
+            "max_iterations": Key(Integer(minimum=1, maximum=10**12), doc="iterations per run",
+                                  default_doc="none (give it or time_limit)"),
         }, rules=(Rule("needs_one", "time_limit", "max_iterations",
                        reason="required: time_limit (s) and/or max_iterations"),), sorted_unknown=True),
             required=True, doc="when a run stops: the first of the two"),
         "times": Key(ListOf(_SECONDS, min_items=1, max_items=100,
                             what="anytime mode needs a list of 1 to 100 instants (s)"),
-                     doc="anytime mode: increasing instants (s) at which path lengths are recorded"),
+                     doc="anytime mode: increasing instants (s) at which path lengths are recorded",
+                     default_doc="required in anytime mode, refused otherwise"),
         "scenarios": Key(ListOf(_SCENE, min_items=1), required=True, doc="the scenes"),
         "planners": Key(ListOf(ByType(
             string=PlannerName(),
@@ -787,6 +795,47 @@ def json_schema(name: str) -> dict:
         planner["allOf"] = planner_options_schema()["allOf"]
         return out
     raise ValueError(f"unknown format {name!r} (formats: {', '.join(FORMATS)})")
+
+
+def _default_text(k: Key) -> str:
+    if k.required:
+        return "required"
+    if k.default_doc:
+        return k.default_doc
+    if k.default is None:
+        return "absent"
+    return json.dumps(k.default() if callable(k.default) else k.default)
+
+
+def key_table(node: Node, prefix: str = "", variant: str = "") -> list[tuple[str, str, str]]:
+    """``(key path, variant, default)`` for every key of a format, in definition order.
+
+    ``variant`` says which kind of entry has the key (``circle/sphere``, ``box``,
+    ``movingai``, ...; empty when every kind has it); the default is JSON (``0.5``,
+    ``"first_solution"``), words, ``required`` or ``absent`` (optional, nothing by default).
+    docs/scenario-format.md's key tables list the same rows (tests/test_formats.py)."""
+    out: list[tuple[str, str, str]] = []
+    if isinstance(node, Record):
+        for name, k in node.keys.items():
+            path = _join(prefix, name)
+            out.append((path, variant, _default_text(k)))
+            out += key_table(k.node, path, variant)
+    elif isinstance(node, ListOf):
+        out += key_table(node.item, prefix + "[]", variant)
+    elif isinstance(node, Tagged):
+        groups: dict[int, list[str]] = {}
+        for word, rec in node.cases.items():
+            groups.setdefault(id(rec), []).append(word)
+        for words in groups.values():
+            out += key_table(node.cases[words[0]], prefix, "/".join(words))
+    elif isinstance(node, ByType):
+        for n in (node.string, node.list, node.mapping):
+            if n is not None:
+                out += key_table(n, prefix, variant)
+    elif isinstance(node, ByKey):
+        for word, rec in node.cases:
+            out += key_table(rec, prefix, word)
+    return out
 
 
 def schema_keys(node: Node, prefix: str = "") -> set[str]:
