@@ -528,18 +528,19 @@ class ByKey(Node):
 # --------------------------------------------------------------------------- the scenario format
 
 _LENGTH = "scenario units"
-_RADIUS = Number(minimum=0.0, unit=_LENGTH, doc="radius (>= 0)")
+_RADIUS = Number(minimum=0.0, unit=_LENGTH, doc="radius")
 
 
 def _shape(kind: str, dynamic: bool) -> Record:
-    keys: dict[str, Key] = {"type": Key(Text(), required=True, doc="circle or sphere (either word in 2D and 3D), or box")}
+    word = "circle or sphere (either word in 2D and 3D)" if kind == "sphere" else "box: axis-aligned"
+    keys: dict[str, Key] = {"type": Key(Text(), required=True, doc=word)}
     if kind == "sphere":
-        keys["center"] = Key(Point(doc="centre, dim numbers"), required=not dynamic,
+        keys["center"] = Key(Point(doc="centre"), required=not dynamic,
                              default_doc="the first waypoint (required with velocity)" if dynamic else "")
         keys["radius"] = Key(_RADIUS, required=True)
     else:
-        keys["min"] = Key(Point(doc="lowest corner, dim numbers (min <= max on every axis)"), required=True)
-        keys["max"] = Key(Point(doc="highest corner, dim numbers"), required=True)
+        keys["min"] = Key(Point(doc="lowest corner (min <= max on every axis)"), required=True)
+        keys["max"] = Key(Point(doc="highest corner"), required=True)
     rules: list[Rule] = []
     if dynamic:
         keys["velocity"] = Key(Point(doc="linear motion (units/s), reflected off the bounds"),
@@ -547,7 +548,7 @@ def _shape(kind: str, dynamic: bool) -> Record:
         keys["waypoints"] = Key(ListOf(Point(), min_items=1, what="expected a non-empty list of points",
                                        doc="piecewise-linear path, looped; the shape starts at the first point"),
                                 default_doc="none (give velocity or waypoints)")
-        keys["speed"] = Key(Number(minimum=0.0, unit=f"{_LENGTH}/s", doc="speed along the waypoints (>= 0)"),
+        keys["speed"] = Key(Number(minimum=0.0, unit=f"{_LENGTH}/s", doc="speed along the waypoints"),
                             default_doc="required with waypoints")
         rules += [Rule("exclusive", "velocity", "waypoints"),
                   Rule("needs_one", "velocity", "waypoints", reason="a dynamic obstacle needs velocity or waypoints"),
@@ -569,15 +570,15 @@ SCENARIO = Record(
     title="ptm-drake scenario file (version 1)",
     doc="A planning problem: docs/scenario-format.md.",
     keys={
-        "dim": Key(Dim(doc="workspace dimension, 2 or 3"), required=True),
+        "dim": Key(Dim(doc="workspace dimension"), required=True),
         "bounds": Key(Bounds(doc="[min, max] per axis, inclusive"), required=True),
         "name": Key(Text(min_length=1, what="a non-empty string", doc="identifier, free text"),
                     default_doc="the file's stem"),
         "description": Key(Text(doc="free text"), default=""),
-        "start": Key(Point(doc="start point, dim numbers"), required=True),
-        "goal": Key(Point(doc="goal point, dim numbers"), required=True),
+        "start": Key(Point(doc="start point"), required=True),
+        "goal": Key(Point(doc="goal point"), required=True),
         "goal_tolerance": Key(Number(minimum=0.0, unit=_LENGTH), default=0.5,
-                              doc="the goal is reached when |q - goal| <= it"),
+                              doc="the goal is reached within this distance of it"),
         "safe_distance": Key(Number(minimum=0.0, unit=_LENGTH), default=0.0,
                              doc="d_safe: every obstacle is inflated by it"),
         "obstacles": Key(ListOf(_obstacle(False)), nullable=True, default=list, default_doc="none",
@@ -586,13 +587,13 @@ SCENARIO = Record(
                                  doc="obstacles that move with time t >= 0"),
         "sensors": Key(ByType(
             list=ListOf(Record({
-                "position": Key(Point(doc="sensor position, dim numbers"), required=True),
-                "radius": Key(Number(minimum=0.0, unit=_LENGTH, doc="coverage radius (>= 0)"), required=True),
+                "position": Key(Point(doc="sensor position"), required=True),
+                "radius": Key(Number(minimum=0.0, unit=_LENGTH, doc="coverage radius"), required=True),
             }, doc="one visual sensor")),
             mapping=Record({
-                "count": Key(Integer(minimum=0, doc="how many sensors (>= 0)"), required=True),
-                "radius": Key(Number(minimum=0.0, unit=_LENGTH, doc="coverage radius (>= 0)"), required=True),
-                "resolution": Key(Number(above=0.0, unit=_LENGTH, doc="deployment grid cell size (> 0)"),
+                "count": Key(Integer(minimum=0, doc="how many sensors"), required=True),
+                "radius": Key(Number(minimum=0.0, unit=_LENGTH, doc="coverage radius"), required=True),
+                "resolution": Key(Number(above=0.0, unit=_LENGTH, doc="deployment grid cell size"),
                                   nullable=True, default_doc="from the scene"),
             }, doc="an automatic deployment"),
             what="expected a list of {position, radius} or a mapping {count, radius}",
@@ -859,3 +860,85 @@ def schema_keys(node: Node, prefix: str = "") -> set[str]:
         for _, rec in node.cases:
             out |= schema_keys(rec, prefix)
     return out
+
+
+def describe(node: Node) -> str:
+    """A node's value in a few words, for the docs' key tables."""
+    if isinstance(node, Number):
+        bound = f" >= {node.minimum:g}" if node.minimum is not None else (
+            f" > {node.above:g}" if node.above is not None else "")
+        return f"number{bound}" + (f" ({node.unit})" if node.unit else "")
+    if isinstance(node, Integer):
+        if node.minimum is not None and node.maximum is not None:
+            high = {2**63 - 1: "2^63 - 1", 10**12: "10^12"}.get(node.maximum, str(node.maximum))
+            return f"integer in [{node.minimum}, {high}]"
+        return "integer" + (f" >= {node.minimum}" if node.minimum is not None else "")
+    if isinstance(node, Text):
+        return "string" + (f", at most {node.max_length} characters" if node.max_length else "") + (
+            ", one line" if node.one_line else "") + (", not blank" if node.nonempty else "") + (
+            ", not empty" if node.min_length else "")
+    if isinstance(node, Choice):
+        return " \\| ".join(f"`{v}`" for v in node.values)
+    if isinstance(node, Dim):
+        return "`2` \\| `3`"
+    if isinstance(node, Point):
+        return f"{node.length} numbers" if node.length is not None else "dim numbers"
+    if isinstance(node, Numbers):
+        return "list of numbers"
+    if isinstance(node, Bounds):
+        return "dim `[min, max]` pairs"
+    if isinstance(node, ListOf):
+        size = f" of {node.min_items} to {node.max_items}" if node.max_items else (" (not empty)" if node.min_items else "")
+        inner = describe(node.item)
+        return f"list{size}" + ("" if inner in ("mapping", "list or mapping") else f" of {inner}")
+    if isinstance(node, (Record, Tagged, ByKey, Mapping)):
+        return "mapping"
+    if isinstance(node, ByType):
+        kinds = [k for k, n in (("string", node.string), ("list", node.list), ("mapping", node.mapping)) if n]
+        return " or ".join(kinds)
+    if isinstance(node, PlannerName):
+        return "planner name"
+    return type(node).__name__
+
+
+def _rows(node: Node, prefix: str = "", variant: str = "") -> list[tuple[str, str, str, str]]:
+    out = []
+    if isinstance(node, Record):
+        for name, k in node.keys.items():
+            path = _join(prefix, name)
+            words = describe(k.node)
+            what = k.doc or k.node.doc
+            out.append((path, variant, _default_text(k), f"{words}: {what}" if what else words))
+            out += _rows(k.node, path, variant)
+    elif isinstance(node, ListOf):
+        out += _rows(node.item, prefix + "[]", variant)
+    elif isinstance(node, Tagged):
+        groups: dict[int, list[str]] = {}
+        for word, rec in node.cases.items():
+            groups.setdefault(id(rec), []).append(word)
+        for words in groups.values():
+            out += _rows(node.cases[words[0]], prefix, "/".join(words))
+    elif isinstance(node, ByType):
+        for n in (node.string, node.list, node.mapping):
+            if n is not None:
+                out += _rows(n, prefix, variant)
+    elif isinstance(node, ByKey):
+        for word, rec in node.cases:
+            out += _rows(rec, prefix, word)
+    return out
+
+
+def markdown_table(name: str) -> str:
+    """The key table of a format for docs/scenario-format.md: key, for (which kind of entry),
+    default, value (``python -m ptm_drake.formats scenario|experiment`` prints it)."""
+    lines = ["| key | for | default | value |", "|---|---|---|---|"]
+    for path, variant, default, what in _rows(FORMATS[name]):
+        shown = default if not (default[:1] in '"0123456789' or default.startswith("-")) else f"`{default}`"
+        lines.append(f"| `{path}` | {variant} | {shown} | {what} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(markdown_table(sys.argv[1] if len(sys.argv) > 1 else "scenario"))
