@@ -75,14 +75,15 @@ def test_a_bench_without_robot_scenes_imports_no_drake(tmp_path):
 
 def test_bench_knows_robot_scenes_and_imports_drake_for_them(tmp_path):
     """The robot scene kind is registered by the command (a plugin string): an experiment with a robot
-    scene reaches ptm_drake.systems.bench's check, which rejects a bad joints value in one line."""
+    scene reaches ptm_drake.systems.bench's check, which rejects a start of the wrong size in one line
+    (what the experiment format checks itself, e.g. ``joints: legs``, is refused before: test_formats)."""
     exp = tmp_path / "exp.yaml"
-    exp.write_text("name: x\nseed: 0\nruns: 1\nscenarios: [{scenario: paper-2d, robot: {joints: legs}}]\nplanners: [rrt]\n"
-                   "termination: {time_limit: 1}\n")
+    exp.write_text("name: x\nseed: 0\nruns: 1\nscenarios: [{scenario: paper-2d, robot: {joints: base, start: [1, 2]}}]\n"
+                   "planners: [rrt]\ntermination: {time_limit: 1}\n")
     code, loaded, err = loaded_after(["bench", str(exp), "--out", str(tmp_path / "out")])
     assert code == 1, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "joints: must be base, arm or all" in lines[0], err
+    lines = [line for line in err.strip().splitlines() if not line.startswith("INFO:drake:")]  # Drake's own log
+    assert len(lines) == 1 and "scenarios[0].robot" in lines[0] and "start must be 3 finite numbers" in lines[0], err
     assert "pydrake" in loaded and "ptm_drake.systems" in loaded
     assert not (tmp_path / "out").exists()
 

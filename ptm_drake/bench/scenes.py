@@ -70,11 +70,12 @@ def _short(value: Any, limit: int = 60) -> str:
 
 
 def resolve_scenes(entry: Any, *, key: str, source: str, base: Path, fail: Callable) -> list[SceneSpec]:
-    """The scenes of one ``scenarios`` entry (see docs/benchmarking.md); ``fail(key, reason)`` raises."""
+    """The scenes of one ``scenarios`` entry (see docs/benchmarking.md), an entry the experiment
+    format (:data:`ptm_drake.formats.EXPERIMENT`) has checked: its keys, types and ranges. Here:
+    files and bundled names that exist and load, buckets that have queries, starts and goals in
+    free space, plugin kinds that are registered. ``fail(key, reason)`` raises."""
     if isinstance(entry, str):
         return [_scenario_scene(entry, key=key, base=base, fail=fail)]
-    if not isinstance(entry, dict):
-        fail(key, f"expected a scenario name or file, or a mapping; got {_short(entry)}")
     if "movingai" in entry:
         return _movingai_scenes(entry, key=key, base=base, fail=fail)
     if "ros_map" in entry:
@@ -154,20 +155,11 @@ def _plugin_scene(kind: str, base_scene: SceneSpec, params: dict, name, *, key: 
 def _movingai_scenes(entry: dict, *, key: str, base: Path, fail: Callable) -> list[SceneSpec]:
     from ptm_drake.maps import MapError, load_movingai_map, load_movingai_scen, query_problem
 
-    allowed = {"movingai", "scen", "buckets", "per_bucket", "safe_distance", "goal_tolerance"}
-    bad = sorted(set(map(str, entry)) - allowed)
-    if bad:
-        fail(f"{key}.{bad[0]}", f"unknown key (keys: {', '.join(sorted(allowed))})")
-    for k in ("movingai", "scen"):
-        if not isinstance(entry.get(k), str):
-            fail(f"{key}.{k}", "required: a file path relative to the experiment")
     map_path = (base / entry["movingai"]).resolve()
     scen_path = (base / entry["scen"]).resolve()
-    safe = _number(entry.get("safe_distance", 0.0), f"{key}.safe_distance", fail, low=0.0)
-    tol = _number(entry.get("goal_tolerance", 0.5), f"{key}.goal_tolerance", fail, low=0.0)
+    safe = float(entry.get("safe_distance", 0.0))
+    tol = float(entry.get("goal_tolerance", 0.5))
     per_bucket = entry.get("per_bucket", 1)
-    if isinstance(per_bucket, bool) or not isinstance(per_bucket, int) or not 1 <= per_bucket <= 10_000:
-        fail(f"{key}.per_bucket", f"expected an integer in [1, 10000], got {_short(per_bucket)}")
     try:
         grid_map = load_movingai_map(map_path)
         queries = load_movingai_scen(scen_path)
@@ -175,9 +167,6 @@ def _movingai_scenes(entry: dict, *, key: str, base: Path, fail: Callable) -> li
         fail(key, str(exc))
     buckets_present = sorted({q.bucket for q in queries})
     buckets = entry.get("buckets", buckets_present)
-    if not isinstance(buckets, list) or not buckets or not all(
-            isinstance(b, int) and not isinstance(b, bool) for b in buckets):
-        fail(f"{key}.buckets", f"expected a list of bucket numbers, got {_short(buckets)}")
     scenes = []
     for b in buckets:
         chosen = [q for q in queries if q.bucket == b][:per_bucket]
@@ -199,20 +188,9 @@ def _movingai_scenes(entry: dict, *, key: str, base: Path, fail: Callable) -> li
 def _ros_scene(entry: dict, *, key: str, base: Path, fail: Callable) -> SceneSpec:
     from ptm_drake.maps import MapError, load_ros_map, map_problem
 
-    allowed = {"ros_map", "start", "goal", "safe_distance", "goal_tolerance", "name"}
-    bad = sorted(set(map(str, entry)) - allowed)
-    if bad:
-        fail(f"{key}.{bad[0]}", f"unknown key (keys: {', '.join(sorted(allowed))})")
-    if not isinstance(entry.get("ros_map"), str):
-        fail(f"{key}.ros_map", "required: the map_server YAML file, relative to the experiment")
-    for k in ("start", "goal"):
-        v = entry.get(k)
-        if not (isinstance(v, list) and len(v) == 2 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
-            fail(f"{key}.{k}", f"required: [x, y] in map coordinates, got {_short(v)}")
     path = (base / entry["ros_map"]).resolve()
-    safe = _number(entry.get("safe_distance", 0.0), f"{key}.safe_distance", fail, low=0.0)
-    tol = _number(entry.get("goal_tolerance", 0.5), f"{key}.goal_tolerance", fail, low=0.0)
+    safe = float(entry.get("safe_distance", 0.0))
+    tol = float(entry.get("goal_tolerance", 0.5))
     try:
         grid_map = load_ros_map(path)
         name = _name(entry["name"], f"{key}.name", fail) if "name" in entry else grid_map.name
@@ -223,12 +201,6 @@ def _ros_scene(entry: dict, *, key: str, base: Path, fail: Callable) -> SceneSpe
     return SceneSpec(name, "ros_map", {"map": str(path), "start": [float(x) for x in entry["start"]],
                                        "goal": [float(x) for x in entry["goal"]], "safe_distance": safe,
                                        "goal_tolerance": tol}, None, 2)
-
-
-def _number(value, key, fail, *, low: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < low:
-        fail(key, f"expected a finite number >= {low:g}, got {_short(value)}")
-    return float(value)
 
 
 # --------------------------------------------------------------------------- building problems
