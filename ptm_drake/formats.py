@@ -307,14 +307,20 @@ class Mapping(Node):
     what: str = "a mapping"
     schema_of: Callable[[], dict] | None = None
     """Builds this mapping's schema (e.g. from the planners' options dataclasses)."""
+    empty: tuple = ()
+    """Values that also mean an empty mapping (kept so that files valid before stay valid)."""
 
     def check(self, value, key, ctx):
+        if self.empty and not isinstance(value, dict) and isinstance(value, (list, str, int, float)) and not value:
+            return {}  # a YAML value that is false: [], "", 0, 0.0, false
         if not isinstance(value, dict):
             ctx.fail(key, f"expected {self.what}, got {short(value)}")
         return value
 
     def schema(self, dim):
         out = self.schema_of() if self.schema_of else {"type": "object"}
+        if self.empty:
+            out = {"anyOf": [out, {"enum": list(self.empty)}]}
         return self._doc(out)
 
 
@@ -664,7 +670,7 @@ def planner_options_schema() -> dict:
         cases.append({"if": {"properties": {"name": {"const": name}}, "required": ["name"]},
                       "then": {"properties": {"options": {"anyOf": [
                           {"type": "object", "properties": props, "additionalProperties": False},
-                          {"type": "null"}]}}}})
+                          {"type": "null"}, {"enum": list(_NO_OPTIONS)}]}}}})
     return {"allOf": cases}
 
 
@@ -726,6 +732,7 @@ _SCENE = ByType(
 )
 
 _SECONDS = Number(above=0.0, unit="s")
+_NO_OPTIONS = ([], "", 0, False)
 
 EXPERIMENT = Record(
     title="ptm-drake experiment file",
@@ -758,7 +765,8 @@ EXPERIMENT = Record(
                 "label": Key(Text(nonempty=True, max_length=100, one_line=True,
                                   what="a one-line label of at most 100 characters"),
                              default_doc="the name", doc="the planner's label in the records (unique)"),
-                "options": Key(Mapping(what="a mapping of option names to values", schema_of=None),
+                # [], "", 0 and false meant no options before this definition, and still do.
+                "options": Key(Mapping(what="a mapping of option names to values", empty=_NO_OPTIONS),
                                nullable=True, default=dict, default_doc="the planner's defaults",
                                doc="fields of the planner's options dataclass"),
             }, sorted_unknown=True),

@@ -213,6 +213,15 @@ def test_a_bad_experiment_is_refused_by_the_loader_and_by_the_schema(validator, 
     assert not validator["experiment"].is_valid(data)
 
 
+@pytest.mark.parametrize("value", [None, [], "", 0, False, {}])
+def test_planner_options_that_meant_none_before_still_do(validator, value):
+    data = _set(EXP, ["planners", 1, "options"], value)
+    assert validator["experiment"].is_valid(data)
+    dut = parse_experiment(data, source="x.yaml", base=SUITE)
+    assert dut.planners[1].explicit == () and dut.planners[1].options == parse_experiment(
+        _set(EXP, ["planners", 1, "options"], DEL), source="x.yaml", base=SUITE).planners[1].options
+
+
 # --------------------------------------------------------------------------- the one-definition property
 
 def _schema_properties(schema: dict, root: dict, prefix: str = "", skip: tuple[str, ...] = ()) -> set[str]:
