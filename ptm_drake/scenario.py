@@ -4,6 +4,9 @@
 (``paper-2d``, ``paper-200``, ``paper-3d``) and returns a validated
 :class:`Scenario`. Every problem with the file raises :class:`ScenarioError`
 whose message names the file, the key (with list indices) and the reason.
+The keys, types, lengths and ranges are :data:`ptm_drake.formats.SCENARIO`, the
+definition ``ptm-drake schema scenario`` writes the JSON Schema from; this
+module adds the checks a schema cannot make (geometry, start and goal).
 
 Extensions to the contract (all optional, so every valid file stays valid):
 ``sensors.resolution`` (grid cell size for automatic deployment; default: from
