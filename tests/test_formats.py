@@ -435,3 +435,27 @@ def test_the_robot_entrys_defaults_are_make_scenario_drake_problems():
             assert defaults[name] == key.default, name
         elif name in defaults:
             assert defaults[name] is None, name  # "the scenario's ...", "folded": chosen inside
+
+
+def test_the_schema_accepts_every_mutated_scenario_the_loader_accepts(validator):
+    """The fuzzer's mutated trees (ptm_drake.bench.fuzz): the loader accepting a tree the schema
+    refuses would be a key or range the two do not share. The loader may refuse more (geometry)."""
+    from ptm_drake.bench.fuzz import Mutator
+
+    mutator = Mutator(seed=7, max_list=50)
+    accepted = refused = 0
+    for i in range(400):
+        case = mutator.case(i)
+        if case.tree is None:
+            continue  # a raw-bytes case: the YAML reader's, not the format's
+        try:
+            parse_scenario(case.tree, "fuzz.yaml")
+        except ScenarioError:
+            refused += 1
+            continue
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
+            pytest.fail(f"case {i} ({case.label[:100]}): {type(exc).__name__}: {exc}")
+        accepted += 1
+        errors = [e.message[:100] for e in validator["scenario"].iter_errors(case.tree)]
+        assert not errors, f"case {i} ({case.label[:100]}): the loader accepts it, the schema says {errors[:2]}"
+    assert accepted > 20 and refused > 20, (accepted, refused)
