@@ -8,6 +8,7 @@ one state check per state, one motion check per segment.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -17,6 +18,8 @@ from ptm_drake.geometry import ObstacleSet
 
 __all__ = [
     "CheckerError",
+    "REFERENCE_EXTENT",
+    "length_unit",
     "RealVectorSpace",
     "StateValidityChecker",
     "MotionValidator",
@@ -46,6 +49,23 @@ def _ask(checker, query, *args):
         raise CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}") from exc
 
 
+REFERENCE_EXTENT = float(np.linalg.norm(np.array([51.0, 31.0])))
+"""The maximum extent (diagonal) of the paper's map, paper-2d, bounds [0, 51] x [0, 31]: 59.68.
+Length defaults that follow the scene are ``value x length_unit(extent)``, the value they had on
+that map, so they are unchanged there (to the bit: the unit is exactly 1) and scale with a map
+written in other units (docs/benchmarking.md, "Ranges")."""
+
+
+def length_unit(extent: float) -> float:
+    """The scene's length unit: its maximum extent / :data:`REFERENCE_EXTENT` (exactly 1 on the
+    paper map, 1000 for it written in millimetres). Scene-relative lengths and tolerances of the
+    planners and the post-processing are multiples of it."""
+    extent = float(extent)
+    if not (extent > 0 and math.isfinite(extent)):
+        raise ValueError(f"the space's extent must be finite and > 0 to scale a length, got {extent}")
+    return extent / REFERENCE_EXTENT
+
+
 class RealVectorSpace:
     """An axis-aligned box of R^d with the Euclidean metric."""
 
@@ -65,6 +85,11 @@ class RealVectorSpace:
     def extent(self) -> float:
         """Length of the space's diagonal."""
         return float(np.linalg.norm(self.upper - self.lower))
+
+    @property
+    def length_unit(self) -> float:
+        """:func:`length_unit` of the extent: 1 on the paper map, scaling with the space."""
+        return length_unit(self.extent)
 
     def sample_uniform(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(self.lower, self.upper, size=(n, self.dim))

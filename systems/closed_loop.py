@@ -211,7 +211,7 @@ def _deployed_sensors(scenario: Scenario) -> SensorField | None:
     from ptm_drake.planners.irpa import IRPAOptions
     from ptm_drake.sensors import deploy_greedy, occupancy_grid
 
-    o = IRPAOptions()
+    o = IRPAOptions().resolve(problem.space)  # the radius in the scene's length unit, as IRPA's own
     return deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper, o.auto_sensor_resolution,
                                         radius=o.auto_sensor_radius), o.auto_sensor_count, o.auto_sensor_radius)
 

@@ -95,9 +95,8 @@ def test_irpa_adaptive_step_stays_within_its_limits():
     nodes, parents = result.tree_nodes, result.tree_parents
     child = np.nonzero(parents >= 0)[0]
     steps = np.linalg.norm(nodes[child] - nodes[parents[child]], axis=1)
-    o = IRPAOptions()
-    step_max = resolve_range(o.step_max, build_problem(load_scenario("paper-2d")).space)
-    assert steps.max() <= step_max + 1e-9
+    o = IRPAOptions().resolve(build_problem(load_scenario("paper-2d")).space)
+    assert steps.max() <= o.step_max + 1e-9
     assert steps.max() > 4 * o.step_min  # it does take long steps in open space
 
 

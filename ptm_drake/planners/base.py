@@ -15,7 +15,7 @@ from ptm_drake.space import CheckerError
 from ptm_drake.validation import segments_valid
 
 __all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
-           "RANGE_FRACTION", "resolve_range", "check_length", "check_options", "coerce_option"]
+           "RANGE_FRACTION", "resolve_range", "resolve_length", "check_length", "check_options", "coerce_option"]
 
 RANGE_FRACTION = 0.2
 """The default range (step) of every planner: this fraction of the space's maximum extent,
@@ -31,6 +31,16 @@ def resolve_range(value: float | None, space) -> float:
     if not (extent > 0 and math.isfinite(extent)):
         raise ValueError(f"the space's extent must be finite and > 0 to configure a range, got {extent}")
     return RANGE_FRACTION * extent
+
+
+def resolve_length(value: float | None, paper_value: float, space) -> float:
+    """A length option that follows the scene: ``value`` when set, else ``paper_value`` x the
+    space's length unit (its maximum extent / the paper map's, ``ptm_drake.space.length_unit``):
+    ``paper_value`` itself on the paper map (the unit is exactly 1 there), 1000 x it for that
+    map written in millimetres."""
+    if value is not None:
+        return float(value)
+    return paper_value * space.length_unit
 
 
 def coerce_option(options_cls, key: str, raw, what: str):

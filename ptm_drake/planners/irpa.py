@@ -53,6 +53,7 @@ and repeat until the path length changes by less than ``refine_tolerance``
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -60,7 +61,7 @@ import numpy as np
 
 from ptm_drake.config import ConfigError
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, check_options
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
@@ -79,8 +80,10 @@ class IRPAOptions:
     """Probability of sampling the goal (the paper's traditional RRT uses 0.1)."""
     adaptive_step: bool = True
     """Step within the safety limit curve: clip(R + k_t, step_min, step_max)."""
-    step_min: float = 0.5
-    """Shortest adaptive step (a length in the space's units); at most ``step_max``."""
+    step_min: float | None = None
+    """Shortest adaptive step; at most ``step_max``. None: 0.5 u, u the scene's length unit
+    (the space's maximum extent / 59.68, the paper map's; ``ptm_drake.space.length_unit``):
+    0.5 on the paper map, 0.84 % of the extent anywhere."""
     step_max: float | None = None
     """Longest adaptive step: IRPA's range. None: 0.2 x the space's maximum extent, as for
     every other planner."""
@@ -95,23 +98,25 @@ class IRPAOptions:
     potential: str = "length"
     """Gating potential: "length" (ours, docs/irpa.md) or "ratio" (the notes'
     p - q with p = 1/(|x - goal| + eps), q = sum_j 1/(c_j + eps))."""
-    inhibition_band: float = 1.0
-    """rho: obstacles inhibit within this clearance."""
+    inhibition_band: float | None = None
+    """rho: obstacles inhibit within this clearance. None: 1.0 u (1 on the paper map)."""
     inhibition_weight: float = 1.0
     """w: weight of the inhibition term in Phi (a length per length)."""
     max_rejections: int = 10
     """After this many consecutive gated rejections one expansion is accepted."""
     barrier_marks: bool = True
     """Complex obstacle function on explored positions (reject re-exploration)."""
-    barrier_radius: float = 0.25
+    barrier_radius: float | None = None
     """Radius of the extended area around each explored node (at most half the
-    shortest step, step_min, so that a shortest move is never marked by its own parent)."""
+    shortest step, step_min, so that a shortest move is never marked by its own parent).
+    None: 0.25 u (0.25 on the paper map)."""
     goal_connect: bool = True
     """A new closest-to-goal node tries the straight line to the goal."""
     use_sensors: bool = True
     """Use the visual sensors (the problem's, or an automatic deployment)."""
     auto_sensor_count: int = 12
-    auto_sensor_radius: float = 5.0
+    auto_sensor_radius: float | None = None
+    """Radius of the automatically deployed sensors. None: 5.0 u (5 on the paper map)."""
     auto_sensor_resolution: float | None = None
     """Cell size of the automatic deployment's grid. None: from the scene, the larger of
     the size that tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and
@@ -123,10 +128,11 @@ class IRPAOptions:
     """Dead-zone path simplification and dead-end pruning."""
     dead_end_failures: int = 3
     """Failed expansions after which a dead-zone node is pruned."""
-    backtrack_step: float = 0.2
-    """Resampling step of the path for backtracking (paper: 0.2)."""
-    refine_tolerance: float = 0.01
-    """Stop refining when the length changes less than this (paper: 0.01)."""
+    backtrack_step: float | None = None
+    """Resampling step of the path for backtracking. None: 0.2 u (the paper's 0.2 on its map)."""
+    refine_tolerance: float | None = None
+    """Stop refining when the length changes less than this. None: 0.01 u (the paper's 0.01
+    on its map)."""
     max_refine_rounds: int = 30
     screening: str = ""
     """Learned screening with a Classification LSTM: "" (off), "pretrained" (the
@@ -157,7 +163,28 @@ class IRPAOptions:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"IRPAOptions.{name} must be one of {', '.join(map(repr, allowed))}, "
                                  f"got {getattr(self, name)!r}")
+        if self.step_min is not None and self.step_max is not None and self.step_min > self.step_max:
+            raise ValueError(f"IRPAOptions.step_min ({self.step_min!r}) must be at most step_max ({self.step_max!r})")
         check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+
+    def resolve(self, space) -> "IRPAOptions":
+        """These options with every length that is None made concrete for ``space``: the
+        ranges (``step``, ``step_max``: 0.2 x the maximum extent) and the lengths in the
+        scene's unit u (``step_min``, ``barrier_radius``, ``inhibition_band``,
+        ``auto_sensor_radius``, ``backtrack_step``, ``refine_tolerance``; their
+        docstrings). ``auto_sensor_resolution`` stays None: the grid sizes itself."""
+        lengths = {name: resolve_length(getattr(self, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
+        return dataclasses.replace(self, step=resolve_range(self.step, space),
+                                   step_max=resolve_range(self.step_max, space), **lengths)
+
+
+PAPER_LENGTHS = {"step_min": 0.5, "barrier_radius": 0.25, "inhibition_band": 1.0, "auto_sensor_radius": 5.0,
+                 "backtrack_step": 0.2, "refine_tolerance": 0.01}
+"""IRPA's length options as they were on the paper map: their defaults there; elsewhere these
+values times the scene's length unit (:meth:`IRPAOptions.resolve`)."""
+
+_POTENTIAL_EPS = 1e-6
+"""The ratio potential's 1/(d + eps) guard, in the scene's length unit."""
 
 
 def _out_of_time(termination: TerminationCondition, progress: Progress) -> bool:
@@ -217,11 +244,11 @@ class IRPA(Planner):
 
     def _sensors(self, problem: Problem, should_stop=None) -> SensorField | None | bool:
         """The sensors IRPA uses; False when ``should_stop`` ended an automatic deployment."""
-        o = self.options
-        if not o.use_sensors:
+        if not self.options.use_sensors:
             return None
         if problem.sensors is not None:
             return problem.sensors
+        o = self.options.resolve(problem.space)
         if problem.space.dim > 3:
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
@@ -263,7 +290,7 @@ class _Search:
 
     def __init__(self, planner: IRPA, problem: Problem, progress: Progress, sensors: SensorField | None,
                  termination: TerminationCondition | None = None):
-        o = self.o = planner.options
+        o = self.o = planner.options.resolve(problem.space)
         self.termination = termination
         self.planner, self.problem, self.progress, self.sensors = planner, problem, progress, sensors
         space = problem.space
@@ -283,9 +310,10 @@ class _Search:
         self.certify = o.certify and oracle is not None
         self.prune = o.dead_zone_simplification and sensors is not None
         self.length_potential = o.potential == "length"
-        self.step_max = resolve_range(o.step_max, space)
+        self.step_max = o.step_max
         self.step_min = min(o.step_min, self.step_max)
-        self.step_fixed = resolve_range(o.step, space)
+        self.step_fixed = o.step
+        self.eps = _POTENTIAL_EPS * space.length_unit
         # Nodes other than the closest so far try the goal within one (shortest) step.
         self.connect_radius = self.step_min if self.adaptive else self.step_fixed
         # The marks may not cover the shortest step: a move of step_min from x_near
@@ -344,15 +372,15 @@ class _Search:
         """
         o, oracle = self.o, self.oracle
         if oracle is None:
-            return 0.0, goal_distance if self.length_potential else -1.0 / (goal_distance + 1e-6), None
+            return 0.0, goal_distance if self.length_potential else -1.0 / (goal_distance + self.eps), None
         if self.need_seq or not self.length_potential:
             c = oracle.obstacle_clearances(x)[0]
             radius = float(c.min()) if c.size else math.inf
             if self.length_potential:
                 phi = goal_distance + o.inhibition_weight * float(np.maximum(o.inhibition_band - c, 0.0).sum())
             else:
-                q = float((1.0 / (np.maximum(c, 0.0) + 1e-6)).sum())
-                phi = -(1.0 / (goal_distance + 1e-6) - q)
+                q = float((1.0 / (np.maximum(c, 0.0) + self.eps)).sum())
+                phi = -(1.0 / (goal_distance + self.eps) - q)
             return radius, phi, c
         clearance, inhibition = oracle.clearance_and_inhibition(x, o.inhibition_band)
         return float(clearance[0]), goal_distance + o.inhibition_weight * float(inhibition[0]), None
