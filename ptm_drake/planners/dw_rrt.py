@@ -64,11 +64,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
+from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition, in_chunks
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
 
 __all__ = ["DWRRT", "DWRRTOptions", "WeightMap"]
+
+PAPER_LENGTHS = {"resolution": 0.5, "influence_distance": 1.0}
+"""DW-RRT's length options as they were on the paper map: their defaults there; elsewhere these
+values times the scene's length unit."""
 
 
 @dataclass(frozen=True)
@@ -78,12 +82,15 @@ class DWRRTOptions:
     gets by default (OMPL's self-configured range; docs/benchmarking.md)."""
     goal_bias: float = 0.05
     """Probability of sampling the goal (as goal_bias_rrt, so the map is the only difference)."""
-    resolution: float = 0.5
-    """Requested cell size of the weight map (coarsened to respect ``max_cells``)."""
+    resolution: float | None = None
+    """Requested cell size of the weight map (coarsened to respect ``max_cells``). None: 0.5 u,
+    u the scene's length unit (the space's maximum extent / 59.68, the paper map's;
+    ``ptm_drake.space.length_unit``): 0.5 on the paper map."""
     max_cells: int = 250_000
     """Upper bound on the number of map cells."""
-    influence_distance: float = 1.0
-    """D: obstacles raise static weights within this clearance (at least one cell)."""
+    influence_distance: float | None = None
+    """D: obstacles raise static weights within this clearance (at least one cell). None: 1.0 u
+    (1 on the paper map)."""
     collision_rise: float = 0.5
     """Share of the gap to 1 that an observed collision adds to a cell's weight."""
     decay: float = 0.01
@@ -291,11 +298,13 @@ class DWRRT(Planner):
         extra = {"prerejected_edges": 0, "forced_checks": 0, "observed_collisions": 0, "sample_refusals": 0}
         self.last_weight_map = None
         t_map = time.perf_counter()
-        wmap = WeightMap(space.lower, space.upper, o.resolution, o.max_cells, o.decay, o.collision_rise)
+        resolution = resolve_length(o.resolution, PAPER_LENGTHS["resolution"], space)
+        wmap = WeightMap(space.lower, space.upper, resolution, o.max_cells, o.decay, o.collision_rise)
         self.weight_map = wmap
         extra["map_cells"] = wmap.size
         extra["map_resolution"] = wmap.resolution
-        influence = max(o.influence_distance, float(wmap.cell_size.max()))
+        influence = max(resolve_length(o.influence_distance, PAPER_LENGTHS["influence_distance"], space),
+                        float(wmap.cell_size.max()))
         if not _static_weights(wmap, problem.validity, influence, termination, progress):
             extra["map_build_s"] = time.perf_counter() - t_map
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra)
