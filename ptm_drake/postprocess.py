@@ -180,6 +180,7 @@ def refine(
     max_rounds: int = 20,
     max_points: int = MAX_REFINE_POINTS,
     should_stop: Callable[[], bool] | None = None,
+    collinear_eps: float = 1e-9,
 ) -> tuple[np.ndarray, list[float]]:
     """Iterate backtracking and dead-zone simplification to a fixed point.
 
@@ -188,7 +189,10 @@ def refine(
     path and its length after each round. A round resamples the path every
     ``backtrack_step``, or every length / ``max_points`` when that is longer.
     ``should_stop``, if given, is asked before every round: when it says stop,
-    the path of the last finished round is returned (a valid one).
+    the path of the last finished round is returned (a valid one). ``collinear_eps`` is the
+    length by which a waypoint's detour may exceed its neighbours' link for it to be dropped as
+    collinear: give it in the scene's units (IRPA passes 1e-9 x the scene's length unit), so a
+    map written in millimetres drops the same waypoints as in metres.
     """
     path = np.asarray(path, float)
     lengths = [path_length(path)]
@@ -208,7 +212,7 @@ def refine(
             dense, seen = dense[keep_idx], seen[keep_idx]
         if backtracking:
             dense = cut_corners(dense, seen, motion)
-        new = _drop_collinear(dense, motion)
+        new = _drop_collinear(dense, motion, collinear_eps)
         # A round's pieces of earlier segments were never asked about as such: a round is
         # kept only when the motion validator accepts every segment of its result.
         if not segments_valid(new, motion).all():

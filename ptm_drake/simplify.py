@@ -26,7 +26,7 @@ import numpy as np
 
 from ptm_drake.postprocess import _backtrack_indices, _densify_with_vertices, _drop_collinear
 from ptm_drake.problem import path_length
-from ptm_drake.space import MotionValidator
+from ptm_drake.space import MotionValidator, length_unit
 from ptm_drake.validation import segments_valid
 
 __all__ = ["SimplifiedPath", "simplify_path"]
@@ -45,13 +45,16 @@ class SimplifiedPath:
 
 def simplify_path(path, motion: MotionValidator, *, extent: float | None = None, spacing: float | None = None,
                   tolerance: float = 1e-3, max_rounds: int = 1) -> SimplifiedPath:
-    """Shortcut ``path`` (see the module docstring); ``extent`` sets the default spacing."""
+    """Shortcut ``path`` (see the module docstring); ``extent`` (else the path's own span) sets
+    the default spacing and the scale of the length tolerances (1e-9 and 1e-12 of the scene's
+    length unit, ``ptm_drake.space.length_unit``), so a map in millimetres simplifies alike."""
     path = np.asarray(path, dtype=float)
     if path.ndim != 2 or len(path) == 0:
         raise ValueError("path must be a non-empty (N, d) array")
     checks0 = motion.motion_checks
+    span = extent if extent is not None else float(np.linalg.norm(path.max(axis=0) - path.min(axis=0)))
+    unit = length_unit(span) if span > 0 and np.isfinite(span) else 1.0
     if spacing is None:
-        span = extent if extent is not None else float(np.linalg.norm(path.max(axis=0) - path.min(axis=0)))
         spacing = max(0.01 * span, 1e-9)
     if not spacing > 0:
         raise ValueError(f"spacing must be > 0, got {spacing!r}")
@@ -60,9 +63,9 @@ def simplify_path(path, motion: MotionValidator, *, extent: float | None = None,
         rounds += 1
         dense, corners = _densify_with_vertices(current, spacing)
         keep = _backtrack_indices(dense, np.ones(len(dense), dtype=bool), motion, corners)
-        candidate = _drop_collinear(dense[keep], motion)
+        candidate = _drop_collinear(dense[keep], motion, 1e-9 * unit)
         new_length = path_length(candidate)
-        if new_length >= length - 1e-12 or not segments_valid(candidate, motion).all():
+        if new_length >= length - 1e-12 * unit or not segments_valid(candidate, motion).all():
             break
         improved = length - new_length
         current, length = candidate, new_length

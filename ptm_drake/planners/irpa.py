@@ -705,7 +705,7 @@ class _Search:
                 raw, self.motion, covered=sensors.covered, backtracking=o.backtracking,
                 dead_zone_simplification=o.dead_zone_simplification,
                 backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
-                max_rounds=o.max_refine_rounds,
+                max_rounds=o.max_refine_rounds, collinear_eps=1e-9 * self.problem.space.length_unit,
                 should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
             )
             self.extra["refine_lengths"] = lengths
