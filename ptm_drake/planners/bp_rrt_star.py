@@ -87,7 +87,7 @@ import numpy as np
 
 from ptm_drake.geometry import ObstacleSet
 from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, check_options, resolve_range, steer
-from ptm_drake.planners.rrt_star import RRTStar, rewiring_radius_rule
+from ptm_drake.planners.rrt_star import REWIRE_EPS, RRTStar, rewiring_radius_rule
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import (
     DiscreteMotionValidator,
@@ -180,8 +180,9 @@ class SphereEnvelopes:
         box_centers, box_radii = self._cover_boxes(obstacles.lowers, obstacles.uppers, max_per_box)
         self.centers = np.concatenate([obstacles.centers, box_centers]).reshape(-1, dim)
         # The slack sends segments that graze an envelope to the exact test; it grows with
-        # the coordinates, whose rounding it must exceed.
-        scale = max(1.0, float(np.abs(np.concatenate([self.lower, self.upper])).max(initial=0.0)))
+        # the coordinates, whose rounding it must exceed (relative to them, so that a map in
+        # millimetres or in kilometres sends the same segments to the exact test).
+        scale = float(np.abs(np.concatenate([self.lower, self.upper])).max(initial=0.0)) or 1.0
         self.radii = np.concatenate([obstacles.radii, box_radii]) + obstacles.safe_distance + 1e-9 * scale
         self._set = ObstacleSet.from_arrays(dim, self.centers, self.radii)
         self._py_lower = self.lower.tolist()
@@ -448,6 +449,7 @@ class BPRRTStar(RRTStar):
         goal = problem.goal
         step = resolve_range(o.step, problem.space)
         self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
+        self._rewire_eps = REWIRE_EPS * problem.space.length_unit
         motion = EnvelopedMotion.for_problem(problem, o.max_envelopes_per_box, o.envelopes)
         regions = SplitSampler(problem.space.lower, problem.space.upper, problem.start, goal,
                                regions_per_axis=o.regions_per_axis, max_regions=o.max_regions,

@@ -24,6 +24,10 @@ from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule"]
 
+REWIRE_EPS = 1e-12
+"""A neighbour is rewired when the new node shortens its cost by more than this many of the
+scene's length units (``ptm_drake.space.length_unit``: 1e-12 on the paper map, 1e-9 in mm)."""
+
 
 def rewiring_radius_rule(gamma: float | None, max_radius: float | None, step: float, space):
     """n -> min(gamma (ln n / n)^(1/d), max_radius), with OMPL's defaults for None
@@ -82,6 +86,7 @@ class RRTStar(Planner):
         first_solution_s = 0.0
         step = resolve_range(o.step, problem.space)
         self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
+        self._rewire_eps = REWIRE_EPS * problem.space.length_unit
         while not termination(progress):
             if solved_at is not None and o.refine_iterations is not None \
                     and progress.iterations - solved_at >= o.refine_iterations:
@@ -135,7 +140,7 @@ class RRTStar(Planner):
         # Rewire neighbours through the new node when that is cheaper.
         if near.size:
             new_cost = cost + dist
-            better = ok & (new_cost < tree.costs[near] - 1e-12)
+            better = ok & (new_cost < tree.costs[near] - self._rewire_eps)
             for j in np.nonzero(better)[0]:
                 k = int(near[j])
                 children[int(tree.parents[k])].remove(k)
