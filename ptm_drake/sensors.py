@@ -294,11 +294,14 @@ def _disc_kernel(radius: float, resolution: float, dim: int, shape=None) -> np.n
     # Wide enough for every offset the disc test below accepts (its tolerance included): with
     # floor(radius / resolution) a radius just below a multiple of the resolution (6 - 1e-15 at
     # 2.0) lost the cells at exactly the radius that the coverage update counts as covered.
-    r = int(min(np.floor(np.sqrt(radius * radius + 1e-9) / resolution), 1 << 30))
+    # The tolerance is relative (it was 1e-9 absolute: nothing at all for a radius in millimetres,
+    # 4e-5 of the radius squared for one in kilometres).
+    reach2 = radius * radius * (1.0 + 1e-10)
+    r = int(min(np.floor(np.sqrt(reach2) / resolution), 1 << 30))
     rs = [r] * dim if shape is None else [min(r, int(n) - 1) for n in shape]
     axes = [np.arange(-k, k + 1) * resolution for k in rs]
     mesh = np.meshgrid(*axes, indexing="ij")
-    return (sum(m * m for m in mesh) <= radius * radius + 1e-9).astype(float)
+    return (sum(m * m for m in mesh) <= reach2).astype(float)
 
 
 def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
