@@ -41,7 +41,8 @@ import numpy as np
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
+__all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate", "map_resolution",
+           "MAP_RESOLUTION"]
 
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlant
@@ -73,8 +74,11 @@ class SimulationConfig:
     """Simulated-time limit (s): the run stops there if the goal was not reached."""
     extrude_height: float = 1.5
     """Height (m) of a 2D scenario's obstacles."""
-    map_resolution: float = 0.25
-    """Cell size (m) of the sensor map."""
+    map_resolution: float | None = None
+    """Cell size (m) of the sensor map. None: sized from the scene, ``MAP_RESOLUTION`` (0.25 m)
+    unless the bounds then need more than ``ptm_drake.sensors.GRID_CELLS[dim]`` cells (2^16 in
+    2D, 2^18 in 3D), else the size that tiles them in that many (:func:`map_resolution`). An
+    explicit one needing more than ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused."""
     sensor_period: float = 0.2
     onboard_sensor_radius: float = 3.0
     """The robot's own sensor (m); 0 for the paper's fixed sensors only."""
@@ -106,6 +110,8 @@ class SimulationConfig:
         for name in ("metres_per_unit", "duration", "extrude_height", "map_resolution", "sensor_period",
                      "monitor_period", "predictor_period", "publish_period", "log_period", "obstacle_pose_period"):
             v = getattr(self, name)
+            if v is None and name == "map_resolution":
+                continue
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         for name in ("onboard_sensor_radius", "barrier_gain", "barrier_safe_distance", "markov_margin"):
@@ -186,6 +192,30 @@ class SimulationResult:
         return out
 
 
+MAP_RESOLUTION = 0.25
+"""The sensor map's cell size (m) when the scene's cell budget allows it (``SimulationConfig.map_resolution``)."""
+
+
+def map_resolution(scenario: Scenario, resolution: float | None = None) -> float:
+    """The sensor map's cell size for ``scenario`` (in metres): ``resolution`` if it needs at
+    most ``MAX_GRID_CELLS`` cells (else :class:`~ptm_drake.sensors.GridBudgetError`, one line),
+    or for None ``MAP_RESOLUTION`` when the bounds need at most ``GRID_CELLS[dim]`` cells of
+    it (paper-2d: 25,296; paper-3d: 256,000), else the size that tiles them in that many."""
+    from ptm_drake.sensors import GRID_CELLS, MAX_GRID_CELLS, GridBudgetError, auto_resolution, grid_cells
+
+    auto = MAP_RESOLUTION  # a finer one would need more cells, so auto_resolution is coarser
+    if grid_cells(scenario.lower, scenario.upper, auto) > GRID_CELLS.get(scenario.dim, GRID_CELLS[3]):
+        auto = auto_resolution(scenario.lower, scenario.upper)
+    if resolution is None:
+        return auto
+    n = grid_cells(scenario.lower, scenario.upper, resolution)
+    if n > MAX_GRID_CELLS:
+        raise GridBudgetError(f"map_resolution {resolution:g} m asks for {n:.4g} sensor-map cells over scenario "
+                              f"{scenario.name}, more than the {MAX_GRID_CELLS} allowed; leave it out for the "
+                              f"automatic one ({auto:.4g} m here) or give a coarser one")
+    return float(resolution)
+
+
 def _grid(scenario: Scenario, resolution: float) -> OccupancyGrid:
     shape = tuple(int(max(1, math.ceil((u - lo) / resolution - 1e-9)))
                   for lo, u in zip(scenario.lower, scenario.upper))
@@ -231,6 +261,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         raise ValueError(f"scenario {scenario.name}: dim must be 2 or 3")
     if config.metres_per_unit != 1.0:
         scenario = scenario.scaled(config.metres_per_unit)
+    resolution = map_resolution(scenario, config.map_resolution)
     dim = scenario.dim
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(config.drive.plant_config(), builder)
@@ -244,8 +275,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       pose_period=config.obstacle_pose_period)
 
     sensors = _deployed_sensors(scenario)
-    grid = _grid(scenario, config.map_resolution)
-    half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
+    grid = _grid(scenario, resolution)
+    half_diagonal = 0.5 * resolution * math.sqrt(dim)
     prior = _known_map(scenario, grid, half_diagonal) if config.known_map else None
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(
         sensors=sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0)),
