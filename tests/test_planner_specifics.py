@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from ptm_drake.planners import ExtendedRRT, IRPA, IRPAOptions, RRTStar, make_planner, parse_options
-from ptm_drake.planners.base import resolve_range
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import TimeIndexedValidityChecker
