@@ -405,6 +405,30 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         for k, b in enumerate(bodies):
             self._column[int(b.index())] = k
         self._n_env = len(bodies)
+        # Least distances without per-pair bookkeeping: with a rigid robot its self pairs are
+        # filtered out, else every reported pair counts (the "self" column is a column too).
+        self._distance = checker if self.self_collision else _environment_only(checker)
+
+    def _clearance_and_inhibition(self, states, band):
+        """IRPA's query, the same values as from :meth:`obstacle_clearances`, without sorting
+        pairs into obstacles when none is within the inhibition band (pairs are then just
+        distances: converting their body indices costs more than the distance query)."""
+        q = self.subspace.full(states)
+        clearance = np.empty(len(q))
+        inhibition = np.zeros(len(q))
+        cap = self.influence_distance
+        far = (cap - self.motion_margin) / self.lipschitz >= band
+        for n in range(len(q)):
+            rc = self._distance.CalcRobotClearance(q[n], cap)
+            least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
+            c = (least - self.motion_margin) / self.lipschitz
+            if far and c >= band:
+                clearance[n] = c
+            else:
+                full = self._columns(rc)
+                clearance[n] = full.min() if full.size else np.inf
+                inhibition[n] = np.maximum(band - full, 0.0).sum()
+        return clearance, inhibition
 
     def _is_valid(self, states):
         out = self.space.contains(states)
@@ -418,25 +442,26 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
     def _obstacle_clearances(self, states) -> np.ndarray:
         """(N, M) clearance to each obstacle (and ``"self"``) in planning-space units."""
         q = self.subspace.full(states)
+        out = np.stack([self._columns(self.checker.CalcRobotClearance(x, self.influence_distance)) for x in q]) \
+            if len(q) else np.zeros((0, self._n_env + (1 if self.self_collision else 0)))
+        return out
+
+    def _columns(self, rc) -> np.ndarray:
+        """(M,) clearances from one ``CalcRobotClearance`` result (of the plain checker, or of
+        :attr:`_distance`, which reports the same robot-environment pairs)."""
         m = self._n_env + (1 if self.self_collision else 0)
-        out = np.full((q.shape[0], m), self.influence_distance)
-        env = int(RobotCollisionType.kEnvironmentCollision)
-        for n in range(q.shape[0]):
-            rc = self.checker.CalcRobotClearance(q[n], self.influence_distance)
-            if rc.size() == 0:
-                continue
+        out = np.full(m, self.influence_distance)
+        if rc.size():
+            env = int(RobotCollisionType.kEnvironmentCollision)
             d = np.asarray(rc.distances(), dtype=float).reshape(-1)
             other = np.fromiter((int(i) for i in rc.other_indices()), dtype=np.int64, count=d.size)
             is_env = np.fromiter((int(t) == env for t in rc.collision_types()), dtype=bool, count=d.size)
             col = self._column[other]
             keep = is_env & (col >= 0)
-            np.minimum.at(out[n], col[keep], d[keep])
+            np.minimum.at(out, col[keep], d[keep])
             if self.self_collision and (~is_env).any():
-                out[n, -1] = min(out[n, -1], float(d[~is_env].min()))
-        out[:, : self._n_env] = (out[:, : self._n_env] - self.motion_margin) / self.lipschitz
-        if self.self_collision:
-            out[:, -1] = (out[:, -1] - self.motion_margin) / self.lipschitz
-        return out
+                out[-1] = min(out[-1], float(d[~is_env].min()))
+        return (out - self.motion_margin) / self.lipschitz
 
     def _clearance(self, states) -> np.ndarray:
         """(N,) least clearance in planning-space units; > 0 means no contact within it."""
@@ -503,6 +528,13 @@ class DrakeMotionValidator(MotionValidator):
     """Declared capability (ptm_drake.space.MotionValidator): a segment costs many Drake
     queries, so post-processing asks for the farthest valid link one segment at a time."""
     _CACHE_LIMIT = 1 << 18
+    _COARSE_SAMPLES = 14
+    """Samples (both ends and the coarsest levels) checked before clearance balls are used."""
+    _BALLS_FROM = 48
+    """Segments with fewer samples than this are only sampled (a clearance query costs about
+    three sample checks)."""
+    _FILL_GAPS = 4
+    """An uncovered stretch of at most this many gaps is sampled instead of bisected further."""
 
     def __init__(
         self,
@@ -516,8 +548,11 @@ class DrakeMotionValidator(MotionValidator):
         self_collision: bool = False,
         parallelize: bool = False,
         registry_size: int = 8192,
+        clearance_balls: float = 3.0,
     ):
         super().__init__()
+        if not (math.isfinite(clearance_balls) and clearance_balls >= 0):
+            raise ValueError(f"clearance_balls must be a finite number >= 0, got {clearance_balls!r}")
         if space.dim != subspace.dim:
             raise ValueError(f"space has {space.dim} dimensions, subspace {subspace.dim}")
         if registry_size < 1:
@@ -544,8 +579,15 @@ class DrakeMotionValidator(MotionValidator):
         self._registry_size = int(registry_size)
         self._accepted_a = np.zeros((self._registry_size, space.dim))
         self._accepted_u = np.zeros((self._registry_size, space.dim))
-        self._accepted_uu = np.full(self._registry_size, -1.0)  # -1: empty slot
+        self._accepted_uu = np.zeros(self._registry_size)
         self._accepted_next = 0
+        self._accepted_used = 0  # slots filled so far (the ring buffer fills from slot 0)
+        self.pieces_accepted = 0
+        self.clearances_checked = 0
+        self._balls = float(clearance_balls)
+        # Clearance balls measure robot-environment pairs and, when the planned joints move robot
+        # bodies relative to each other, robot-robot pairs; on the validity checker's padding.
+        self._distance = checker if self_collision else _environment_only(checker)
         # Robot displacement per unit of planning-space distance (Cauchy-Schwarz, for the on-segment test).
         self._unit_bound = float(np.linalg.norm(self._lever)) + (1.0 if self._translation.size else 0.0)
 
@@ -569,19 +611,17 @@ class DrakeMotionValidator(MotionValidator):
             else:
                 out[i] = hit
         if todo:
-            rows = np.array([i for i, _ in todo])
-            free, hit_at = self._check_uncached(a[rows], b[rows])
-            rejected = np.nonzero(~free)[0]
-            if rejected.size:
-                # A sample in collision under the plain padding settles it; only one that lies
-                # in the margin band may belong to a piece of an accepted segment.
-                in_band = np.asarray(self._plain.CheckConfigsCollisionFree(list(self.subspace.full(hit_at[rejected]))),
-                                     dtype=bool)
-                for k in rejected[in_band]:
-                    free[k] = self._on_accepted_segment(a[rows[k]], b[rows[k]])
-            for k in np.nonzero(free)[0]:
-                self._register(a[rows[k]], b[rows[k]])
-            out[rows] = free
+            free = np.zeros(len(todo), dtype=bool)
+            for k, (i, _) in enumerate(todo):
+                # Known without geometry: a piece of a segment already accepted (see the class
+                # docstring). Such pieces are not registered themselves (no drift of pieces of pieces).
+                if self._on_accepted_segment(a[i], b[i]):
+                    free[k] = True
+                    self.pieces_accepted += 1
+                elif self._check_segment(a[i], b[i]):
+                    free[k] = True
+                    self._register(a[i], b[i])
+            out[[i for i, _ in todo]] = free
             if len(self._cache) + len(todo) > self._CACHE_LIMIT:
                 self._cache.clear()
             for (_, key), ok in zip(todo, free.tolist()):
@@ -594,73 +634,121 @@ class DrakeMotionValidator(MotionValidator):
         self._accepted_u[k] = b - a
         self._accepted_uu[k] = float((b - a) @ (b - a))
         self._accepted_next = (k + 1) % self._registry_size
+        self._accepted_used = max(self._accepted_used, k + 1)
 
     def _on_accepted_segment(self, c, d) -> bool:
         """Do c and d both lie on one accepted segment (within ``_ON_SEGMENT`` m of robot motion)?"""
-        used = self._accepted_uu >= 0.0
-        if not used.any() or self._unit_bound == 0.0:
+        used = self._accepted_used
+        if not used or self._unit_bound == 0.0:
             return False
-        a, u, uu = self._accepted_a[used], self._accepted_u[used], self._accepted_uu[used]
-        tol = self._ON_SEGMENT / self._unit_bound
-        ok = np.ones(len(a), dtype=bool)
+        a, u, uu = self._accepted_a[:used], self._accepted_u[:used], self._accepted_uu[:used]
+        tol2 = (self._ON_SEGMENT / self._unit_bound) ** 2
+        ok = None
         for p in (c, d):
             w = p - a
             t = np.clip(np.einsum("kd,kd->k", w, u) / np.maximum(uu, 1e-300), 0.0, 1.0)
             off = w - t[:, None] * u
-            ok &= np.einsum("kd,kd->k", off, off) <= tol * tol
-        return bool(ok.any())
+            near = np.einsum("kd,kd->k", off, off) <= tol2
+            ok = near if ok is None else ok & near
+            if not ok.any():
+                return False
+        return True
 
-    def _check_uncached(self, a, b) -> tuple[np.ndarray, np.ndarray]:
-        """Sample every segment; (free (N,), first colliding sample per rejected segment (N, d))."""
-        # One canonical direction per segment, so a -> b and b -> a get the same samples.
-        swap = np.array([x.tobytes() > y.tobytes() for x, y in zip(a, b)])
-        if swap.any():
-            a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)
-        # Half a gap moves the robot at most margin - _ON_SEGMENT (see the class docstring).
-        gap = self.edge_step_size - 2.0 * self._ON_SEGMENT
-        n = np.maximum(1, np.ceil(self.displacement_bound(a, b) / gap)).astype(np.int64)
-        free = np.ones(len(a), dtype=bool)
-        hit_at = np.zeros_like(a)
-        if len(a) == 1:  # what planners ask most: one segment, no bookkeeping across segments
-            order = _bisection_order(int(n[0]))
-            first, chunk, d = 0, 2, b[0] - a[0]
-            while first < order.size:
-                t = order[first: first + chunk] / n[0]
-                states = a[0] + t[:, None] * d
-                ok = self.checker.CheckConfigsCollisionFree(list(self.subspace.full(states)),
-                                                            parallelize=self._parallelism)
-                self.samples_checked += t.size
-                if not all(ok):
-                    free[0] = False
-                    hit_at[0] = states[ok.index(False)]
-                    break
-                first += chunk
-                chunk = min(2 * chunk, 1024)
-            return free, hit_at
-        orders = [_bisection_order(int(k)) for k in n]
-        done = np.zeros(len(a), dtype=np.int64)  # samples checked so far, per segment
-        chunk = 2
-        alive = np.arange(len(a))
-        while alive.size:
-            seg, t = [], []
-            for i in alive.tolist():
-                idx = orders[i][done[i]: done[i] + chunk]
-                seg.append(np.full(idx.size, i))
-                t.append(idx / n[i])
-                done[i] += idx.size
-            seg = np.concatenate(seg)
-            t = np.concatenate(t)[:, None]
-            states = a[seg] + t * (b[seg] - a[seg])
-            ok = np.asarray(self.checker.CheckConfigsCollisionFree(
-                list(self.subspace.full(states)), parallelize=self._parallelism), dtype=bool)
-            self.samples_checked += int(ok.size)
-            bad = np.nonzero(~ok)[0]
-            rejected, first_bad = np.unique(seg[bad], return_index=True)
-            free[rejected] = False
-            hit_at[rejected] = states[bad[first_bad]]
-            alive = alive[free[alive] & (done[alive] < n[alive] + 1)]
+    def _free(self, states) -> list[bool]:
+        """Raised-padding checks of sample configurations (planning coordinates), one batch."""
+        self.samples_checked += len(states)
+        return self.checker.CheckConfigsCollisionFree(list(self.subspace.full(states)),
+                                                      parallelize=self._parallelism)
+
+    def _check_segment(self, a, b) -> bool:
+        """Is every configuration of a -> b free under the padding plus ``_ON_SEGMENT``?
+
+        Two certificates, each argued in docs/drake.md: a *sample* free under the raised
+        padding covers the configurations within half a gap of it; a *clearance ball*, the
+        least padded distance d at a configuration (``CalcRobotClearance`` on the validity
+        checker's own padding), covers those within displacement d - 2 ``_ON_SEGMENT``.
+        Samples first, coarse to fine (a colliding segment usually shows it at one of them);
+        a long segment then gets clearance balls by bisection, and the stretches the balls
+        leave uncovered (near obstacles, where balls are small) get samples a gap apart.
+        """
+        # One canonical direction, so a -> b and b -> a get the same samples.
+        if a.tobytes() > b.tobytes():
+            a, b = b, a
+        d = b - a
+        span = float(self.displacement_bound(a, b)[0])  # robot motion (m) along the whole segment
+        gap = self.edge_step_size - 2.0 * self._ON_SEGMENT  # half a gap moves the robot <= margin - _ON_SEGMENT
+        n = max(1, math.ceil(span / gap))
+        order = _bisection_order(n)
+        coarse = order if n + 1 <= self._BALLS_FROM or self._balls == 0 else order[: self._COARSE_SAMPLES]
+        first, chunk = 0, 2
+        while first < coarse.size:
+            t = coarse[first: first + chunk] / n
+            if not all(self._free(a + t[:, None] * d)):
+                return False
+            first += chunk
             chunk = min(2 * chunk, 1024)
-        return free, hit_at
+        if coarse.size == order.size:
+            return True
+        return self._cover_with_balls(a, d, span, gap)
+
+    def _least_distance(self, q) -> float:
+        """The least padded distance (m, the validity checker's padding) between the robot and
+        the environment and, when the planned joints move robot bodies relative to each other,
+        between robot bodies; ``clearance_balls`` when nothing is that close."""
+        rc = self._distance.CalcRobotClearance(q, self._balls)
+        return min(float(np.min(rc.distances())), self._balls) if rc.size() else self._balls
+
+    def _cover_with_balls(self, a, d, span, gap) -> bool:
+        """Clearance balls by bisection of [0, 1], then samples on what they leave uncovered."""
+        eps = 2.0 * self._ON_SEGMENT
+        radius = {}  # t -> ball radius in t units
+
+        def ball(t: float) -> float:
+            r = radius.get(t)
+            if r is None:
+                self.clearances_checked += 1
+                q = self.subspace.full(a + t * d)[0]
+                r = radius[t] = (self._least_distance(q) - eps) / span
+            return r
+
+        if ball(0.0) <= 0.0 or ball(1.0) <= 0.0:
+            return False
+        fill = []  # uncovered stretches (lo, hi) in t, to be sampled a gap apart
+        stack = [(0.0, 1.0)]
+        short = self._FILL_GAPS * gap / span  # a stretch this short is sampled, not bisected
+        while stack:
+            lo, hi = stack.pop()
+            u0, u1 = lo + radius[lo], hi - radius[hi]
+            if u0 >= u1:
+                continue
+            if u1 - u0 <= short:
+                fill.append((u0, u1))
+                continue
+            mid = 0.5 * (lo + hi)
+            if ball(mid) <= 0.0:
+                return False
+            stack.append((mid, hi))
+            stack.append((lo, mid))
+        if not fill:
+            return True
+        t = []
+        for u0, u1 in fill:
+            k = max(1, math.ceil((u1 - u0) * span / gap))
+            t.append(u0 + (u1 - u0) * np.arange(k + 1) / k)
+        t = np.concatenate(t)
+        return all(self._free(a + t[:, None] * d))
+
+
+def _environment_only(checker: CollisionChecker) -> CollisionChecker:
+    """A clone of ``checker`` with every robot-robot pair filtered: its ``CalcRobotClearance``
+    reports robot-environment pairs only (for a rigid robot, whose self distances never change)."""
+    clone = checker.Clone()
+    plant = clone.plant()
+    robot = [BodyIndex(i) for i in range(plant.num_bodies()) if clone.IsPartOfRobot(BodyIndex(i))]
+    for i, a in enumerate(robot):
+        for b in robot[i + 1:]:
+            clone.SetCollisionFilteredBetween(a, b, True)
+    return clone
 
 
 def _raised_padding(checker: CollisionChecker, margin: float, self_collision: bool) -> np.ndarray:
@@ -711,7 +799,10 @@ def robot_validators(
     translation = [j for j, i in enumerate(subspace.indices.tolist()) if i in (base_start, base_start + 1)]
     motion = DrakeMotionValidator(checker=checker, space=space, subspace=subspace, lever=lever[subspace.indices],
                                   translation=translation, edge_step_size=edge_step_size,
-                                  self_collision=self_collision, parallelize=parallelize)
+                                  self_collision=self_collision, parallelize=parallelize,
+                                  # Balls pay on the rigid base (metres of clearance); with the arm
+                                  # planned, the folded arm's own links are centimetres apart.
+                                  clearance_balls=0.0 if self_collision else 3.0)
     validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
                                     influence_distance=influence_distance, self_collision=self_collision,
                                     motion_margin=motion.margin, parallelize=parallelize)
