@@ -249,6 +249,19 @@ def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
         return i + 1
     best = int(corners[k])
     if k + 1 < len(corners):
+        if getattr(motion, "expensive", False):
+            # The link to corner k is valid and the one to corner k + 1 is not: bisect the
+            # points between them (log2 of their number links instead of up to all of them).
+            # The same point as the farthest-first scan unless visibility is lost and regained
+            # along this one segment; either way a link the validator accepted.
+            lo, hi = best, int(corners[k + 1])
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if motion.check_motion(path[i], path[mid]):
+                    lo = mid
+                else:
+                    hi = mid
+            return lo
         cand = np.arange(best + 1, int(corners[k + 1]))
         h = _farthest_valid(path[i], path[cand], motion)
         if h is not None:
