@@ -217,6 +217,41 @@ def test_clearance_certifies_a_free_ball(which, base_problem, arm_problem):
         assert problem.motion.check_motion(a, b)
 
 
+def test_segments_certified_by_clearance_balls_are_free_everywhere(base_problem):
+    # Long base segments are certified by clearance balls (CalcRobotClearance) and samples
+    # where the balls leave gaps: every accepted one must be free at dense points, and the
+    # verdicts on these segments agree with sampling alone (the balls save samples).
+    dut = base_problem.motion
+    rng = np.random.default_rng(11)
+    x = base_problem.space.sample_uniform(rng, 600)
+    x = x[base_problem.validity.is_valid(x)]
+    a, b = x[0::2][:150], x[1::2][:150]
+    b = a + np.clip(b - a, -8.0, 8.0)  # up to 8 m: many cross an obstacle, many do not
+    b = np.clip(b, base_problem.space.lower, base_problem.space.upper)
+    accepted = dut.check_motions(a, b)
+    assert dut.clearances_checked > 0
+    assert 10 <= accepted.sum() <= len(a) - 10
+    for p, q in zip(a[accepted], b[accepted]):
+        assert _dense_path_free(base_problem, np.stack([p, q]), spacing=0.01)
+    sampled = make_drake_problem(joints="base", start=[3.0, 8.0, 0.0], goal=[11.0, 16.0, 1.0]).motion
+    sampled._balls = 0.0  # samples only
+    assert sampled.check_motions(a, b).tolist() == accepted.tolist()
+    assert sampled.samples_checked > dut.samples_checked
+
+
+@pytest.mark.parametrize("which", ["base", "arm"])
+def test_clearance_and_inhibition_agree_with_the_obstacle_clearances(which, base_problem, arm_problem):
+    problem = base_problem if which == "base" else arm_problem
+    dut = problem.validity
+    x = problem.space.sample_uniform(np.random.default_rng(3), 300)
+    x = x[dut.is_valid(x)][:60]
+    c = dut.obstacle_clearances(x)
+    for band in (0.2, 1.0, 5.0):
+        clearance, inhibition = dut.clearance_and_inhibition(x, band)
+        assert np.array_equal(clearance, c.min(axis=1))
+        assert np.allclose(inhibition, np.maximum(band - c, 0.0).sum(axis=1), rtol=0, atol=1e-12)
+
+
 def test_arm_problem_needs_a_detour(arm_problem):
     assert arm_problem.validity.is_valid([ARM_START, ARM_GOAL]).all()
     assert not arm_problem.motion.check_motion(ARM_START, ARM_GOAL)
