@@ -40,6 +40,14 @@ backtrack_step`` of path the spacing grows (a map written in millimetres would o
 resample a 60 m path into 300,000 points every round)."""
 
 
+EXPENSIVE_MIN_GAIN = 0.005
+"""Least relative gain of a refinement round that makes another round worth it with an
+expensive validator. On the robot (paper-2d, base joints, seeds 0-2) the rounds it drops
+shortened the paths by 0.002-0.25 % each (55.097 -> 55.098, 56.734 -> 56.753, 55.073 ->
+55.111) and cost 11-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
+4697 -> 2716)."""
+
+
 def densify(path: np.ndarray, spacing: float) -> np.ndarray:
     """Insert points so consecutive waypoints are at most ``spacing`` apart."""
     path = np.asarray(path, float)
@@ -180,6 +188,7 @@ def refine(
     max_rounds: int = 20,
     max_points: int = MAX_REFINE_POINTS,
     should_stop: Callable[[], bool] | None = None,
+    min_gain: float | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     """Iterate backtracking and dead-zone simplification to a fixed point.
 
@@ -189,7 +198,13 @@ def refine(
     ``backtrack_step``, or every length / ``max_points`` when that is longer.
     ``should_stop``, if given, is asked before every round: when it says stop,
     the path of the last finished round is returned (a valid one).
+    ``min_gain`` stops refining after a round that shortened the path by less than that
+    fraction of its length; None: ``EXPENSIVE_MIN_GAIN`` for a validator that declares
+    itself ``expensive`` (a round costs it thousands of sampled configurations), else 0
+    (``tolerance`` alone decides).
     """
+    if min_gain is None:
+        min_gain = EXPENSIVE_MIN_GAIN if getattr(motion, "expensive", False) else 0.0
     path = np.asarray(path, float)
     lengths = [path_length(path)]
     if not (backtracking or dead_zone_simplification) or len(path) < 3:
@@ -215,7 +230,7 @@ def refine(
             break
         lengths.append(path_length(new))
         path = new
-        if abs(lengths[-2] - lengths[-1]) < tolerance:
+        if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
             break
     return path, lengths
 
