@@ -143,6 +143,34 @@ def test_an_expensive_validator_is_asked_farthest_first_with_the_same_result(see
     sensors = SensorField(rng.uniform(0, 20, (5, 2)), rng.uniform(2, 6, 5))
     cheap, expensive = ObstacleMotionValidator(space, obstacles), _Expensive(space, obstacles)
     path_cheap, _ = refine(raw, cheap, covered=sensors.covered)
-    path_expensive, _ = refine(raw, expensive, covered=sensors.covered)
+    path_expensive, _ = refine(raw, expensive, covered=sensors.covered, min_gain=0.0)
     np.testing.assert_array_equal(path_cheap, path_expensive)
     assert expensive.motion_checks < cheap.motion_checks
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_an_expensive_validator_stops_refining_when_a_round_gains_little(seed):
+    from ptm_drake.planners import make_planner
+    from ptm_drake.postprocess import EXPENSIVE_MIN_GAIN
+    from ptm_drake.problem import Problem, TimeLimit
+    from ptm_drake.sensors import SensorField
+    from ptm_drake.space import ObstacleValidityChecker
+
+    rng = np.random.default_rng(300 + seed)
+    space = RealVectorSpace(np.zeros(2), np.full(2, 20.0))
+    boxes = []
+    for _ in range(8):
+        lo = rng.uniform(2, 16, 2)
+        boxes.append(Box(tuple(lo), tuple(lo + rng.uniform(0.3, 4.0, 2))))
+    obstacles = ObstacleSet(2, [], boxes, safe_distance=0.2)
+    problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                      np.array([0.5, 0.5]), np.array([19.5, 19.5]), 0.1)
+    raw = make_planner("rrt_connect", rng=rng).solve(problem, TimeLimit(5.0)).path
+    sensors = SensorField(rng.uniform(0, 20, (5, 2)), rng.uniform(2, 6, 5))
+    dut, lengths = refine(raw, _Expensive(space, obstacles), covered=sensors.covered)
+    _, lengths_all = refine(raw, _Expensive(space, obstacles), covered=sensors.covered, min_gain=0.0)
+    assert _valid(dut, obstacles)
+    assert len(lengths) <= len(lengths_all)
+    assert lengths == lengths_all[: len(lengths)]  # the same rounds, fewer of them
+    gains = -np.diff(lengths) / np.asarray(lengths[:-1])
+    assert np.all(gains[:-1] >= EXPENSIVE_MIN_GAIN)
