@@ -65,26 +65,20 @@ def _farthest_valid(origin: np.ndarray, targets: np.ndarray, motion: MotionValid
     """Index of the farthest-indexed target whose link from ``origin`` is valid, or None.
 
     A cheap validator answers all links in one batched query. An expensive one
-    (``motion.expensive``) is asked farthest first, ``_EXPENSIVE_BATCH`` links per query,
-    until one is valid: the nearer valid links, each a fully sampled segment, are never
-    checked. Both give the same index.
+    (``motion.expensive``) is asked for the first valid link farthest first
+    (``motion.first_valid``): the nearer valid links, each a fully sampled segment, are
+    never certified. Both give the same index. (On the robot, paper-2d, base joints, seeds
+    0-2, before ``first_valid``: one link per query sampled 13.4k-22.5k configurations per
+    solve, 4 per query 15.8k-26.5k, 8 19.1k-29.0k, all at once 20.5k-30.1k: the same paths.)
     """
     n = len(targets)
     if not n:
         return None
-    batch = _EXPENSIVE_BATCH if getattr(motion, "expensive", False) else n
-    for hi in range(n, 0, -batch):
-        lo = max(0, hi - batch)
-        hits = np.nonzero(motion.check_motions(np.repeat(origin[None], hi - lo, 0), targets[lo:hi]))[0]
-        if hits.size:
-            return lo + int(hits[-1])
-    return None
-
-
-_EXPENSIVE_BATCH = 1
-"""Links per query for an expensive validator. On the robot (paper-2d, base joints, seeds
-0-2) one link at a time sampled 13.4k-22.5k configurations per solve, 4 per query 15.8k-26.5k,
-8 19.1k-29.0k, all at once 20.5k-30.1k: the same paths."""
+    if getattr(motion, "expensive", False):
+        k = motion.first_valid(np.repeat(origin[None], n, 0), targets[::-1])
+        return None if k is None else n - 1 - k
+    hits = np.nonzero(motion.check_motions(np.repeat(origin[None], n, 0), targets))[0]
+    return int(hits[-1]) if hits.size else None
 
 
 def _farthest_reachable(path: np.ndarray, i: int, motion: MotionValidator) -> int:
@@ -153,10 +147,9 @@ def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
         first = np.zeros(k.size, dtype=int)
         cut = np.zeros(k.size, dtype=bool)
         for j in range(k.size):
-            for fi in range(len(fractions)):
-                if motion.check_motion(u[fi, j], w[fi, j]):
-                    first[j], cut[j] = fi, True
-                    break
+            fi = motion.first_valid(u[:, j], w[:, j])
+            if fi is not None:
+                first[j], cut[j] = fi, True
     else:
         ok = motion.check_motions(u.reshape(-1, dim), w.reshape(-1, dim)).reshape(len(fractions), k.size)
         first = np.argmax(ok, axis=0)

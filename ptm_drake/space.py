@@ -119,6 +119,26 @@ class MotionValidator(ABC):
         self.motion_checks += 1
         return _ask(self, self._check_motion, a, b)
 
+    def first_valid(self, a, b) -> int | None:
+        """Index of the first segment a[k] -> b[k], in the given order, that the validator
+        accepts, or None: what "the farthest valid of these links" asks (post-processing).
+
+        Declared capability: the default asks one segment at a time, so the segments after
+        the first valid one are never asked, and each one asked counts one motion check; a
+        validator may answer with batched queries instead (Drake's checks cheap samples of
+        several segments in one call first), with the same answer as the default.
+        """
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        return _ask(self, self._first_valid, a, b)
+
+    def _first_valid(self, a: np.ndarray, b: np.ndarray) -> int | None:
+        for k in range(a.shape[0]):
+            self.motion_checks += 1
+            if self._check_motion(a[k: k + 1], b[k: k + 1]):
+                return k
+        return None
+
     @abstractmethod
     def _check_motions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Bool array (N,) for segments a (N, d) -> b (N, d)."""

@@ -566,6 +566,8 @@ class DrakeMotionValidator(MotionValidator):
         self.subspace = subspace
         self.edge_step_size = float(edge_step_size)
         self.margin = 0.5 * self.edge_step_size
+        # Sample spacing (robot displacement): half a gap moves the robot <= margin - _ON_SEGMENT.
+        self._gap = self.edge_step_size - 2.0 * self._ON_SEGMENT
         self._translation = np.asarray(translation, dtype=np.int64)
         self._rotation = np.setdiff1d(np.arange(space.dim), self._translation)
         self._lever = lever[self._rotation]
@@ -575,6 +577,8 @@ class DrakeMotionValidator(MotionValidator):
         self.checker.SetPaddingMatrix(_raised_padding(self.checker, self.margin, self_collision))
         self.samples_checked = 0
         self._cache: dict[bytes, bool] = {}
+        self._config_free: dict[bytes, bool] = {}  # raised-padding verdicts of segment ends
+        self._config_distance: dict[bytes, float] = {}  # least distances of segment ends
         # The last accepted segments, a ring buffer: start points, directions, |direction|^2.
         self._registry_size = int(registry_size)
         self._accepted_a = np.zeros((self._registry_size, space.dim))
@@ -676,11 +680,15 @@ class DrakeMotionValidator(MotionValidator):
             a, b = b, a
         d = b - a
         span = float(self.displacement_bound(a, b)[0])  # robot motion (m) along the whole segment
-        gap = self.edge_step_size - 2.0 * self._ON_SEGMENT  # half a gap moves the robot <= margin - _ON_SEGMENT
+        gap = self._gap
         n = max(1, math.ceil(span / gap))
         order = _bisection_order(n)
         coarse = order if n + 1 <= self._BALLS_FROM or self._balls == 0 else order[: self._COARSE_SAMPLES]
-        first, chunk = 0, 2
+        # Both ends first (order[:2]), asked per configuration: a farthest-first search asks
+        # many links from one origin, a path's segments share their ends.
+        if not (self._free_at(a) and self._free_at(b)):
+            return False
+        first, chunk = 2, 4
         while first < coarse.size:
             t = coarse[first: first + chunk] / n
             if not all(self._free(a + t[:, None] * d)):
@@ -689,7 +697,28 @@ class DrakeMotionValidator(MotionValidator):
             chunk = min(2 * chunk, 1024)
         if coarse.size == order.size:
             return True
-        return self._cover_with_balls(a, d, span, gap)
+        return self._cover_with_balls(a, b, span, gap)
+
+    def _free_at(self, x) -> bool:
+        """The raised-padding check of one configuration, remembered."""
+        key = x.tobytes()
+        ok = self._config_free.get(key)
+        if ok is None:
+            if len(self._config_free) >= self._CACHE_LIMIT:
+                self._config_free.clear()
+            ok = self._config_free[key] = bool(self._free(x[None])[0])
+        return ok
+
+    def _distance_at(self, x) -> float:
+        """:meth:`_least_distance` at one configuration (planning coordinates), remembered."""
+        key = x.tobytes()
+        dist = self._config_distance.get(key)
+        if dist is None:
+            if len(self._config_distance) >= self._CACHE_LIMIT:
+                self._config_distance.clear()
+            self.clearances_checked += 1
+            dist = self._config_distance[key] = self._least_distance(self.subspace.full(x)[0])
+        return dist
 
     def _least_distance(self, q) -> float:
         """The least padded distance (m, the validity checker's padding) between the robot and
@@ -698,17 +727,17 @@ class DrakeMotionValidator(MotionValidator):
         rc = self._distance.CalcRobotClearance(q, self._balls)
         return min(float(np.min(rc.distances())), self._balls) if rc.size() else self._balls
 
-    def _cover_with_balls(self, a, d, span, gap) -> bool:
+    def _cover_with_balls(self, a, b, span, gap) -> bool:
         """Clearance balls by bisection of [0, 1], then samples on what they leave uncovered."""
         eps = 2.0 * self._ON_SEGMENT
+        d = b - a
         radius = {}  # t -> ball radius in t units
 
         def ball(t: float) -> float:
             r = radius.get(t)
             if r is None:
-                self.clearances_checked += 1
-                q = self.subspace.full(a + t * d)[0]
-                r = radius[t] = (self._least_distance(q) - eps) / span
+                x = a if t == 0.0 else b if t == 1.0 else a + t * d
+                r = radius[t] = (self._distance_at(x) - eps) / span
             return r
 
         if ball(0.0) <= 0.0 or ball(1.0) <= 0.0:
