@@ -402,6 +402,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         ]
         self.obstacle_names = tuple(b.name() for b in bodies) + (("self",) if self.self_collision else ())
         self._column = np.full(plant.num_bodies(), -1, dtype=np.int64)
+        self._robot_body = np.array([checker.IsPartOfRobot(BodyIndex(i)) for i in range(plant.num_bodies())])
         for k, b in enumerate(bodies):
             self._column[int(b.index())] = k
         self._n_env = len(bodies)
@@ -452,10 +453,10 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         m = self._n_env + (1 if self.self_collision else 0)
         out = np.full(m, self.influence_distance)
         if rc.size():
-            env = int(RobotCollisionType.kEnvironmentCollision)
             d = np.asarray(rc.distances(), dtype=float).reshape(-1)
-            other = np.fromiter((int(i) for i in rc.other_indices()), dtype=np.int64, count=d.size)
-            is_env = np.fromiter((int(t) == env for t in rc.collision_types()), dtype=bool, count=d.size)
+            other = np.array(list(map(int, rc.other_indices())), dtype=np.int64)
+            # A robot-robot pair names a robot body as its other body (cheaper than its type).
+            is_env = ~self._robot_body[other]
             col = self._column[other]
             keep = is_env & (col >= 0)
             np.minimum.at(out, col[keep], d[keep])
