@@ -15,7 +15,8 @@ the paper's 50 x 30 map) are loaded into a :class:`RobotDiagram`; a
 * :class:`DrakeMotionValidator` - segments certified collision-free at
   every point, not only at its samples: samples spaced so that no robot
   point moves more than a margin between them, each checked with the
-  padding raised by that margin (see the class and docs/drake.md).
+  padding raised by that margin, and on long base segments clearance balls
+  (see the class and docs/drake.md).
 
 Planning happens in a *subspace* of the plant's 11 positions (x, y, theta of
 the base, the two wheel angles, the six arm joints): :class:`JointSubspace`
@@ -505,21 +506,28 @@ class DrakeMotionValidator(MotionValidator):
 
     Samples are checked in batches (``CheckConfigsCollisionFree``), both ends
     first then coarse to fine, and a segment stops at its first colliding
-    sample. Verdicts are cached per segment (the direction does not matter):
-    asking again about a segment, as post-processing and the final path check
-    do, costs no geometry. :attr:`samples_checked` counts the configurations
-    sent to Drake.
+    sample. A long segment (base only: ``clearance_balls`` > 0) is covered,
+    after its coarsest samples, by clearance balls: ``CalcRobotClearance`` on
+    the validity checker's own padding gives the least distance d at a
+    configuration, and every configuration within robot motion d of it is
+    free; what the balls leave uncovered is sampled a gap apart
+    (:meth:`_check_segment`). Verdicts are cached per segment (the direction
+    does not matter): asking again about a segment, as post-processing and
+    the final path check do, costs no geometry. :attr:`samples_checked`
+    counts the configurations sent to Drake, :attr:`clearances_checked` the
+    clearance balls.
 
     Pieces of accepted segments. Post-processing splits segments (a jump
     that ends inside a segment, a cut corner): such a piece is collision-free
     because its parent is, but its own samples fall elsewhere and one may
     land within the margin of an obstacle the parent grazes. So a segment
-    whose samples fail is still accepted when it lies on one of the last
-    ``registry_size`` segments this validator accepted (both ends within
-    ``_ON_SEGMENT`` m of it, measured by the displacement bound). The samples
-    are spaced for ``margin - _ON_SEGMENT``, so every configuration of an
-    accepted segment is free under the padding plus ``_ON_SEGMENT``, which
-    covers such a piece.
+    that lies on one of the last ``registry_size`` segments this validator
+    certified (both ends within ``_ON_SEGMENT`` m of it, measured by the
+    displacement bound) is accepted before any sampling, and is not
+    registered itself (pieces of pieces would drift). Samples are spaced for
+    ``margin - _ON_SEGMENT`` and balls shrunk by 2 ``_ON_SEGMENT``, so every
+    configuration of a certified segment is free under the padding plus
+    ``_ON_SEGMENT``, which covers such a piece.
     """
 
     _ON_SEGMENT = 1e-6
@@ -573,7 +581,6 @@ class DrakeMotionValidator(MotionValidator):
         self._rotation = np.setdiff1d(np.arange(space.dim), self._translation)
         self._lever = lever[self._rotation]
         self._parallelism = Parallelism(bool(parallelize))
-        self._plain = checker
         self.checker = checker.Clone()
         self.checker.SetPaddingMatrix(_raised_padding(self.checker, self.margin, self_collision))
         self.samples_checked = 0
