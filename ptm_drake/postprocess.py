@@ -44,7 +44,7 @@ EXPENSIVE_MIN_GAIN = 0.005
 """Least relative gain of a refinement round that makes another round worth it with an
 expensive validator. On the robot (paper-2d, base joints, seeds 0-2) the rounds it drops
 shortened the paths by 0.002-0.25 % each (55.097 -> 55.098, 56.734 -> 56.753, 55.073 ->
-55.111) and cost 11-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
+55.111) and cost 10-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
 4697 -> 2716)."""
 
 
