@@ -215,11 +215,11 @@ def draw_fig11(path: Path, traces, threshold, estimate) -> None:
     ax1.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g}")
     ax1.set_yscale("log")
     ax1.set_ylim(floor, None)
-    ax1.set_ylabel("Path_er = |L_t - L_(t-1)|")
+    ax1.set_ylabel("Path_er = |L_t - L_(t-1)| (map units)")
     ax1.set_title(f"(a) iteration error, seed 0 (iterations with Path_er < 1e-9 not drawn; "
                   f"dotted: solution iteration)", fontsize=9)
     ax1.legend(fontsize=8)
-    ax2.set_ylabel(f"L_t ({estimate} estimate)")
+    ax2.set_ylabel(f"L_t, {estimate} estimate (map units)")
     ax2.set_xlabel("iteration")
     ax2.set_title("(b) estimated path length", fontsize=9)
     ax2.legend(fontsize=8)

@@ -255,7 +255,7 @@ def make_ablation_md(summary: list[dict], runs: int, time_limit: float) -> str:
 
 
 def draw_fig10(path: Path, scenario, panels: list[tuple[str, str, PlanResult, object]]) -> None:
-    fig, axes = plt.subplots(2, 2, figsize=(12, 7.8))
+    fig, axes = plt.subplots(2, 2, figsize=(15, 7.8))
     for ax, (letter, planner, result, problem) in zip(axes.ravel(), panels):
         status = "" if result.success else f", {result.status.value}"
         title = (f"({letter}) {display(planner)}: {result.expanded_nodes} nodes, "
@@ -265,9 +265,9 @@ def draw_fig10(path: Path, scenario, panels: list[tuple[str, str, PlanResult, ob
                   scenario.goal, result, sensors, title)
     for ax in axes.ravel()[len(panels):]:
         ax.set_axis_off()
-    fig.suptitle(f"{SCENARIO}, seed 0 (tree green, path red; IRPA's sensor coverage pale blue)", fontsize=10)
+    fig.suptitle(f"{SCENARIO}, seed 0", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=130, bbox_inches="tight")  # "tight": the legends beside the axes are kept
     plt.close(fig)
 
 
