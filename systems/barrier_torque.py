@@ -15,12 +15,13 @@ from collections.abc import Sequence
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable, ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.framework import EventStatus, LeafSystem, ValueProducer
 
 from ptm_drake.systems.collision import bounding_radius
-from ptm_drake.systems.robot import ARM_ACTUATORS, ARM_JOINTS
+from ptm_drake.systems.robot import (ARM_ACTUATORS, ARM_JOINTS, TRACK_WIDTH, WHEEL_RADIUS, base_position_indices,
+                                     base_velocity_indices)
 
-__all__ = ["BarrierPenaltyTorque"]
+__all__ = ["BarrierPenaltyTorque", "wheel_torques"]
 
 
 class _Scratch:
@@ -58,12 +59,23 @@ class BarrierPenaltyTorque(LeafSystem):
         - geometry_query
         output_ports:
         - arm_torque
+        - base_force
+        - wheel_torque
 
     ``plant_state`` is the plant's full state (``plant.get_state_output_port()``,
     size nq + nv); ``geometry_query`` is ``scene_graph.get_query_output_port()``;
     ``arm_torque`` (size 6) is in the order of the arm actuators
     ``shoulder_pan_motor`` .. ``wrist_3_motor`` and is meant to be *added* to
-    the arm's actuation.
+    the arm's actuation. ``base_force`` (size 3) is the same penalty's
+    generalised force on the planar joint's velocities (xdot, ydot in the
+    world, thetadot): (F_x, F_y) in N and the moment M_z about the base
+    origin in N m. ``wheel_torque`` (size 2, left, right, N m) is what the
+    DDR's wheels can do of it: tau = G(theta)^T base_force with G the
+    rolling map (xdot, ydot, thetadot) = G (phidot_l, phidot_r), i.e.
+    tau_l,r = r/2 F_f -+ (r/L) M_z with F_f = F_x cos(theta) + F_y sin(theta);
+    the lateral part of the force is absorbed by the non-holonomic
+    constraint (docs/barrier.md, "The base"). It is meant to be *added* to
+    the wheel actuation.
 
     **Reading.** The paper's ch_q(q) = sum_i (d^2 - |q - q_i|^2) / d^2 (each
     term clipped at 0) is pulled back into joint space through the forward
@@ -97,10 +109,11 @@ class BarrierPenaltyTorque(LeafSystem):
     in q coordinates): its magnitude 2 P^k (rho + phi) / d^2 jumps to
     2 P^k / d at the edge of O' and *falls* as the arm gets closer.
 
-    Pairs: the counted bodies (default: every body moved by an arm joint) are
-    the arm; a geometry on any body of ``robot`` is part of the robot, so
-    robot-robot pairs (and pairs of the robot's other bodies, e.g. the base,
-    with obstacles) are ignored; everything else in the scene graph with a
+    Pairs: the counted bodies (default: every body of ``robot``, the base and
+    the arm: the paper's P(ch(q)) on all the degrees of freedom its dynamics
+    have) are the ones the penalty acts on; a geometry on any body of
+    ``robot`` is part of the robot, so robot-robot pairs (and pairs of
+    uncounted robot bodies with obstacles) are ignored; everything else in the scene graph with a
     proximity role (the world body, other model instances, other geometry
     sources such as the dynamic obstacles) is an obstacle. Collision filters
     apply. Drake computes the pairs with
@@ -136,12 +149,13 @@ class BarrierPenaltyTorque(LeafSystem):
             term's ball about its virtual point; rho = d - d_safe is how far
             behind the obstacle surface the point lies. Default 2 d_safe.
         period: 0 for direct feedthrough, else the zero-order-hold period (s).
-        bodies: names of the robot's bodies the penalty acts on; default the
-            bodies moved by the arm joints (not the base, which the planner steers).
+        bodies: names of the robot's bodies the penalty acts on; default every
+            body of ``robot`` (chassis, wheels, casters and arm). A pair on a
+            body no arm joint moves gives no arm torque, only base force.
         filtered_obstacle_ids: obstacle geometries that collision filters hide
             from the scene-wide pairwise query (e.g. the moving obstacles of
             ``ptm_drake.systems.scene.DynamicObstacleGeometry``, filtered from contact);
-            they are queried pair by pair against the counted arm geometries,
+            they are queried pair by pair against the counted geometries,
             after a bounding-ball cull.
     """
 
@@ -196,8 +210,7 @@ class BarrierPenaltyTorque(LeafSystem):
 
         robot_bodies = [plant.get_body(b) for b in plant.GetBodyIndices(robot)]
         if bodies is None:
-            joints = [plant.GetJointByName(name, robot).index() for name in ARM_JOINTS]
-            counted = {int(b) for b in plant.GetBodiesKinematicallyAffectedBy(joints)}
+            counted = {int(body.index()) for body in robot_bodies}
         elif isinstance(bodies, str):
             raise ValueError(f"bodies must be a sequence of body names, not the string {bodies!r}")
         else:
@@ -219,8 +232,11 @@ class BarrierPenaltyTorque(LeafSystem):
         # Obstacles that collision filters hide from the pairwise query (the moving obstacles of
         # ptm_drake.systems.scene.DynamicObstacleGeometry): asked pair by pair, which ignores filters.
         self._filtered = tuple(filtered_obstacle_ids)
-        self._arm_ids = tuple(g for body in robot_bodies if int(body.index()) in counted
-                              for g in plant.GetCollisionGeometriesForBody(body))
+        self._counted_ids = tuple(g for body in robot_bodies if int(body.index()) in counted
+                                  for g in plant.GetCollisionGeometriesForBody(body))
+        # The planar joint: its (x, y, theta) position and velocity indices.
+        self._base_q = base_position_indices(plant, robot)
+        self._base_v = base_velocity_indices(plant, robot)
         self._nq = plant.num_positions()
         self._world = plant.world_frame()
 
@@ -234,16 +250,27 @@ class BarrierPenaltyTorque(LeafSystem):
             prerequisites_of_calc={self.nothing_ticket()},
         )
         self._period = float(period)
+        sizes = {"arm_torque": len(self._arm_v), "base_force": 3, "wheel_torque": 2}
         if self._period > 0:
-            self._held = self.DeclareDiscreteState(len(self._arm_v))
+            # One discrete group per output, all sampled by the same events.
+            self._held = {name: self.DeclareDiscreteState(n) for name, n in sizes.items()}
             self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0, update=self._sample)
             self.DeclareInitializationDiscreteUpdateEvent(update=self._sample)
-            self.DeclareStateOutputPort("arm_torque", self._held)
+            for name, group in self._held.items():
+                self.DeclareStateOutputPort(name, group)
         else:
             self._held = None
             inputs = {self.input_port_ticket(self._state.get_index()), self.input_port_ticket(self._query.get_index())}
-            self.DeclareVectorOutputPort("arm_torque", len(self._arm_v), self._calc_direct,
-                                         prerequisites_of_calc=inputs)
+            # The three outputs share one evaluation of the penalty per input change.
+            self._penalty_cache = self.DeclareCacheEntry(
+                "penalty: arm torque, base force, wheel torque",
+                ValueProducer(allocate=lambda: AbstractValue.Make(None),
+                              calc=lambda context, value: value.set_value(self.Penalty(context))),
+                prerequisites_of_calc=inputs)
+            for k, (name, n) in enumerate(sizes.items()):
+                self.DeclareVectorOutputPort(
+                    name, n, lambda context, output, k=k: output.SetFromVector(self._penalty_cache.Eval(context)[k]),
+                    prerequisites_of_calc={self._penalty_cache.ticket()})
 
     @property
     def counted_bodies(self) -> tuple[str, ...]:
@@ -252,9 +279,14 @@ class BarrierPenaltyTorque(LeafSystem):
 
     def ArmTorque(self, context) -> np.ndarray:
         """The penalty torque (6,) for the current inputs (not the held value)."""
+        return self.Penalty(context)[0]
+
+    def Penalty(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(arm_torque (6,), base_force (3,), wheel_torque (2,)) for the current inputs (not held)."""
         x = np.asarray(self._state.Eval(context))
-        query = self._query.Eval(context)
-        return self._arm_torque(x, query, self._scratch.Eval(context))
+        tau = self._generalized_force(x, self._query.Eval(context), self._scratch.Eval(context))
+        base = tau[self._base_v]
+        return tau[self._arm_v], base, wheel_torques(base, float(x[self._base_q[2]]))
 
     def _geometry(self, scratch: _Scratch, inspector, geometry_id):
         """-1 for an obstacle, -2 for a robot geometry the penalty ignores, else the row of a
@@ -275,8 +307,9 @@ class BarrierPenaltyTorque(LeafSystem):
             scratch.rows[geometry_id] = row
         return row
 
-    def _arm_torque(self, x: np.ndarray, query, scratch: _Scratch) -> np.ndarray:
-        out = np.zeros(len(self._arm_v))
+    def _generalized_force(self, x: np.ndarray, query, scratch: _Scratch) -> np.ndarray:
+        """The penalty's generalised force (nv,): sum over pairs of J^T F (docs/barrier.md)."""
+        out = np.zeros(self._plant.num_velocities())
         if self._gain == 0.0:
             return out
         inspector = query.inspector()
@@ -310,7 +343,7 @@ class BarrierPenaltyTorque(LeafSystem):
                 points.append(pair.p_BCb)
                 normals.append(-pair.nhat_BA_W)
             else:
-                continue  # self pair, obstacle-obstacle, or a robot body the penalty ignores (the base)
+                continue  # self pair, obstacle-obstacle, or a robot body the penalty ignores
             phis.append(phi)
         if not rows:
             return out
@@ -329,7 +362,7 @@ class BarrierPenaltyTorque(LeafSystem):
         forces = (self._gain * value)[:, None] * normals  # (k, 3), world frame
         plant_context = scratch.plant_context
         self._plant.SetPositions(plant_context, x[: self._nq])
-        tau = np.zeros(self._plant.num_velocities())
+        tau = out
         bodies = np.array([int(scratch.bodies[r].index()) for r in rows])
         for body_index in np.unique(bodies):
             mine = bodies == body_index
@@ -338,16 +371,15 @@ class BarrierPenaltyTorque(LeafSystem):
                 plant_context, JacobianWrtVariable.kV, body.body_frame(), p_BC[mine].T, self._world, self._world
             )  # (3k, nv), point-major rows
             tau += J.T @ forces[mine].ravel()
-        out[:] = tau[self._arm_v]
-        return out
+        return tau
 
     def _filtered_pairs(self, query, inspector, radius: dict) -> list:
-        """Signed-distance pairs (arm geometry, filtered obstacle) that may be within d_safe
+        """Signed-distance pairs (counted geometry, filtered obstacle) that may be within d_safe
         (``radius``: the bounding-radius memo)."""
-        for g in (*self._arm_ids, *self._filtered):
+        for g in (*self._counted_ids, *self._filtered):
             if g not in radius:
                 radius[g] = bounding_radius(inspector.GetShape(g))
-        arm = [(g, query.GetPoseInWorld(g).translation()) for g in self._arm_ids]
+        arm = [(g, query.GetPoseInWorld(g).translation()) for g in self._counted_ids]
         out = []
         for o in self._filtered:
             p_o = query.GetPoseInWorld(o).translation()
@@ -358,8 +390,19 @@ class BarrierPenaltyTorque(LeafSystem):
         return out
 
     def _sample(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._held).SetFromVector(self.ArmTorque(context))
+        for group, value in zip(self._held.values(), self.Penalty(context)):
+            discrete_state.get_mutable_vector(group).SetFromVector(value)
         return EventStatus.Succeeded()
 
-    def _calc_direct(self, context, output: BasicVector):
-        output.SetFromVector(self.ArmTorque(context))
+
+def wheel_torques(base_force, theta: float, *, wheel_radius: float = WHEEL_RADIUS,
+                  track_width: float = TRACK_WIDTH) -> np.ndarray:
+    """(tau_left, tau_right) (N m) equivalent to the planar generalised force ``base_force``
+    (F_x, F_y, M_z) on a DDR at heading ``theta``: tau = G(theta)^T f, with G the rolling map
+    (xdot, ydot, thetadot) = G (phidot_l, phidot_r) (equal power). The force along the axle
+    (F_y in the base frame) has no image: the wheels cannot push sideways, the non-holonomic
+    constraint (the ground's lateral traction) absorbs it."""
+    f_x, f_y, m_z = (float(v) for v in base_force)
+    forward = f_x * math.cos(theta) + f_y * math.sin(theta)
+    r, half = wheel_radius, 0.5 * wheel_radius
+    return np.array([half * forward - r / track_width * m_z, half * forward + r / track_width * m_z])

@@ -87,6 +87,12 @@ class Scene:
     def torque(self):
         return np.array(self.dut.GetOutputPort("arm_torque").Eval(self.dut.GetMyContextFromRoot(self.context)))
 
+    def base_force(self):
+        return np.array(self.dut.GetOutputPort("base_force").Eval(self.dut.GetMyContextFromRoot(self.context)))
+
+    def wheel_torque(self):
+        return np.array(self.dut.GetOutputPort("wheel_torque").Eval(self.dut.GetMyContextFromRoot(self.context)))
+
     def query(self):
         return self.scene_graph.get_query_output_port().Eval(self.scene_graph.GetMyContextFromRoot(self.context))
 
@@ -124,8 +130,12 @@ def test_output_port_and_counted_bodies():
     assert scene.dut.GetOutputPort("arm_torque").size() == 6
     nx = scene.plant.num_positions() + scene.plant.num_velocities()
     assert scene.dut.GetInputPort("plant_state").size() == nx
-    assert scene.dut.counted_bodies == ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
-                                        "wrist_2_link", "wrist_3_link", "tool0")
+    assert scene.dut.GetOutputPort("base_force").size() == 3
+    assert scene.dut.GetOutputPort("wheel_torque").size() == 2
+    # By default the whole robot counts: base, wheels, casters and arm.
+    assert set(scene.dut.counted_bodies) == {scene.plant.get_body(b).name()
+                                             for b in scene.plant.GetBodyIndices(scene.robot)}
+    assert {"base_link", "left_wheel", "shoulder_link", "forearm_link", "tool0"} <= set(scene.dut.counted_bodies)
     assert [scene.plant.GetJointActuatorByName(a, scene.robot).joint().name() for a in ARM_ACTUATORS] == list(ARM_JOINTS)
 
 
@@ -147,7 +157,9 @@ def test_ignores_robot_robot_pairs_and_the_bases_obstacles():
     self_pairs = [p for p in query.ComputeSignedDistancePairwiseClosestPoints(D_SAFE) if p.distance < D_SAFE]
     assert len(self_pairs) > 0
     assert np.array_equal(scene.torque(), np.zeros(6))
-    # An obstacle touching only the chassis (a body the penalty does not act on): still 0.
+    assert np.array_equal(scene.base_force(), np.zeros(3))
+    assert np.array_equal(scene.wheel_torque(), np.zeros(2))
+    # An obstacle near the chassis only: no arm torque (no arm joint moves the chassis), a base force.
     scene = Scene([(Box(0.2, 0.2, 0.1), (0.35, 0.0, 0.05))])  # 5 cm in front of the chassis
     scene.set()
     query = scene.query()
@@ -155,8 +167,68 @@ def test_ignores_robot_robot_pairs_and_the_bases_obstacles():
     near = [p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(D_SAFE)
             if "obstacle_0" in (inspector.GetName(p.id_A), inspector.GetName(p.id_B))]
     assert near and min(near) == pytest.approx(0.05, abs=1e-6)
-    assert scene.arm_obstacle_pairs(D_SAFE) == []
     assert np.array_equal(scene.torque(), np.zeros(6))
+
+
+FRONT_BALL = (Sphere(0.1), (0.35, 0.0, 0.15))  # 5 cm in front of the chassis, 7 cm from the front caster
+
+
+def test_base_force_points_away_from_a_nearby_obstacle():
+    # In front: pushed straight back, both wheels brake equally.
+    scene = Scene([FRONT_BALL])
+    scene.set()
+    f = scene.base_force()
+    assert f[0] < 0 and abs(f[1]) < 1e-9 * abs(f[0]) and abs(f[2]) < 1e-9 * abs(f[0])
+    tau = scene.wheel_torque()
+    assert tau[0] < 0 and tau[1] == pytest.approx(tau[0], rel=1e-9)
+    assert tau.sum() == pytest.approx(0.1 * f[0], rel=1e-9)  # r (tau_l + tau_r) / r^2 ... = r F_f
+    # The same obstacle seen from a base turned by 90 degrees (box on the robot's right, 5 cm
+    # from the right wheel): the force points away (+y in the world, the robot's left), along the
+    # axle, so the wheels' share of it is only the moment.
+    scene = Scene([(Box(0.2, 0.2, 0.1), (0.0, -0.40, 0.05))])
+    scene.set(base=(0.0, 0.0, 0.0))
+    f = scene.base_force()
+    assert f[1] > 0 and abs(f[0]) < 1e-6 * f[1]
+    tau = scene.wheel_torque()
+    assert tau.sum() == pytest.approx(0.0, abs=1e-9 * f[1])  # no forward push from a lateral force
+    assert tau[1] - tau[0] == pytest.approx(2 * 0.1 / 0.45 * f[2], rel=1e-9)
+
+
+def test_base_force_matches_the_finite_difference_gradient_over_the_base_pose():
+    # Every counted body (chassis, wheel, arm) contributes: f = P^k sum c(phi) d phi / d (x, y, theta).
+    scene = Scene([FRONT_BALL, SIDE_SPHERE])
+    base = np.array([0.03, 0.02, 0.1])
+    scene.set(base=base)
+    pairs = [(a, o) for a, o, phi in scene.arm_obstacle_pairs(D_SAFE) if phi < D_SAFE]
+    assert len(pairs) >= 2
+    expected = np.zeros(3)
+    h = 1e-6
+    for a, o in pairs:
+        phi = scene.pair_distance(a, o)
+        grad = np.zeros(3)
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = h
+            scene.set(base=base + step)
+            up = scene.pair_distance(a, o)
+            scene.set(base=base - step)
+            grad[k] = (up - scene.pair_distance(a, o)) / (2 * h)
+        scene.set(base=base)
+        expected += 50.0 * penalty_value(phi) * grad
+    assert np.allclose(scene.base_force(), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_base_force_vanishes_beyond_d_safe_and_with_gain_zero():
+    scene = Scene([FRONT_BALL])
+    scene.set(base=(-0.15 - 1e-3, 0.0, 0.0))  # 0.201 m from the chassis, the nearest robot geometry
+    assert min(phi for _, _, phi in scene.arm_obstacle_pairs()) > D_SAFE
+    assert np.array_equal(scene.base_force(), np.zeros(3))
+    assert np.array_equal(scene.wheel_torque(), np.zeros(2))
+    scene.set(base=(-0.15 + 1e-2, 0.0, 0.0))
+    assert scene.base_force()[0] < 0
+    off = Scene([FRONT_BALL], gain=0.0)
+    off.set()
+    assert np.array_equal(off.base_force(), np.zeros(3)) and np.array_equal(off.wheel_torque(), np.zeros(2))
 
 
 @pytest.mark.parametrize("obstacles_first", [False, True])
