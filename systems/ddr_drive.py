@@ -549,7 +549,9 @@ class RobotControlPorts:
     """Ports of the systems :func:`add_robot_control` added (for ``builder.Connect``).
 
     Inputs (left unconnected): ``base_reference`` (5: x, y, theta, v, omega),
-    ``arm_reference`` (6 joint positions), ``arm_torque_offset`` (6, N m).
+    ``arm_reference`` (6 joint positions), ``arm_torque_offset`` (6, N m),
+    ``wheel_torque_offset`` (2: left, right, N m; added to the wheel motors'
+    actuation, on top of their speed servo).
     Outputs: ``base_state`` (6: x, y, theta, xdot, ydot, thetadot),
     ``wheel_velocity_command`` (2, rad/s), ``traction_force`` (plant nv).
     The added systems themselves: ``traction``, ``base_controller``, ``arm_controller``.
@@ -558,12 +560,23 @@ class RobotControlPorts:
     base_reference: InputPort
     arm_reference: InputPort
     arm_torque_offset: InputPort
+    wheel_torque_offset: InputPort
     base_state: OutputPort
     wheel_velocity_command: OutputPort
     traction_force: OutputPort
     traction: DdrTractionForces
     base_controller: DdrBaseController
     arm_controller: ArmController
+
+
+def _wheel_to_actuation(plant, actuators) -> np.ndarray:
+    """(nu, 2): (left, right) wheel torques into the robot's actuation vector."""
+    out = np.zeros((len(actuators), 2))
+    for k, index in enumerate(actuators):
+        name = plant.get_joint_actuator(index).name()
+        if name in WHEEL_ACTUATORS:
+            out[k, WHEEL_ACTUATORS.index(name)] = 1.0
+    return out
 
 
 def add_robot_control(
@@ -578,7 +591,8 @@ def add_robot_control(
     * plant state -> :class:`DdrTractionForces` -> the plant's applied
       generalized force input (so nothing else may drive that port);
     * plant state -> ``base_state`` selector (MatrixGain) -> :class:`DdrBaseController`;
-    * ``arm_reference``, plant state, ``arm_torque_offset`` -> :class:`ArmController`
+    * ``arm_reference``, plant state, ``arm_torque_offset`` -> :class:`ArmController`,
+      plus ``wheel_torque_offset`` on the wheel motors (MatrixGain, Adder)
       -> the robot's actuation input, and its desired state (arm qd, vd = 0)
       + the wheel command as wheel vd (MatrixGain, Adder) -> the robot's
       desired-state input.
@@ -605,10 +619,14 @@ def add_robot_control(
 
     arm = builder.AddNamedSystem("arm_controller", ArmController(plant=plant, robot=robot, config=config))
     builder.Connect(state, arm.GetInputPort("plant_state"))
-    builder.Connect(arm.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
-
     actuators = list(plant.GetJointActuatorIndices(robot))
     nu = len(actuators)
+    wheel_offset = builder.AddNamedSystem("wheel_torque_offset", MatrixGain(_wheel_to_actuation(plant, actuators)))
+    actuation = builder.AddNamedSystem("robot_actuation", Adder(2, nu))
+    builder.Connect(arm.GetOutputPort("actuation"), actuation.get_input_port(0))
+    builder.Connect(wheel_offset.get_output_port(), actuation.get_input_port(1))
+    builder.Connect(actuation.get_output_port(), plant.get_actuation_input_port(robot))
+
     wheel_to_desired = np.zeros((2 * nu, 2))
     for k, index in enumerate(actuators):
         name = plant.get_joint_actuator(index).name()
@@ -625,6 +643,7 @@ def add_robot_control(
         base_reference=base.GetInputPort("base_reference"),
         arm_reference=arm.GetInputPort("arm_reference"),
         arm_torque_offset=arm.GetInputPort("arm_torque_offset"),
+        wheel_torque_offset=wheel_offset.get_input_port(),
         base_state=selector.get_output_port(),
         wheel_velocity_command=base.get_output_port(),
         traction_force=traction.get_output_port(),

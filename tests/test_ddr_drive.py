@@ -250,7 +250,8 @@ def circle(t, radius=2.0, speed=0.8):
     return np.array([radius * math.sin(a), radius * (1.0 - math.cos(a)), a, speed, omega])
 
 
-def simulate(reference, duration, *, arm_reference=FOLDED_ARM, extra_instances=False, offset=np.zeros(6)):
+def simulate(reference, duration, *, arm_reference=FOLDED_ARM, extra_instances=False, offset=np.zeros(6),
+             wheel_offset=np.zeros(2)):
     builder = DiagramBuilder()
     plant, robot, scene_graph = make_plant(builder=builder, extra_instances=extra_instances)
     if extra_instances:
@@ -263,6 +264,7 @@ def simulate(reference, duration, *, arm_reference=FOLDED_ARM, extra_instances=F
         ports.base_reference: AnalyticReference(reference),
         ports.arm_reference: ConstantVectorSource(np.array(arm_reference)),
         ports.arm_torque_offset: ConstantVectorSource(np.array(offset)),
+        ports.wheel_torque_offset: ConstantVectorSource(np.array(wheel_offset, float)),
     }
     for port, source in sources.items():
         builder.Connect(builder.AddSystem(source).get_output_port(), port)
@@ -316,6 +318,24 @@ def check_tracking(run, reference, *, settle, tolerance):
     assert error[t > settle].max() < tolerance
     heading = np.abs(np.remainder(ref[:, 2] - pose[:, 2] + math.pi, 2 * math.pi) - math.pi)
     assert heading[t > settle].max() < 0.01
+
+
+def test_wheel_torque_offset_reaches_the_wheel_motors_and_the_tracker_resists_it():
+    # Holding the origin, a forward wheel torque offset of 1 N m per wheel is met by the speed
+    # servo (Kd 5 N m s/rad) and the pose tracker (k_x 4/s): the base settles r tau / (Kd k_x) = 5 mm
+    # ahead; the net wheel actuation carries the offset's sign while it moves.
+    hold = lambda t: np.zeros(5)  # noqa: E731
+    ends = {}
+    for tau in (1.0, -1.0):
+        plant, robot, t, x, u, _ = simulate(hold, 1.5, wheel_offset=(tau, tau))
+        pose, *_ = kinematics(plant, robot, x)
+        ends[tau] = pose[-1]
+    assert ends[1.0][0] == pytest.approx(0.005, abs=0.002) and ends[-1.0][0] == pytest.approx(-0.005, abs=0.002)
+    assert abs(ends[1.0][1]) < 1e-4 and abs(ends[1.0][2]) < 1e-3
+    # Opposite torques turn the base (right wheel forward: counter-clockwise).
+    plant, robot, t, x, u, _ = simulate(hold, 1.5, wheel_offset=(-1.0, 1.0))
+    pose, *_ = kinematics(plant, robot, x)
+    assert pose[-1][2] > 0.005 and abs(pose[-1][0]) < 1e-3
 
 
 def test_tracks_a_straight_line_at_1_m_per_s(line_run):
