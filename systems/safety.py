@@ -1,8 +1,10 @@
-"""LeafSystems for the Markov safety-set monitor and the barrier penalty torque.
+"""LeafSystem for the Markov safety-set monitor.
 
-The algorithms are ``ptm_drake.markov`` and ``ptm_drake.barrier``
-(docs/markov.md); these systems put them in a Drake Diagram, with all state
-in the Context. The monitor also gives the safety boundary curve
+The algorithm is ``ptm_drake.markov`` (docs/markov.md); this system puts it
+in a Drake Diagram, with all state in the Context. (The barrier penalty's
+system is :class:`ptm_drake.systems.barrier_torque.BarrierPenaltyTorque`,
+on the robot's real geometry; the configuration-space penalty
+``ptm_drake.barrier.barrier_penalty`` has no system of its own.) The monitor also gives the safety boundary curve
 (ptm_drake.markov.safety_curve) of the robot's predicted next position.
 """
 
@@ -12,11 +14,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer
 
-from ptm_drake.barrier import barrier_penalty
 from ptm_drake.markov import (MarkovSafetyMonitor, MarkovSafetyParams, SafetyCurveParams, equilibrium_error,
                               safety_curve)
 
-__all__ = ["MarkovSafetyMonitorSystem", "BarrierPenaltySystem"]
+__all__ = ["MarkovSafetyMonitorSystem"]
 
 
 class MarkovSafetyMonitorSystem(LeafSystem):
@@ -151,46 +152,3 @@ class MarkovSafetyMonitorSystem(LeafSystem):
 
     def _calc_safe(self, context, output: BasicVector):
         output.SetAtIndex(0, 1.0 if self._curve_cache.Eval(context).predicted_safe else 0.0)
-
-
-class BarrierPenaltySystem(LeafSystem):
-    """The penalty generalised force P^k grad ch_q(q) of the paper's complex
-    obstacle function, for the dynamics M qdd + C qd + G + h + P = tau.
-
-    .. pydrake_system::
-
-        name: BarrierPenaltySystem
-        input_ports:
-        - configuration
-        - obstacle_points
-        output_ports:
-        - penalty_force
-
-    ``configuration`` (size n) is q; ``obstacle_points`` (size n m) holds m
-    obstacle points q_i in the same coordinates, row-major; ``penalty_force``
-    (size n) is P(q). Stateless: the output is a pure function of the inputs
-    (direct feedthrough from both; with no obstacles, ``num_obstacles`` 0,
-    it is the constant zero and reads neither).
-    """
-
-    def __init__(self, *, num_positions: int, num_obstacles: int, safe_distance: float, gain: float):
-        super().__init__()
-        if num_positions < 1 or num_obstacles < 0:
-            raise ValueError("num_positions must be >= 1 and num_obstacles >= 0")
-        if not safe_distance > 0 or gain < 0:
-            raise ValueError("safe_distance must be > 0 and gain >= 0")
-        self._n, self._m = int(num_positions), int(num_obstacles)
-        self._d, self._gain = float(safe_distance), float(gain)
-        self._q = self.DeclareVectorInputPort("configuration", self._n)
-        self._points = self.DeclareVectorInputPort("obstacle_points", max(1, self._n * self._m))
-        inputs = {self.input_port_ticket(self._q.get_index()), self.input_port_ticket(self._points.get_index())}
-        self.DeclareVectorOutputPort("penalty_force", self._n, self._calc_force,
-                                     inputs if self._m > 0 else {self.nothing_ticket()})
-
-    def _calc_force(self, context, output: BasicVector):
-        if self._m == 0:
-            output.SetFromVector(np.zeros(self._n))
-            return
-        q = np.asarray(self._q.Eval(context))
-        points = np.asarray(self._points.Eval(context)).reshape(self._m, self._n)
-        output.SetFromVector(barrier_penalty(q, points, self._d, self._gain))

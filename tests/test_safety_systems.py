@@ -6,26 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from ptm_drake.barrier import barrier_penalty
 from ptm_drake.markov import MarkovSafetyParams
-from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
-
-
-def test_barrier_penalty_system_matches_the_algorithm():
-    dut = BarrierPenaltySystem(num_positions=2, num_obstacles=2, safe_distance=1.0, gain=5.0)
-    context = dut.CreateDefaultContext()
-    points = np.array([[0.0, 0.0], [3.0, 3.0]])
-    q = np.array([0.3, -0.4])
-    dut.GetInputPort("configuration").FixValue(context, q)
-    dut.GetInputPort("obstacle_points").FixValue(context, points.ravel())
-    force = dut.GetOutputPort("penalty_force").Eval(context)
-    assert np.allclose(force, barrier_penalty(q, points, 1.0, 5.0))
-    assert np.allclose(force, 5.0 * -2.0 * q)
-
-
-def test_barrier_penalty_system_rejects_bad_arguments():
-    with pytest.raises(ValueError):
-        BarrierPenaltySystem(num_positions=2, num_obstacles=1, safe_distance=0.0, gain=1.0)
+from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
 
 
 def test_monitor_outputs_before_any_update():
