@@ -57,7 +57,8 @@ from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
 from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
-from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
+from ptm_drake.systems.mobile_manipulation import CameraFollower, add_part_distances, carried_arm, robot_envelope
+from ptm_drake.systems.robot import add_ddr_arm, default_configuration
 from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
 from ptm_drake.systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
 from ptm_drake.systems.sensor_map import SensorMapSystem
@@ -88,9 +89,16 @@ class SimulationConfig:
     planner: IrpaPlannerConfig = field(default_factory=IrpaPlannerConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
     barrier_gain: float = 20.0
-    """P^k (N) of the arm's barrier penalty torque; 0 switches it off."""
+    """P^k (N) of the barrier penalty (arm torques and the base's wheel torques); 0 switches it off."""
     barrier_safe_distance: float = 0.3
-    """d_safe (m) of the arm's barrier: its extended areas around obstacles."""
+    """d_safe (m) of the barrier: its extended areas around obstacles."""
+    barrier_on_base: bool = True
+    """Add the barrier's wheel torques (the base's share of P(ch(q))) to the wheel motors."""
+    arm_pose: tuple[float, ...] | None = None
+    """The arm's reference while the base drives (6 joint angles, rad); None: folded. The planner
+    plans the base as the disc and height band that hold the robot in this pose (docs/barrier.md)."""
+    camera_follow: bool = True
+    """In a live Meshcat view, keep the camera behind the robot (a recording keeps the overview)."""
     monitor_period: float = 0.05
     """Markov monitor and distance logging period (s)."""
     markov_margin: float = 0.5
@@ -111,6 +119,8 @@ class SimulationConfig:
         for name in ("onboard_sensor_radius", "barrier_gain", "barrier_safe_distance", "markov_margin"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
+        if self.arm_pose is not None:
+            object.__setattr__(self, "arm_pose", tuple(float(a) for a in carried_arm(self.arm_pose)))
 
     @classmethod
     def load(cls, path) -> "SimulationConfig":
@@ -173,12 +183,18 @@ class SimulationResult:
     """Share of predictor samples per LSTM class (toward_goal, dead_end, collision, below theta)."""
     events: list
     recording: str | None = None
+    min_arm_distance: float = math.nan
+    """Least signed distance (m) of the arm's bodies to the obstacles over the run."""
+    min_base_distance: float = math.nan
+    """Least signed distance (m) of the base's bodies (chassis, wheels, casters) to the obstacles."""
+    arm_distance_log: np.ndarray | None = None
+    """(T, 2): t, least signed distance arm-obstacles (m)."""
 
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
                 "replans", "plan_failures", "min_signed_distance", "driven_length", "planned_length",
                 "refined_length", "planning_wall_time", "final_distance_to_goal", "refined_plans",
-                "unrefined_plans", "refinement_change")
+                "unrefined_plans", "refinement_change", "min_arm_distance", "min_base_distance")
         out = {k: getattr(self, k) for k in keys}
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
@@ -224,6 +240,15 @@ def _known_map(scenario: Scenario, grid: OccupancyGrid, margin: float) -> np.nda
     return np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
 
 
+def _connect_wheel_barrier(builder, barrier, control, on: bool) -> None:
+    """The barrier's wheel torques into the wheel motors (or zeros: the arm's share only)."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    source = barrier.GetOutputPort("wheel_torque") if on else builder.AddNamedSystem(
+        "no_wheel_barrier", ConstantVectorSource(np.zeros(2))).get_output_port()
+    builder.Connect(source, control.wheel_torque_offset)
+
+
 def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = SimulationConfig(),
                       meshcat: Meshcat | None = None, record: bool = False) -> ClosedLoop:
     """The closed-loop Diagram for ``scenario`` (see the module docstring)."""
@@ -262,12 +287,13 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     goal = np.asarray(scenario.goal, float)[:2]
     start = np.asarray(scenario.start, float)[:2]
     heading = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
-    # The run's seed, the scenario's d_safe, and the robot's footprint and height band.
+    # The run's seed, the scenario's d_safe, and the footprint and height band of the robot carrying its arm.
+    radius, height = robot_envelope(config.arm_pose)
     planner_cfg = dataclasses.replace(config.planner, seed=config.seed, safe_distance=scenario.safe_distance,
-                                      robot_radius=max(config.planner.robot_radius, FOOTPRINT_RADIUS),
-                                      z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
+                                      robot_radius=max(config.planner.robot_radius, radius),
+                                      z_band=(0.0, height + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
-        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
+        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=carried_arm(config.arm_pose),
         start_pose=(start[0], start[1], heading)))
     builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
@@ -280,6 +306,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(plant.get_state_output_port(), barrier.GetInputPort("plant_state"))
     builder.Connect(scene_graph.get_query_output_port(), barrier.GetInputPort("geometry_query"))
     builder.Connect(barrier.GetOutputPort("arm_torque"), control.arm_torque_offset)
+    _connect_wheel_barrier(builder, barrier, control, config.barrier_on_base)
 
     distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
         plant=plant, scene_graph=scene_graph, robot=robot, max_distance=5.0, period=config.monitor_period))
@@ -314,6 +341,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         "distance": LogVectorOutput(distance.GetOutputPort("min_signed_distance"), builder, config.monitor_period),
         "safety_class": LogVectorOutput(monitor.GetOutputPort("safety_class"), builder, config.monitor_period),
     }
+    loggers.update(add_part_distances(builder, plant=plant, scene_graph=scene_graph, robot=robot,
+                                      period=config.monitor_period))
     if predictor is not None:
         loggers["predicted_class"] = LogVectorOutput(predictor.GetOutputPort("predicted_class"), builder,
                                                      config.predictor_period)
@@ -325,6 +354,9 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
         meshcat.SetCameraPose(camera_in_world=centre + np.array([-0.1 * span, -0.75 * span, 0.6 * span]),
                               target_in_world=centre)
+        if config.camera_follow and not record:
+            builder.Connect(control.base_state, builder.AddNamedSystem(
+                "camera_follower", CameraFollower(meshcat=meshcat, period=config.publish_period)).get_input_port())
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
@@ -347,7 +379,7 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
-    q0 = default_configuration(loop.plant, loop.robot, base_pose=loop.start_pose, arm=FOLDED_ARM)
+    q0 = default_configuration(loop.plant, loop.robot, base_pose=loop.start_pose, arm=carried_arm(cfg.arm_pose))
     loop.plant.SetPositions(plant_context, q0)
     if loop.record:
         loop.visualizer.StartRecording(False)
@@ -423,4 +455,17 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
         refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
-        predictor_class_share=predictor_share, events=list(state.events), recording=recording)
+        predictor_class_share=predictor_share, events=list(state.events), recording=recording,
+        min_arm_distance=_least_distance(loop, context, "arm"), min_base_distance=_least_distance(loop, context, "base"),
+        arm_distance_log=_distance_log(loop, context, "arm"))
+
+
+def _distance_log(loop: ClosedLoop, context, part: str) -> np.ndarray:
+    log = loop.loggers[f"{part}_distance"].FindLog(context)
+    return np.column_stack([log.sample_times(), log.data().T])
+
+
+def _least_distance(loop: ClosedLoop, context, part: str) -> float:
+    """The least signed distance of ``part`` ("arm" or "base") over the run's samples (every monitor period)."""
+    log = loop.loggers[f"{part}_distance"].FindLog(context).data().ravel()
+    return float(log.min()) if log.size else FAR_DISTANCE

@@ -394,7 +394,7 @@ class RobotObstacleDistance(LeafSystem):
 
     ``geometry_query`` comes from ``scene_graph.get_query_output_port()``.
     The robot's geometry is every collision geometry of ``robot``'s bodies in
-    ``plant``; the obstacles are ``obstacle_ids``, or by default every
+    ``plant`` (or of the bodies named in ``bodies`` only); the obstacles are ``obstacle_ids``, or by default every
     proximity geometry in ``scene_graph`` at construction time that is not
     the robot's (the world body's static obstacles, other sources' geometry
     such as :class:`DynamicObstacleGeometry`'s), half-spaces excepted (a
@@ -417,7 +417,7 @@ class RobotObstacleDistance(LeafSystem):
     """
 
     def __init__(self, *, plant, scene_graph, robot, obstacle_ids: Sequence[GeometryId] | None = None,
-                 max_distance: float = 5.0, period: float = 0.01):
+                 max_distance: float = 5.0, period: float = 0.01, bodies: Sequence[str] | None = None):
         super().__init__()
         if not (math.isfinite(max_distance) and max_distance >= 0.0):
             raise ValueError(f"max_distance must be a finite number >= 0, got {max_distance!r}")
@@ -429,15 +429,20 @@ class RobotObstacleDistance(LeafSystem):
         inspector = scene_graph.model_inspector()
 
         robot_ids, robot_frames = [], []
+        if bodies is not None and (isinstance(bodies, str) or any(not plant.HasBodyNamed(n, robot) for n in bodies)):
+            raise ValueError(f"bodies must name bodies of robot, got {bodies!r}")
         for b in plant.GetBodyIndices(robot):
             body = plant.get_body(b)
+            if bodies is not None and body.name() not in bodies:
+                continue  # measured: only the named bodies (the obstacles are still everything but the robot)
             for g in plant.GetCollisionGeometriesForBody(body):
                 robot_ids.append(g)
                 robot_frames.append(plant.GetBodyFrameIdOrThrow(b))
         if not robot_ids:
             raise ValueError("robot has no collision geometry")
         if obstacle_ids is None:
-            robot_set = set(robot_ids)
+            robot_set = {g for b in plant.GetBodyIndices(robot)
+                         for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
             obstacle_ids = [g for g in inspector.GetAllGeometryIds(Role.kProximity)
                             if g not in robot_set and not isinstance(inspector.GetShape(g), DrakeHalfSpace)]
         else:

@@ -31,7 +31,8 @@ from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DdrBaseController, DdrTractionForces, DriveConfig, configure_robot_plant
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
 from ptm_drake.systems.robot import add_ddr_arm
-from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
+from ptm_drake.systems.mobile_manipulation import CameraFollower
+from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
 from ptm_drake.systems.scene import DynamicObstacleGeometry, RobotObstacleDistance, add_dynamic_obstacles
 from ptm_drake.systems.sensor_map import SensorMapSystem
 from conftest import ROOM
@@ -138,16 +139,10 @@ def _cases():
         ("markov_monitor_no_goal", lambda: MarkovSafetyMonitorSystem(),
          {("clearance", "safety_radius"), ("position", "safety_radius"), ("predicted_position", "safety_radius"),
           ("clearance", "predicted_safe"), ("position", "predicted_safe"), ("predicted_position", "predicted_safe")}),
-        # Stateless: the penalty is a function of q and the obstacle points.
-        ("barrier_penalty", lambda: BarrierPenaltySystem(num_positions=2, num_obstacles=2, safe_distance=1.0,
-                                                         gain=5.0),
-         {("configuration", "penalty_force"), ("obstacle_points", "penalty_force")}),
-        # No obstacles: the penalty is the constant zero.
-        ("barrier_penalty_no_obstacles", lambda: BarrierPenaltySystem(num_positions=2, num_obstacles=0,
-                                                                      safe_distance=1.0, gain=5.0), set()),
         # period 0: the torque is computed from the plant state and the geometry query at every evaluation.
+        # The three outputs share that one evaluation.
         ("barrier_torque_direct", lambda: _barrier_torque(0.0),
-         {("plant_state", "arm_torque"), ("geometry_query", "arm_torque")}),
+         {(i, o) for i in ("plant_state", "geometry_query") for o in ("arm_torque", "base_force", "wheel_torque")}),
         # period > 0: a zero-order hold, the output is the discrete state.
         ("barrier_torque_held", lambda: _barrier_torque(0.01), set()),
         # The traction force is a function of the plant state.
@@ -161,6 +156,11 @@ def _cases():
         # The distance and its witness point come from the query; the running minimum is state.
         ("robot_obstacle_distance", lambda: _robot_obstacle_distance(),
          {("geometry_query", "min_signed_distance"), ("geometry_query", "closest_obstacle_point")}),
+        # Measuring only the named bodies changes nothing of that.
+        ("robot_obstacle_distance_arm", lambda: _robot_obstacle_distance(bodies=("forearm_link",)),
+         {("geometry_query", "min_signed_distance"), ("geometry_query", "closest_obstacle_point")}),
+        # No outputs: a publish event sends the camera pose to Meshcat.
+        ("camera_follower", lambda: CameraFollower(meshcat=_NoMeshcat()), set()),
         # The LSTM's outputs are functions of its buffer (discrete state).
         ("lstm_predictor", lstm_predictor, set()),
     ]
@@ -176,10 +176,17 @@ def _dynamic_obstacles(pose_period):
     return DynamicObstacleGeometry(scene_graph=scene_graph, scenario=moving_scenario(), pose_period=pose_period)
 
 
-def _robot_obstacle_distance():
+def _robot_obstacle_distance(bodies=None):
     builder, plant, scene_graph, robot = scene_plant()
     add_dynamic_obstacles(builder, scene_graph=scene_graph, scenario=moving_scenario())
-    return RobotObstacleDistance(plant=plant, scene_graph=scene_graph, robot=robot)
+    return RobotObstacleDistance(plant=plant, scene_graph=scene_graph, robot=robot, bodies=bodies)
+
+
+class _NoMeshcat:
+    """Stands in for a Meshcat (the port tests never publish)."""
+
+    def SetCameraPose(self, **kwargs):
+        raise AssertionError("not called by the port tests")
 
 
 CASES = _cases()
@@ -230,7 +237,8 @@ def test_outputs_without_feedthrough_evaluate_with_no_input_connected():
     smap = sensor_map(3.0)
     assert (smap.GetOutputPort("occupancy_map").Eval(smap.CreateDefaultContext()) == -1).all()
     held = _barrier_torque(0.01)
-    assert np.array_equal(held.GetOutputPort("arm_torque").Eval(held.CreateDefaultContext()), np.zeros(6))
+    for name, size in (("arm_torque", 6), ("base_force", 3), ("wheel_torque", 2)):
+        assert np.array_equal(held.GetOutputPort(name).Eval(held.CreateDefaultContext()), np.zeros(size))
 
 
 def test_the_state_output_ports_return_copies():
