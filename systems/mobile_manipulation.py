@@ -142,6 +142,7 @@ class CameraFollower(LeafSystem):
         self._base = self.DeclareVectorInputPort("base_state", 6)
         self.DeclarePeriodicPublishEvent(period_sec=float(period), offset_sec=0.0, publish=self._publish)
         self.DeclareInitializationPublishEvent(publish=self._publish)
+        self.DeclareForcedPublishEvent(publish=self._publish)
 
     def CameraPose(self, base) -> tuple[np.ndarray, np.ndarray]:
         """(camera position, target) in the world for a base state (x, y, theta, ...)."""
