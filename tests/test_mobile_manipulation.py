@@ -10,7 +10,7 @@ from ptm_drake.scenario import parse_scenario
 from ptm_drake.systems.mobile_manipulation import CameraFollower, carried_arm, robot_envelope
 from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT
 
-CARRY = (0.0, 0.8, 0.6, -1.4, 0.0, 0.0)
+CARRY = (0.0, 0.8, 0.4, -1.2, 0.0, 0.0)
 
 
 def test_folded_envelope_is_the_constants_and_a_carried_pose_is_larger():
@@ -18,7 +18,7 @@ def test_folded_envelope_is_the_constants_and_a_carried_pose_is_larger():
     radius, height = robot_envelope(tuple(FOLDED_ARM))
     assert radius == pytest.approx(FOOTPRINT_RADIUS, abs=1e-4) and height == ROBOT_HEIGHT  # never below the constants
     radius, height = robot_envelope(CARRY)
-    assert radius == pytest.approx(0.538, abs=0.005) and height == pytest.approx(0.865, abs=0.005)
+    assert radius == pytest.approx(0.522, abs=0.005) and height == pytest.approx(0.923, abs=0.005)
     up_radius, up_height = robot_envelope((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))  # arm straight up
     assert up_height > 1.1 and up_radius == pytest.approx(FOOTPRINT_RADIUS, abs=1e-4)
 
@@ -68,3 +68,26 @@ def test_camera_goes_behind_the_robot_and_looks_at_it():
     dut.get_input_port().FixValue(context, [4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     dut.ForcedPublish(context)
     assert len(sent) == 1 and np.allclose(sent[0][0], [1.0, 0.0, 2.0])
+
+
+@pytest.mark.parametrize("arm_pose, under", [(None, True), (CARRY, False)])
+def test_the_first_plan_goes_under_the_overhang_only_when_the_robot_fits(arm_pose, under):
+    # studies/scenarios/mobile_manipulation.yaml: the short route (y < 3) runs under an overhang
+    # 1.0 m up, the long one (y > 3.3) past the shelf and through the doorway.
+    from pathlib import Path
+
+    from pydrake.systems.analysis import Simulator
+
+    from ptm_drake.scenario import load_scenario
+    from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
+
+    scenario = load_scenario(Path(__file__).parents[1] / "studies" / "scenarios" / "mobile_manipulation.yaml")
+    loop = build_closed_loop(scenario, config=SimulationConfig(arm_pose=arm_pose, predictor=False))
+    simulator = Simulator(loop.diagram)
+    simulator.AdvanceTo(0.01)
+    state = loop.planner.GetOutputPort("planner_state").Eval(loop.planner.GetMyContextFromRoot(simulator.get_context()))
+    plan = next(e for e in state.events if e.status == "exact_solution")
+    route = np.asarray(plan.route)
+    middle = route[(route[:, 0] > 4.5) & (route[:, 0] < 7.5)]
+    assert len(middle) > 0
+    assert (middle[:, 1].max() < 3.0) if under else (middle[:, 1].min() > 3.3)
