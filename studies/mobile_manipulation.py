@@ -80,7 +80,7 @@ def tables(rows: list[dict]) -> tuple[str, str]:
     return "\n".join(csv) + "\n", "\n".join(md) + "\n"
 
 
-def plot(rows: list[dict], traces: dict, path: Path) -> None:
+def plot(rows: list[dict], traces: dict, paths: dict, scenario, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,16 +88,33 @@ def plot(rows: list[dict], traces: dict, path: Path) -> None:
 
     gains = sorted({r["gain"] for r in rows})
     colours = {g: c for g, c in zip(gains, ("tab:grey", "tab:orange", "tab:red", "tab:purple", "tab:blue"))}
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax0, ax1, ax2) = plt.subplots(1, 3, figsize=(18, 5))
+    from matplotlib.patches import Rectangle
+
+    for box in scenario.environment().obstacles_at(0.0).boxes:
+        lo, hi = np.asarray(box.lower), np.asarray(box.upper)
+        ax0.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], facecolor="0.8", edgecolor="0.4",
+                                alpha=0.6 if lo[2] > 0 else 1.0))
+        ax0.text(*(0.5 * (lo + hi))[:2], f"z {lo[2]:g}-{hi[2]:g}", ha="center", va="center", fontsize=7)
     for g in gains:
         mine = [r for r in rows if r["gain"] == g]
         label = "barrier off" if g == 0 else f"barrier on, P^k = {g:g} N"
         ax1.scatter([r["min_base_distance"] for r in mine], [r["min_arm_distance"] for r in mine],
-                    color=colours[g], label=label, s=40)
+                    edgecolors=colours[g], facecolors="none", label=label, s=30 + 60 * gains.index(g),
+                    marker="osD^v"[gains.index(g) % 5])  # hollow, growing: equal points stay visible
+        for n, ((gg, _), xy) in enumerate(p for p in paths.items() if p[0][0] == g):
+            ax0.plot(xy[:, 0], xy[:, 1], color=colours[g], lw=1, label=label if n == 0 else None)
         for seed, (t, d) in traces.items():
             if seed[0] == g:
                 ax2.plot(t, d, color=colours[g], lw=1, alpha=0.8, label=label if seed[1] == min(
                     s for gg, s in traces if gg == g) else None)
+    ax0.set_xlim(scenario.lower[0], scenario.upper[0])
+    ax0.set_ylim(scenario.lower[1], scenario.upper[1])
+    ax0.set_aspect("equal")
+    ax0.set_xlabel("x (m)")
+    ax0.set_ylabel("y (m)")
+    ax0.set_title("base paths (grey: obstacles, their z extents in m)")
+    ax0.legend(loc="lower center", fontsize=8)
     ax1.axhline(0.0, color="k", lw=0.8)
     ax1.axvline(0.0, color="k", lw=0.8)
     ax1.set_xlabel("least base-obstacle signed distance over the run (m)")
@@ -133,13 +150,14 @@ def main(argv=None) -> int:
 
     scenario = load_scenario(args.scenario)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, traces = [], {}
+    rows, traces, paths = [], {}, {}
     runs = [(g, s) for s in args.seeds for g in args.gains]
     for gain, seed in tqdm(runs, desc="runs", disable=args.no_progress):
         row, result = run_one(scenario, seed=seed, gain=gain, arm_pose=args.arm_pose, duration=args.duration,
                               progress=not args.no_progress)
         rows.append(row)
         traces[(gain, seed)] = (result.arm_distance_log[:, 0], result.arm_distance_log[:, 1])
+        paths[(gain, seed)] = result.base_log[:, 1:3]
     rows.sort(key=lambda r: (r["gain"], r["seed"]))
     csv, md = tables(rows)
     (args.out / "runs.csv").write_text(csv, encoding="utf-8")
@@ -147,7 +165,7 @@ def main(argv=None) -> int:
              f"{' '.join(map(str, args.seeds))} --gains {' '.join(f'{g:g}' for g in args.gains)}`; arm pose "
              f"{tuple(args.arm_pose)}; success = goal reached and least robot-obstacle signed distance >= 0.\n\n")
     (args.out / "summary.md").write_text(title + md, encoding="utf-8")
-    plot(rows, traces, args.out / "distances.png")
+    plot(rows, traces, paths, scenario, args.out / "distances.png")
     print(md)
     print(f"wrote {args.out / 'runs.csv'}, {args.out / 'summary.md'}, {args.out / 'distances.png'}")
     return 0
