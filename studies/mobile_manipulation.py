@@ -43,11 +43,12 @@ COLUMNS = (
 )
 
 
-def run_one(scenario, *, seed: int, gain: float, arm_pose, duration: float, progress: bool) -> dict:
+def run_one(scenario, *, seed: int, gain: float, arm_pose, duration: float, progress: bool,
+            barrier_safe_distance: float = 0.3) -> dict:
     from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
 
     config = SimulationConfig(seed=seed, barrier_gain=gain, arm_pose=tuple(arm_pose), duration=duration,
-                              predictor=False)
+                              predictor=False, barrier_safe_distance=barrier_safe_distance)
     result = simulate(build_closed_loop(scenario, config=config), progress=progress,
                       description=f"gain {gain:g} seed {seed}")
     row = {"gain": float(gain), "seed": seed, "reached": result.reached,
@@ -80,7 +81,7 @@ def tables(rows: list[dict]) -> tuple[str, str]:
     return "\n".join(csv) + "\n", "\n".join(md) + "\n"
 
 
-def plot(rows: list[dict], traces: dict, paths: dict, scenario, path: Path) -> None:
+def plot(rows: list[dict], traces: dict, paths: dict, scenario, path: Path, d_safe: float = 0.3) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,6 +123,8 @@ def plot(rows: list[dict], traces: dict, paths: dict, scenario, path: Path) -> N
     ax1.set_title("one point per run (seed)")
     ax1.legend()
     ax2.axhline(0.0, color="k", lw=0.8)
+    ax2.axhline(d_safe, color="k", lw=0.8, ls="--", label=f"barrier's d_safe ({d_safe:g} m)")
+    ax1.axhline(d_safe, color="k", lw=0.8, ls="--")
     ax2.set_ylim(-0.1, 1.0)
     ax2.set_xlabel("simulated time (s)")
     ax2.set_ylabel("arm-obstacle signed distance (m)")
@@ -140,6 +143,7 @@ def main(argv=None) -> int:
     parser.add_argument("--arm-pose", type=float, nargs=6, default=list(CARRY_POSE), metavar="Q")
     parser.add_argument("--scenario", type=Path, default=SCENARIO)
     parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--barrier-safe-distance", type=float, default=0.3, help="the barrier's d_safe (m)")
     parser.add_argument("--out", type=Path, default=Path("results/mobile_manipulation"))
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -154,7 +158,7 @@ def main(argv=None) -> int:
     runs = [(g, s) for s in args.seeds for g in args.gains]
     for gain, seed in tqdm(runs, desc="runs", disable=args.no_progress):
         row, result = run_one(scenario, seed=seed, gain=gain, arm_pose=args.arm_pose, duration=args.duration,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, barrier_safe_distance=args.barrier_safe_distance)
         rows.append(row)
         traces[(gain, seed)] = (result.arm_distance_log[:, 0], result.arm_distance_log[:, 1])
         paths[(gain, seed)] = result.base_log[:, 1:3]
@@ -162,10 +166,11 @@ def main(argv=None) -> int:
     csv, md = tables(rows)
     (args.out / "runs.csv").write_text(csv, encoding="utf-8")
     title = (f"# Mobile manipulation, barrier on and off\n\n`python -m studies.mobile_manipulation --seeds "
-             f"{' '.join(map(str, args.seeds))} --gains {' '.join(f'{g:g}' for g in args.gains)}`; arm pose "
+             f"{' '.join(map(str, args.seeds))} --gains {' '.join(f'{g:g}' for g in args.gains)} --scenario "
+             f"{args.scenario} --barrier-safe-distance {args.barrier_safe_distance:g}`; arm pose "
              f"{tuple(args.arm_pose)}; success = goal reached and least robot-obstacle signed distance >= 0.\n\n")
     (args.out / "summary.md").write_text(title + md, encoding="utf-8")
-    plot(rows, traces, paths, scenario, args.out / "distances.png")
+    plot(rows, traces, paths, scenario, args.out / "distances.png", args.barrier_safe_distance)
     print(md)
     print(f"wrote {args.out / 'runs.csv'}, {args.out / 'summary.md'}, {args.out / 'distances.png'}")
     return 0
