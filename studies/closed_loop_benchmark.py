@@ -5,7 +5,8 @@ a 16 x 10 x 3 m room, start on the left, goal on the right, floor-standing
 static clutter at one of three densities, one to three obstacles that move
 across the robot's route (velocity perpendicular to it, reflected by the
 room's walls) at one of three speeds, and, in every other scene, a beam at arm
-height over the route. Each scene runs once per variant with the same run
+height across the room, which the robot passes carrying its arm forward
+(studies/mobile_manipulation.py's pose). Each scene runs once per variant with the same run
 seed, so the variants differ only in the part they change:
 
 - ``full``: the closed loop as shipped (``SimulationConfig()`` defaults);
@@ -133,10 +134,13 @@ def make_scene(spec: SceneSpec, seed: int):
     return parse_scenario(scene_data(spec, seed), source=f"closed-loop benchmark scene {spec.index}")
 
 
-def base_config(duration: float):
+def base_config(spec: SceneSpec, duration: float):
+    """The shipped defaults; in a scene with a beam the robot carries its arm forward (the
+    mobile-manipulation study's pose), so the beam is at arm height."""
     from ptm_drake.systems.closed_loop import SimulationConfig
+    from studies.mobile_manipulation import CARRY_POSE
 
-    return SimulationConfig(duration=duration)
+    return SimulationConfig(duration=duration, arm_pose=CARRY_POSE if spec.beam else None)
 
 
 def _variant_full(cfg):
@@ -170,12 +174,13 @@ def run_one(index: int, variant: str, seed: int, duration: float) -> dict:
 
     spec = scene_spec(index)
     scenario = make_scene(spec, seed)
-    config = dataclasses.replace(VARIANTS[variant](base_config(duration)), seed=seed * 1000 + index)
+    config = dataclasses.replace(VARIANTS[variant](base_config(spec, duration)), seed=seed * 1000 + index)
     result = simulate(build_closed_loop(scenario, config=config), progress=False)
     return {
         "scene": index, "variant": variant, **dataclasses.asdict(spec), "seed": config.seed,
         "reached": result.reached, "collision": bool(result.min_signed_distance < 0.0),
-        "min_signed_distance": result.min_signed_distance,
+        "min_signed_distance": result.min_signed_distance, "min_arm_distance": result.min_arm_distance,
+        "min_base_distance": result.min_base_distance,
         "time_to_goal": result.time_to_goal if result.reached else None,
         "replans": result.replans, "plan_failures": result.plan_failures,
         "real_time_factor": result.real_time_factor, "wall_time": result.wall_time,
