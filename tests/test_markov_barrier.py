@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -161,3 +163,62 @@ def test_safety_curve_properties_against_a_disc_obstacle(xs, r, d_safe):
     for angle in np.linspace(0, 2 * np.pi, 8, endpoint=False):
         x = p + dut.safety_radius * np.array([np.cos(angle), np.sin(angle)])
         assert float(np.linalg.norm(x - obstacle)) - r >= d_safe - 1e-9
+
+
+# --------------------------------------------------------------------------- the governor's rule (ptm_drake.governor)
+
+
+def test_leave_scale_falls_with_the_leave_probability_and_the_class():
+    from ptm_drake.governor import GovernorParams, leave_scale
+
+    params = GovernorParams(free_leave=0.1, stop_leave=0.7, min_scale=0.2, relative_scale=0.5)
+    probabilities = np.linspace(0.0, 1.0, 21)
+    s = np.array([leave_scale(0, p, params) for p in probabilities])
+    assert np.all(np.diff(s) <= 1e-12) and s[0] == 1.0 and s[-1] == pytest.approx(0.2)
+    assert leave_scale(0, 0.4, params) == pytest.approx(1.0 - 0.8 * 0.5)  # halfway down the ramp
+    assert leave_scale(1, 0.05, params) == pytest.approx(0.5)  # the relatively stable cap
+
+
+def test_governor_step_stops_requests_once_then_escapes_and_recovers():
+    from ptm_drake.governor import GovernorParams, GovernorState, governor_step
+
+    params = GovernorParams(stop_hold=0.25, escape_scale=0.3, ramp_rate=100.0)
+    sample = dict(leave_probability=0.02, safety_radius=0.5, equilibrium_error=0.0, move=0.05, params=params)
+    state = governor_step(GovernorState(), time=0.0, safety_class=0, predicted_safe=True, **sample)
+    assert state.speed_scale == 1.0 and state.requests == 0
+    # The prediction leaves the safety set: stop and one request, however long it lasts.
+    for k, t in enumerate((0.05, 0.10, 0.15, 0.20)):
+        state = governor_step(state, time=t, safety_class=1, predicted_safe=False, **sample)
+        assert state.speed_scale == 0.0 and state.requests == 1 and state.in_episode
+    # After the hold, still unsafe: follow the new plan at the escape scale, no new request.
+    state = governor_step(state, time=0.30, safety_class=2, predicted_safe=False, **sample)
+    assert state.speed_scale == pytest.approx(0.3) and state.requests == 1
+    # Safe again: the episode ends, the scale rises at most ramp_rate per second.
+    slow = governor_step(state, time=0.35, safety_class=0, predicted_safe=True,
+                         **{**sample, "params": dataclasses.replace(params, ramp_rate=1.0)})
+    assert not slow.in_episode and slow.speed_scale == pytest.approx(0.35)
+    state = governor_step(state, time=0.35, safety_class=0, predicted_safe=True, **sample)
+    assert not state.in_episode and state.speed_scale == 1.0
+    # A second unsafe sample is a new episode: a new request.
+    state = governor_step(state, time=0.40, safety_class=2, predicted_safe=True, **sample)
+    assert state.speed_scale == 0.0 and state.requests == 2
+    assert GovernorState.from_vector(state.vector()) == state
+
+
+def test_curve_scale_is_one_unless_the_free_radius_binds():
+    from ptm_drake.governor import GovernorParams, curve_scale, scaled_limits, scaled_step_max
+    from ptm_drake.markov import safety_curve
+    from ptm_drake.trajectory import DdrLimits
+
+    params = GovernorParams(limit_floor=0.3)
+    p, goal = np.zeros(2), np.array([10.0, 0.0])
+    # Straight at the goal, a move of 0.1: k_t = 2 * 0.5 * 1 = 1, the requested reach 1.1.
+    for clearance, want in ((5.0, 1.0), (0.2 + 0.55, 0.5), (0.2 + 0.01, 0.3)):
+        curve = safety_curve(p, [0.1, 0.0], clearance, safe_distance=0.2, goal=goal)
+        assert curve.equilibrium_error == pytest.approx(1.0)
+        got = curve_scale(curve.safety_radius, curve.equilibrium_error, 0.1, 0.7, params)
+        assert got == pytest.approx(want)
+    assert curve_scale(0.0, 0.0, 0.0, 0.7, params) == 0.7  # at rest: the last value is kept
+    limits = scaled_limits(DdrLimits(v_max=1.0, a_max=0.8), 0.5)
+    assert limits.v_max == 0.5 and limits.a_max == 0.8
+    assert scaled_step_max(4.0, 0.2, 0.5) == 2.0 and scaled_step_max(4.0, 0.2, 0.01) == 0.2
