@@ -50,11 +50,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 
 from ptm_drake.config import load_config
-from ptm_drake.markov import MarkovSafetyParams
+from ptm_drake.governor import GovernorParams
+from ptm_drake.markov import MarkovSafetyParams, SafetyCurveParams
 from ptm_drake.scenario import Scenario, build_problem
 from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
+from ptm_drake.systems.governor import SafetyGovernorSystem
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
 from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
 from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
@@ -94,6 +96,12 @@ class SimulationConfig:
     monitor_period: float = 0.05
     """Markov monitor and distance logging period (s)."""
     markov_margin: float = 0.5
+    monitor_acts: bool = True
+    """The monitor drives the robot (docs/markov.md, "The monitor acts"): a
+    SafetyGovernorSystem time-scales the base trajectory, stops and replans when the
+    monitor predicts unsafe, and scales the replans' limits by the safety boundary curve.
+    False: the monitor only logs (the ablation)."""
+    governor: GovernorParams = field(default_factory=GovernorParams)
     predictor_period: float = 0.2
     predictor: bool = True
     """Run the Classification LSTM on the robot's recent positions."""
@@ -137,6 +145,8 @@ class ClosedLoop:
     visualizer: MeshcatVisualizer | None = None
     meshcat: Meshcat | None = None
     start_pose: tuple = (0.0, 0.0, 0.0)
+    governor: SafetyGovernorSystem | None = None
+    """The monitor's governor (``SimulationConfig.monitor_acts``), else None."""
 
 
 @dataclass
@@ -173,12 +183,18 @@ class SimulationResult:
     """Share of predictor samples per LSTM class (toward_goal, dead_end, collision, below theta)."""
     events: list
     recording: str | None = None
+    monitor_replans: int = 0
+    """Plans made at the governor's request (PlanEvent reason "monitor")."""
+    mean_speed_scale: float = math.nan
+    """Mean of the governor's speed scale over the run (nan when the monitor does not act)."""
+    stopped_share: float = math.nan
+    """Share of the governor's samples with speed scale 0 (stopped by the monitor)."""
 
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
                 "replans", "plan_failures", "min_signed_distance", "driven_length", "planned_length",
                 "refined_length", "planning_wall_time", "final_distance_to_goal", "refined_plans",
-                "unrefined_plans", "refinement_change")
+                "unrefined_plans", "refinement_change", "monitor_replans", "mean_speed_scale", "stopped_share")
         out = {k: getattr(self, k) for k in keys}
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
@@ -222,6 +238,42 @@ def _known_map(scenario: Scenario, grid: OccupancyGrid, margin: float) -> np.nda
 
     static = rasterize_obstacles(scenario.environment().static, grid, margin)
     return np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
+
+
+# -- The monitor acts (docs/markov.md): the governor between the monitor and the planner's trajectory clock.
+
+def _clock_kwargs(config: SimulationConfig) -> dict:
+    """The planner's trajectory clock, governed by the monitor when it acts (else wall time)."""
+    if not config.monitor_acts:
+        return {}
+    return {"clock_period": config.monitor_period, "clock_offset": 0.6 * config.monitor_period}
+
+
+def _curve_params(planner_cfg: IrpaPlannerConfig) -> SafetyCurveParams:
+    """The monitor's safety boundary curve: k_t's length scale is the distance the robot covers
+    at full speed in one planner period (docs/markov.md: "about the distance it covers in one period")."""
+    return SafetyCurveParams(step=planner_cfg.limits.v_max * planner_cfg.period)
+
+
+def _add_governor(builder: DiagramBuilder, *, config: SimulationConfig, monitor: MarkovSafetyMonitorSystem,
+                  planner: IrpaPlannerSystem) -> SafetyGovernorSystem:
+    """The governor, fed by the monitor (and the monitor's position inputs), driving the planner.
+
+    It updates a third of a monitor period after the monitor and the planner's clock a third after
+    it, so a new sample reaches the reference within one period; its stop lasts at least one
+    planner period, so the requested replan is made while the robot stands."""
+    dt = config.monitor_period
+    params = dataclasses.replace(config.governor, stop_hold=max(config.governor.stop_hold,
+                                                                config.planner.period + dt))
+    governor = builder.AddNamedSystem("safety_governor", SafetyGovernorSystem(
+        params=params, period=dt, offset=0.3 * dt, dim=2))
+    for name in ("safety_class", "leave_probability", "predicted_safe", "safety_radius", "equilibrium_error"):
+        builder.Connect(monitor.GetOutputPort(name), governor.GetInputPort(name))
+    for name in ("position", "predicted_position"):
+        builder.ConnectToSame(monitor.GetInputPort(name), governor.GetInputPort(name))
+    for name in ("speed_scale", "replan_request", "limit_scale"):
+        builder.Connect(governor.GetOutputPort(name), planner.GetInputPort(name))
+    return governor
 
 
 def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = SimulationConfig(),
@@ -268,7 +320,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
-        start_pose=(start[0], start[1], heading)))
+        start_pose=(start[0], start[1], heading), **_clock_kwargs(config)))
     builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
     builder.Connect(planner.GetOutputPort("base_reference"), control.base_reference)
@@ -288,7 +340,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     # The Markov monitor: clearance, position, and a constant-velocity prediction one period ahead.
     monitor = builder.AddNamedSystem("markov_safety_monitor", MarkovSafetyMonitorSystem(
         params=MarkovSafetyParams(safe_distance=scenario.safe_distance, margin=max(config.markov_margin, 1e-3)),
-        period=config.monitor_period, goal=goal))
+        period=config.monitor_period, goal=goal, curve=_curve_params(planner_cfg)))
     position = builder.AddNamedSystem("base_position", _selector(2, 6, [(0, 0, 1.0), (1, 1, 1.0)]))
     dt = config.monitor_period
     predicted = builder.AddNamedSystem("predicted_position", _selector(
@@ -298,6 +350,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(distance.GetOutputPort("min_signed_distance"), monitor.GetInputPort("clearance"))
     builder.Connect(position.get_output_port(), monitor.GetInputPort("position"))
     builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
+    governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
 
     predictor = None
     if config.predictor:
@@ -314,6 +367,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         "distance": LogVectorOutput(distance.GetOutputPort("min_signed_distance"), builder, config.monitor_period),
         "safety_class": LogVectorOutput(monitor.GetOutputPort("safety_class"), builder, config.monitor_period),
     }
+    if governor is not None:
+        loggers["speed_scale"] = LogVectorOutput(governor.GetOutputPort("speed_scale"), builder, config.monitor_period)
     if predictor is not None:
         loggers["predicted_class"] = LogVectorOutput(predictor.GetOutputPort("predicted_class"), builder,
                                                      config.predictor_period)
@@ -333,7 +388,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
                       config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
                       predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
-                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading))
+                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), governor=governor)
     loop.record = bool(record and visualizer is not None)
     return loop
 
@@ -392,6 +447,7 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
     base_log = np.column_stack([base.sample_times(), base.data().T])
     dist = loop.loggers["distance"].FindLog(context)
     distance_log = np.column_stack([dist.sample_times(), dist.data().T])
+    governed = _governor_figures(loop, context, state.events)
     classes = loop.loggers["safety_class"].FindLog(context).data().ravel()
     classes = classes[classes >= 0]
     safety_share = tuple(float(np.mean(classes == k)) if classes.size else math.nan for k in range(3))
@@ -423,4 +479,14 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
         refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
-        predictor_class_share=predictor_share, events=list(state.events), recording=recording)
+        predictor_class_share=predictor_share, events=list(state.events), recording=recording, **governed)
+
+
+def _governor_figures(loop: ClosedLoop, context, events) -> dict:
+    """The SimulationResult fields of the governor: monitor replans, mean speed scale, stopped share."""
+    out = {"monitor_replans": sum(1 for e in events if e.reason == "monitor")}
+    if "speed_scale" in loop.loggers:
+        s = loop.loggers["speed_scale"].FindLog(context).data().ravel()
+        if s.size:
+            out.update(mean_speed_scale=float(s.mean()), stopped_share=float(np.mean(s <= 0.0)))
+    return out

@@ -47,6 +47,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, NumericParameterIndex, ValueProducer
 
+from ptm_drake.governor import scaled_limits, scaled_step_max
 from ptm_drake.occupancy import (
     GridValidityChecker,
     OccupancyDistanceField,
@@ -207,6 +208,9 @@ class IrpaPlannerSystem(LeafSystem):
         input_ports:
         - occupancy_map
         - base_state
+        - speed_scale
+        - replan_request
+        - limit_scale
         output_ports:
         - base_reference
         - arm_reference
@@ -237,11 +241,27 @@ class IrpaPlannerSystem(LeafSystem):
     current pose). With a ``start_pose`` the held pose is always defined (a
     :class:`PlannerState` set by hand with neither a trajectory nor a held
     pose holds ``start_pose``).
+
+    Governed by the safety monitor (``clock_period`` given; docs/markov.md,
+    "The monitor acts"; wired by :func:`ptm_drake.systems.closed_loop.build_closed_loop`): three more
+    inputs, from :class:`~ptm_drake.systems.governor.SafetyGovernorSystem`.
+    The trajectory's parameter tau then advances at the rate ``speed_scale``
+    (s in [0, 1]) instead of wall time: a discrete state (tau at the last
+    clock update, its time, s) re-read from ``speed_scale`` every
+    ``clock_period`` s (first at ``clock_offset``) and reset to tau = 0 with
+    every new plan; ``base_reference`` is the trajectory's pose at tau with
+    v and omega times s (the time-scaled trajectory, a consistent reference)
+    and its checks ("deviation", "blocked") use tau. ``replan_request`` (a
+    count) makes the next check replan with the reason ``"monitor"`` when it
+    exceeds the last request served; ``limit_scale`` (sigma) scales the
+    replan's speed limit and IRPA's adaptive-step bound
+    (:func:`ptm_drake.governor.scaled_limits`, :func:`~ptm_drake.governor.scaled_step_max`).
+    The three are read only by the updates (no feedthrough).
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
                  sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
-                 start_pose=None):
+                 start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0):
         super().__init__()
         self._grid = grid
         self._config = config
@@ -271,6 +291,9 @@ class IrpaPlannerSystem(LeafSystem):
                                                     update=self._update)
         state = self.abstract_state_ticket(self._state_index)
         reference = {state, self.time_ticket()}
+        self._clock = None
+        if clock_period is not None:
+            reference.add(self._declare_clock(clock_period, clock_offset))
         if hold is None:
             reference.add(self.input_port_ticket(self._base.get_index()))  # held: the base's pose
         self.DeclareVectorOutputPort("base_reference", 5, self._calc_reference, prerequisites_of_calc=reference)
@@ -345,22 +368,31 @@ class IrpaPlannerSystem(LeafSystem):
             return EventStatus.Succeeded()
         memo: _FieldMemo = self._field_cache.Eval(context)
         occupancy, grid2, field_ = memo.occupancy, memo.grid, memo.field
-        reason = self._replan_reason(s, now, pose, field_)
+        reason = self._replan_reason(s, now, pose, field_, t=self._trajectory_time(context, s))
+        request = self._pending_request(context)
+        reason = "monitor" if request is not None else reason
         if reason is None:
             return EventStatus.Succeeded()
         speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
-        s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal)
-        state.get_mutable_abstract_state(self._state_index).set_value(s)
+        new = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal,
+                         **self._governed_limits(context, grid2))
+        if request is not None and new.trajectory is None and s.trajectory is not None:
+            # The monitor asked, no plan was found: keep following the current trajectory (its clock runs on).
+            new = dataclasses.replace(s, failures=new.failures, events=new.events)
+            self._reset_clock(context, state, now, request, restart=False)
+        else:
+            self._reset_clock(context, state, now, request)
+        state.get_mutable_abstract_state(self._state_index).set_value(new)
         return EventStatus.Succeeded()
 
-    def _replan_reason(self, s: PlannerState, now: float, pose, field_) -> str | None:
+    def _replan_reason(self, s: PlannerState, now: float, pose, field_, t: float | None = None) -> str | None:
         cfg = self._config
         if s.trajectory is None:
             last = s.events[-1] if s.events else None
             if last is not None and last.status != "exact_solution" and now - last.time < cfg.retry_delay - 1e-9:
                 return None  # hold still a while before the next attempt: the map may clear
             return "no_trajectory"
-        t = now - s.t0
+        t = now - s.t0 if t is None else t  # the trajectory's parameter (time-scaled when governed)
         ref = np.asarray(s.trajectory.at_scalar(t)[:2])
         if np.linalg.norm(ref - pose[:2]) > cfg.deviation_limit:
             return "deviation"
@@ -376,7 +408,7 @@ class IrpaPlannerSystem(LeafSystem):
         return None
 
     def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str,
-              goal) -> PlannerState:
+              goal, limits: DdrLimits | None = None, options=None) -> PlannerState:
         cfg = self._config
         here = float(field_.distance(pose[None, :2])[0])
         inflation = cfg.inflation + cfg.plan_margin
@@ -397,14 +429,14 @@ class IrpaPlannerSystem(LeafSystem):
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
-            result = make_planner(cfg.planner, rng=rng, options=self._options).solve(
+            result = make_planner(cfg.planner, rng=rng, options=self._options if options is None else options).solve(
                 problem, self._termination())
             status = result.status.value
             if result.success:
                 path = np.asarray(result.path, dtype=float)
                 path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
                 trajectory, inflation, refinement, refined_length = self._trajectory(
-                    path, pose, speed, field_, problem, inflation, lower, upper)
+                    path, pose, speed, field_, problem, inflation, lower, upper, limits=limits)
         elapsed = time.perf_counter() - tic
         route = () if trajectory is None else tuple(
             (round(x, 3), round(y, 3)) for x, y in trajectory.sample(ROUTE_SPACING)[1].tolist())
@@ -420,7 +452,7 @@ class IrpaPlannerSystem(LeafSystem):
         limit = IterationLimit(cfg.max_iterations)
         return limit if cfg.time_limit is None else limit | TimeLimit(cfg.time_limit)
 
-    def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper):
+    def _trajectory(self, path, pose, speed, field_, problem, inflation, lower, upper, limits=None):
         """The timed trajectory along ``path`` (planned with ``inflation``), the inflation it
         keeps, its refinement status and length.
 
@@ -435,6 +467,7 @@ class IrpaPlannerSystem(LeafSystem):
         segments at ``inflation``.
         """
         cfg = self._config
+        limits = cfg.limits if limits is None else limits
         keep = min(inflation, max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin))
         from ptm_drake.occupancy import GridMotionValidator
         from ptm_drake.space import RealVectorSpace
@@ -452,7 +485,7 @@ class IrpaPlannerSystem(LeafSystem):
 
             out = refine_base_trajectory(
                 path, surface_query=surface_query, motion_validator=motion, lower=lower, upper=upper,
-                safe_distance=keep, limits=cfg.limits, start_heading=float(pose[2]), start_speed=speed,
+                safe_distance=keep, limits=limits, start_heading=float(pose[2]), start_speed=speed,
                 max_rounds=cfg.refine_rounds)
             status = out.status
             if out.status == "refined" and trajectory_keeps(out.trajectory, field_, space, keep):
@@ -460,11 +493,11 @@ class IrpaPlannerSystem(LeafSystem):
             if out.status == "refined":
                 status = "refined_rejected"
         fillet = max(0.01, 0.25 * cfg.plan_margin)
-        traj = BaseTrajectory(path, cfg.limits, start_speed=speed, start_heading=float(pose[2]),
+        traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]),
                               max_deviation=fillet)
         if trajectory_keeps(traj, field_, space, keep):
             return traj, keep, status, traj.length
-        traj = BaseTrajectory(path, cfg.limits, start_speed=speed, start_heading=float(pose[2]), max_deviation=0.0)
+        traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]), max_deviation=0.0)
         return traj, keep, status + "_polyline", traj.length
 
     # ------------------------------------------------------------------ outputs
@@ -472,7 +505,12 @@ class IrpaPlannerSystem(LeafSystem):
     def _calc_reference(self, context, output: BasicVector):
         s = self._planner_state(context)
         if s.trajectory is not None:
-            output.SetFromVector(s.trajectory.at_scalar(context.get_time() - s.t0))
+            if self._clock is None:
+                output.SetFromVector(s.trajectory.at_scalar(context.get_time() - s.t0))
+            else:  # time-scaled: the pose at tau, the velocities times d tau / dt
+                x, y, theta, v, omega = s.trajectory.at_scalar(self._trajectory_time(context, s))
+                rate = float(context.get_discrete_state(self._clock).get_value()[2])
+                output.SetFromVector([x, y, theta, rate * v, rate * omega])
             return
         hold = s.hold if s.hold is not None else self._start_hold
         if hold is not None:
@@ -489,3 +527,71 @@ class IrpaPlannerSystem(LeafSystem):
 
     def _calc_reached(self, context, output: BasicVector):
         output.SetAtIndex(0, 1.0 if np.isfinite(self._planner_state(context).reached_time) else 0.0)
+
+    # ------------------------------------------------------------------ governed by the safety monitor
+
+    def _declare_clock(self, period: float, offset: float):
+        """The trajectory clock's inputs, state and update (``clock_period`` given); its state ticket."""
+        if not (period > 0 and offset >= 0):
+            raise ValueError("clock_period must be > 0 and clock_offset >= 0")
+        self._speed_scale = self.DeclareVectorInputPort("speed_scale", 1)
+        self._replan_request = self.DeclareVectorInputPort("replan_request", 1)
+        self._limit_scale = self.DeclareVectorInputPort("limit_scale", 1)
+        # tau at the last clock update, that update's time, the rate s since then, the last request served.
+        self._clock = self.DeclareDiscreteState(np.array([0.0, 0.0, 1.0, 0.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._clock_update)
+        return self.discrete_state_ticket(self._clock)
+
+    def _clock_update(self, context, discrete_state):
+        tau, t_last, rate, served = context.get_discrete_state(self._clock).get_value()
+        now = context.get_time()
+        rate_in = min(max(float(self._speed_scale.Eval(context)[0]), 0.0), 1.0)
+        discrete_state.get_mutable_vector(self._clock).SetFromVector(
+            [tau + rate * (now - t_last), now, rate_in, served])
+        return EventStatus.Succeeded()
+
+    def _trajectory_time(self, context, s: PlannerState) -> float:
+        """The current trajectory's parameter: wall time since the plan, or the governed tau."""
+        if self._clock is None:
+            return context.get_time() - s.t0
+        tau, t_last, rate, _ = context.get_discrete_state(self._clock).get_value()
+        return float(tau + rate * (context.get_time() - t_last))
+
+    def _pending_request(self, context) -> int | None:
+        """The governor's replan request not yet served (its count), or None."""
+        if self._clock is None:
+            return None
+        request = int(round(float(self._replan_request.Eval(context)[0])))
+        served = int(round(float(context.get_discrete_state(self._clock).get_value()[3])))
+        return request if request > served else None
+
+    def _reset_clock(self, context, state, now: float, request: int | None, restart: bool = True) -> None:
+        """After a plan at ``now``: tau restarts at 0 (a new trajectory; ``restart``), the request is served."""
+        if self._clock is None:
+            return
+        tau, t_last, rate, served = context.get_discrete_state(self._clock).get_value()
+        served = float(request) if request is not None else served
+        clock = [0.0, now, rate, served] if restart else [tau, t_last, rate, served]
+        state.get_mutable_discrete_state(self._clock).SetFromVector(clock)
+
+    def _governed_limits(self, context, grid2) -> dict:
+        """The replan's speed limit and IRPA step bound, scaled by the governor's ``limit_scale``."""
+        if self._clock is None:
+            return {}
+        sigma = min(max(float(self._limit_scale.Eval(context)[0]), 0.0), 1.0)
+        if sigma >= 1.0:
+            return {}
+        out = {"limits": scaled_limits(self._config.limits, sigma)}
+        options = self._options
+        if dataclasses.is_dataclass(options) and hasattr(options, "step_max") and getattr(options, "adaptive_step", False):
+            from ptm_drake.planners.base import resolve_range
+            from ptm_drake.space import RealVectorSpace
+
+            # The space _plan plans in: the footprint's centre keeps the robot's radius from the map's edges.
+            r = self._config.robot_radius
+            lower = np.asarray(grid2.lower, float) + r
+            upper = np.asarray(grid2.lower, float) + np.asarray(grid2.shape) * grid2.resolution - r
+            step_max = resolve_range(options.step_max, RealVectorSpace(lower, upper))
+            step_min = min(options.step_min, step_max)
+            out["options"] = dataclasses.replace(options, step_max=scaled_step_max(step_max, step_min, sigma))
+        return out

@@ -230,3 +230,67 @@ def test_a_known_map_makes_the_first_plan_a_real_plan():
     straight = float(np.hypot(8.0, 2.0))
     assert plans[False] == pytest.approx(straight, abs=1e-3)  # the start is the base pose, as simulated
     assert plans[True] > straight + 0.1
+
+
+# A moving obstacle crosses the straight route from (1, 3) to (9, 3) at x = 4 (downwards at 0.3 m/s).
+CROSSING = {"name": "crossing", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": [1, 3], "goal": [9, 3],
+            "goal_tolerance": 0.3, "safe_distance": 0.1, "obstacles": [],
+            "dynamic_obstacles": [{"type": "circle", "center": [4.0, 5.0], "radius": 0.4, "velocity": [0.0, -0.3]}],
+            "sensors": [{"position": [5, 3], "radius": 1.0}]}
+
+
+def test_the_monitor_acting_slows_the_robot_and_keeps_it_farther_from_a_crossing_obstacle():
+    scenario = parse_scenario(CROSSING, "crossing")
+    runs = {acts: simulate(build_closed_loop(scenario, config=_config(duration=7.0, predictor=False,
+                                                                      monitor_acts=acts)), progress=False)
+            for acts in (True, False)}
+    on, off = runs[True], runs[False]
+    # Off: the monitor only logs (no governor, no speed scale); on: it slowed the robot down.
+    assert np.isnan(off.mean_speed_scale) and off.monitor_replans == 0
+    assert on.mean_speed_scale < 0.95
+    assert on.driven_length < off.driven_length - 0.5
+    assert on.min_signed_distance > off.min_signed_distance + 0.02
+    assert not np.array_equal(on.base_log[:, 1:3], off.base_log[: len(on.base_log), 1:3])
+
+
+def test_the_governed_planner_follows_its_trajectory_at_the_speed_scale():
+    # The trajectory's parameter advances at the speed_scale input's rate: at s = 0.5 the reference
+    # at time t is the ungoverned reference at t / 2, with half its speed.
+    dut, grid = _planner()
+    governed = IrpaPlannerSystem(grid=grid, goal=[7.0, 4.5], config=IrpaPlannerConfig(),
+                                 sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=(1.0, 1.0, 0.0),
+                                 clock_period=0.05)
+    free = np.full(grid.shape, FREE, dtype=np.int8)
+    refs = {}
+    for name, system, extra in (("wall", dut, {}), ("half", governed, {"speed_scale": [0.5], "replan_request": [0.0],
+                                                                      "limit_scale": [1.0]})):
+        simulator = Simulator(system)
+        context = simulator.get_mutable_context()
+        system.GetInputPort("occupancy_map").FixValue(context, free)
+        system.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        for port, value in extra.items():
+            system.GetInputPort(port).FixValue(context, value)
+        simulator.AdvanceTo(1.05)  # the clock reads s = 0.5 at t = 0, the first plan is made at 0.002
+        refs[name] = (system.GetOutputPort("base_reference").Eval(context),
+                      system.GetOutputPort("planner_state").Eval(context))
+    ref_half, state_half = refs["half"]
+    trajectory = state_half.trajectory
+    assert refs["wall"][1].trajectory.length == pytest.approx(trajectory.length)  # the same plan
+    tau = 0.5 * (1.05 - 0.002)
+    want = np.array(trajectory.at_scalar(tau))
+    assert np.allclose(ref_half[:3], want[:3]) and np.allclose(ref_half[3:], 0.5 * want[3:])
+    # A replan request: the next check replans with the reason "monitor", once.
+    context = governed.CreateDefaultContext()
+    governed.GetInputPort("occupancy_map").FixValue(context, free)
+    governed.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    governed.GetInputPort("speed_scale").FixValue(context, [0.0])
+    governed.GetInputPort("limit_scale").FixValue(context, [0.5])
+    governed.GetInputPort("replan_request").FixValue(context, [0.0])
+    simulator = Simulator(governed, context)
+    simulator.AdvanceTo(0.1)
+    governed.GetInputPort("replan_request").FixValue(context, [1.0])
+    simulator.AdvanceTo(0.7)
+    state = governed.GetOutputPort("planner_state").Eval(context)
+    assert [e.reason for e in state.events] == ["no_trajectory", "monitor"]
+    # The monitor's limit scale halved the replan's speed limit.
+    assert state.trajectory.limit_maxima()["v"] <= 0.5 * IrpaPlannerConfig().limits.v_max + 1e-9

@@ -29,6 +29,7 @@ from ptm_drake.scenario import parse_scenario
 from ptm_drake.sensors import FREE, OCCUPIED, OccupancyGrid, SensorField
 from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DdrBaseController, DdrTractionForces, DriveConfig, configure_robot_plant
+from ptm_drake.systems.governor import SafetyGovernorSystem
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
 from ptm_drake.systems.robot import add_ddr_arm
 from ptm_drake.systems.safety import BarrierPenaltySystem, MarkovSafetyMonitorSystem
@@ -70,9 +71,10 @@ def declared_ports(system) -> tuple[list[str], list[str]]:
 def planner(**kw) -> IrpaPlannerSystem:
     """As tests/test_closed_loop.py builds it (an 8 m x 6 m map at 0.1 m, goal (7, 4.5))."""
     start_pose = kw.pop("start_pose", (1.0, 1.0, 0.0))
+    clock = {"clock_period": kw.pop("clock_period")} if "clock_period" in kw else {}
     grid = OccupancyGrid(np.zeros(2), 0.1, (80, 60), np.ones((80, 60), dtype=bool))
     return IrpaPlannerSystem(grid=grid, goal=[7.0, 4.5], config=IrpaPlannerConfig(**kw),
-                             sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=start_pose)
+                             sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=start_pose, **clock)
 
 
 def sensor_map(onboard_radius=0.0) -> SensorMapSystem:
@@ -126,6 +128,11 @@ def _cases():
         ("irpa_planner", lambda: planner(), set()),
         # Without a start pose the held reference before the first plan is the base's current pose.
         ("irpa_planner_no_start", lambda: planner(start_pose=None), {("base_state", "base_reference")}),
+        # Governed: speed_scale is read by the clock's update, replan_request and limit_scale by the
+        # planning update; base_reference reads the clock's state.
+        ("irpa_planner_governed", lambda: planner(clock_period=0.05), set()),
+        # The governor's outputs are its discrete state; the monitor's outputs are read by its update.
+        ("safety_governor", lambda: SafetyGovernorSystem(), set()),
         # The map is state; obstacles (and the onboard sensor's position) are read by the update only.
         ("sensor_map", lambda: sensor_map(), set()),
         ("sensor_map_onboard", lambda: sensor_map(3.0), set()),
@@ -197,9 +204,10 @@ def test_docstring_lists_the_declared_ports(factory):
     doc_inputs, doc_outputs = docstring_ports(type(system))
     inputs, outputs = declared_ports(system)
     assert outputs == doc_outputs
-    # An optional input (SensorMapSystem's sensor_position) is listed but declared only when used.
+    # Optional inputs (SensorMapSystem's sensor_position, the governed planner's three) are listed
+    # but declared only when used.
     assert [name for name in doc_inputs if name in inputs] == inputs
-    assert set(doc_inputs) - set(inputs) <= {"sensor_position"}
+    assert set(doc_inputs) - set(inputs) <= {"sensor_position", "speed_scale", "replan_request", "limit_scale"}
 
 
 def test_every_leaf_system_of_systems_is_covered():
@@ -231,6 +239,8 @@ def test_outputs_without_feedthrough_evaluate_with_no_input_connected():
     assert (smap.GetOutputPort("occupancy_map").Eval(smap.CreateDefaultContext()) == -1).all()
     held = _barrier_torque(0.01)
     assert np.array_equal(held.GetOutputPort("arm_torque").Eval(held.CreateDefaultContext()), np.zeros(6))
+    governed = planner(clock_period=0.05)
+    assert np.allclose(governed.GetOutputPort("base_reference").Eval(governed.CreateDefaultContext()), [1, 1, 0, 0, 0])
 
 
 def test_the_state_output_ports_return_copies():

@@ -127,3 +127,87 @@ def test_monitor_curve_in_a_simulation():
     # k_t = 1.0, R = min(0.1 + 1.0, 1.0 - 0.5) = 0.5; the move 0.1 < 0.5 is certified.
     assert monitor.GetOutputPort("safety_radius").Eval(context)[0] == pytest.approx(0.5)
     assert monitor.GetOutputPort("predicted_safe").Eval(context)[0] == 1.0
+
+
+# --------------------------------------------------------------------------- the governor (systems/governor.py)
+
+
+def _governor_inputs(dut, context, *, safety_class, leave, safe=1.0, radius=0.5, k=0.0, move=0.05):
+    values = {"safety_class": [safety_class], "leave_probability": [leave], "predicted_safe": [safe],
+              "safety_radius": [radius], "equilibrium_error": [k], "position": [0.0, 0.0],
+              "predicted_position": [move, 0.0]}
+    for name, value in values.items():
+        dut.GetInputPort(name).FixValue(context, value)
+
+
+def test_governor_outputs_before_any_update_read_no_input():
+    from ptm_drake.systems.governor import SafetyGovernorSystem
+
+    dut = SafetyGovernorSystem()
+    context = dut.CreateDefaultContext()
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == 1.0
+    assert dut.GetOutputPort("replan_request").Eval(context)[0] == 0.0
+    assert dut.GetOutputPort("limit_scale").Eval(context)[0] == 1.0
+
+
+def test_governor_speed_scale_falls_as_the_leave_probability_rises():
+    from ptm_drake.governor import GovernorParams, leave_scale
+    from ptm_drake.systems.governor import SafetyGovernorSystem
+
+    dut = SafetyGovernorSystem(params=GovernorParams(ramp_rate=100.0))
+    scales = []
+    for leave in (0.05, 0.2, 0.4, 0.6, 0.9):
+        context = dut.CreateDefaultContext()
+        _governor_inputs(dut, context, safety_class=1, leave=leave)
+        Simulator(dut, context).AdvanceTo(0.01)  # the update at t = 0
+        scales.append(dut.GetOutputPort("speed_scale").Eval(context)[0])
+        assert scales[-1] == pytest.approx(leave_scale(1, leave, GovernorParams()))
+        assert dut.GetOutputPort("replan_request").Eval(context)[0] == 0.0
+    assert all(a > b for a, b in zip(scales, scales[1:]))
+    assert scales[0] < 1.0  # relatively stable: capped
+    context = dut.CreateDefaultContext()
+    _governor_inputs(dut, context, safety_class=0, leave=0.02)
+    Simulator(dut, context).AdvanceTo(0.01)
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == 1.0  # absolutely stable, leaving unlikely
+
+
+def test_governor_stops_and_requests_a_replan_when_it_predicts_unsafe():
+    from ptm_drake.governor import GovernorParams
+    from ptm_drake.systems.governor import SafetyGovernorSystem
+
+    dut = SafetyGovernorSystem(params=GovernorParams(stop_hold=0.25, escape_scale=0.3), period=0.05)
+    context = dut.CreateDefaultContext()
+    _governor_inputs(dut, context, safety_class=0, leave=0.02)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.12)
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == 1.0
+    _governor_inputs(dut, context, safety_class=1, leave=0.3, safe=0.0)  # the prediction leaves the safety set
+    simulator.AdvanceTo(0.17)
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == 0.0
+    assert dut.GetOutputPort("replan_request").Eval(context)[0] == 1.0
+    simulator.AdvanceTo(0.37)  # still stopped within the hold, one request only
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == 0.0
+    assert dut.GetOutputPort("replan_request").Eval(context)[0] == 1.0
+    simulator.AdvanceTo(0.47)  # the hold is over: up (at ramp_rate 1 / s) to the escape scale
+    assert 0.0 < dut.GetOutputPort("speed_scale").Eval(context)[0] < 0.3
+    simulator.AdvanceTo(0.77)
+    assert dut.GetOutputPort("speed_scale").Eval(context)[0] == pytest.approx(0.3)
+    _governor_inputs(dut, context, safety_class=2, leave=0.5, safe=1.0)  # unstable class: same episode
+    simulator.AdvanceTo(0.82)
+    assert dut.GetOutputPort("replan_request").Eval(context)[0] == 1.0
+    assert dut.governor_state(context).in_episode
+
+
+def test_governor_limit_scale_follows_the_safety_boundary_curve():
+    from ptm_drake.systems.governor import SafetyGovernorSystem
+
+    dut = SafetyGovernorSystem()
+    context = dut.CreateDefaultContext()
+    # Requested reach |p_pred - p| + k_t = 0.1 + 0.3 = 0.4, the curve capped at R(t) = 0.2 by the clearance.
+    _governor_inputs(dut, context, safety_class=1, leave=0.1, radius=0.2, k=0.3, move=0.1)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.01)
+    assert dut.GetOutputPort("limit_scale").Eval(context)[0] == pytest.approx(0.5)
+    _governor_inputs(dut, context, safety_class=1, leave=0.1, radius=0.0, k=0.0, move=0.0)  # at rest
+    simulator.AdvanceTo(0.06)
+    assert dut.GetOutputPort("limit_scale").Eval(context)[0] == pytest.approx(0.5)  # kept
