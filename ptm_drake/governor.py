@@ -29,11 +29,15 @@ Pure numpy; :class:`ptm_drake.systems.governor.SafetyGovernorSystem` keeps
   and R(t) = min(u, free radius) is what the certified ball allows, so
   sigma = R(t) / u = min(1, free radius / u): 1 while the certificate does not
   bind, less when the robot wants to reach farther than its clearance
-  certifies. When u is 0 (at rest, or moving away from the goal by less
-  than -k_t) sigma keeps its last value. On a replan the planner uses
-  ``v_max * sigma`` as the trajectory's speed limit and
-  ``clip(step_max * sigma, step_min, step_max)`` as IRPA's adaptive-step
-  bound (:func:`scaled_limits`, :func:`scaled_step_max`).
+  certifies. When u is 0 (moving away from the goal by less than -k_t) or
+  the robot is at rest (|p_pred - p| < ``rest_move``: the direction of a
+  standing robot's move, and so k_t, is noise) nothing is requested and
+  sigma = 1. On a replan the planner uses ``v_max * sigma`` as the
+  trajectory's speed limit and ``clip(step_max * sigma, step_min,
+  step_max)`` as IRPA's adaptive-step bound (:func:`scaled_limits`,
+  :func:`scaled_step_max`), and it plans again (reason
+  ``"restore_limits"``) once sigma is back at 1, so a slow plan made near an
+  obstacle does not stay slow along its whole length.
 """
 
 from __future__ import annotations
@@ -71,6 +75,8 @@ class GovernorParams:
     """Largest increase of the speed scale per second (decreases are immediate)."""
     limit_floor: float = 0.3
     """Smallest limit scale sigma (the speed limit and IRPA's step bound of a replan)."""
+    rest_move: float = 1e-3
+    """A predicted move shorter than this (m) is the robot at rest: sigma = 1."""
 
     def __post_init__(self):
         for name in ("min_scale", "relative_scale", "escape_scale", "limit_floor"):
@@ -81,6 +87,8 @@ class GovernorParams:
             raise ValueError("GovernorParams: need 0 <= free_leave < stop_leave <= 1")
         if not (math.isfinite(self.stop_hold) and self.stop_hold >= 0):
             raise ValueError("GovernorParams.stop_hold must be a finite number >= 0")
+        if not (self.rest_move >= 0):
+            raise ValueError("GovernorParams.rest_move must be >= 0")
         if not (self.ramp_rate > 0):
             raise ValueError("GovernorParams.ramp_rate must be > 0")
 
@@ -118,12 +126,12 @@ def leave_scale(safety_class: int, leave_probability: float, params: GovernorPar
     return cap * ramp
 
 
-def curve_scale(safety_radius: float, equilibrium_error: float, move: float, previous: float,
+def curve_scale(safety_radius: float, equilibrium_error: float, move: float,
                 params: GovernorParams = GovernorParams()) -> float:
-    """sigma = R(t) / max(move + k_t, 0), in [limit_floor, 1]; ``previous`` when the reach is 0."""
+    """sigma = R(t) / max(move + k_t, 0), in [limit_floor, 1]; 1 at rest or when the reach is 0."""
     reach = float(move) + float(equilibrium_error)
-    if not reach > 1e-9:
-        return float(previous)
+    if float(move) < params.rest_move or not reach > 1e-9:
+        return 1.0
     return min(max(float(safety_radius) / reach, params.limit_floor), 1.0)
 
 
@@ -144,7 +152,7 @@ def governor_step(state: GovernorState, *, time: float, safety_class: int, leave
     s = target
     if target > state.speed_scale and math.isfinite(state.last_time):
         s = min(target, state.speed_scale + params.ramp_rate * max(time - state.last_time, 0.0))
-    sigma = curve_scale(safety_radius, equilibrium_error, move, state.limit_scale, params)
+    sigma = curve_scale(safety_radius, equilibrium_error, move, params)
     return GovernorState(speed_scale=s, limit_scale=sigma, requests=requests, in_episode=in_episode,
                          stop_until=stop_until, last_time=float(time))
 

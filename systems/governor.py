@@ -79,7 +79,8 @@ class SafetyGovernorSystem(LeafSystem):
         return GovernorState.from_vector(context.get_discrete_state(self._state_index).get_value())
 
     def _update(self, context, discrete_state):
-        move = float(np.linalg.norm(np.asarray(self._predicted.Eval(context)) - np.asarray(self._position.Eval(context))))
+        move = float(np.linalg.norm(np.asarray(self._predicted.Eval(context))
+                                    - np.asarray(self._position.Eval(context))))
         new = governor_step(
             self.governor_state(context), time=context.get_time(),
             safety_class=int(round(float(self._class.Eval(context)[0]))),

@@ -255,8 +255,11 @@ class IrpaPlannerSystem(LeafSystem):
     count) makes the next check replan with the reason ``"monitor"`` when it
     exceeds the last request served; ``limit_scale`` (sigma) scales the
     replan's speed limit and IRPA's adaptive-step bound
-    (:func:`ptm_drake.governor.scaled_limits`, :func:`~ptm_drake.governor.scaled_step_max`).
-    The three are read only by the updates (no feedthrough).
+    (:func:`ptm_drake.governor.scaled_limits`, :func:`~ptm_drake.governor.scaled_step_max`),
+    and a trajectory planned with sigma < 1 is planned again (reason
+    ``"restore_limits"``) once sigma is back at 1. When a "monitor" or
+    "restore_limits" plan fails, the current trajectory is kept. The three
+    are read only by the updates (no feedthrough).
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
@@ -369,6 +372,7 @@ class IrpaPlannerSystem(LeafSystem):
         memo: _FieldMemo = self._field_cache.Eval(context)
         occupancy, grid2, field_ = memo.occupancy, memo.grid, memo.field
         reason = self._replan_reason(s, now, pose, field_, t=self._trajectory_time(context, s))
+        reason = reason or self._limits_restored(context, s)
         request = self._pending_request(context)
         reason = "monitor" if request is not None else reason
         if reason is None:
@@ -376,8 +380,10 @@ class IrpaPlannerSystem(LeafSystem):
         speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
         new = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal,
                          **self._governed_limits(context, grid2))
-        if request is not None and new.trajectory is None and s.trajectory is not None:
-            # The monitor asked, no plan was found: keep following the current trajectory (its clock runs on).
+        if (request is not None or reason == "restore_limits") and new.trajectory is None \
+                and s.trajectory is not None:
+            # Asked by the monitor or to restore the limits, no plan was found: keep following the
+            # current trajectory (its clock runs on).
             new = dataclasses.replace(s, failures=new.failures, events=new.events)
             self._reset_clock(context, state, now, request, restart=False)
         else:
@@ -429,8 +435,8 @@ class IrpaPlannerSystem(LeafSystem):
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
-            result = make_planner(cfg.planner, rng=rng, options=self._options if options is None else options).solve(
-                problem, self._termination())
+            options = self._options if options is None else options
+            result = make_planner(cfg.planner, rng=rng, options=options).solve(problem, self._termination())
             status = result.status.value
             if result.success:
                 path = np.asarray(result.path, dtype=float)
@@ -537,24 +543,25 @@ class IrpaPlannerSystem(LeafSystem):
         self._speed_scale = self.DeclareVectorInputPort("speed_scale", 1)
         self._replan_request = self.DeclareVectorInputPort("replan_request", 1)
         self._limit_scale = self.DeclareVectorInputPort("limit_scale", 1)
-        # tau at the last clock update, that update's time, the rate s since then, the last request served.
-        self._clock = self.DeclareDiscreteState(np.array([0.0, 0.0, 1.0, 0.0]))
+        # tau at the last clock update, that update's time, the rate s since then, the last request
+        # served, and the limit scale the current trajectory was planned with.
+        self._clock = self.DeclareDiscreteState(np.array([0.0, 0.0, 1.0, 0.0, 1.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._clock_update)
         return self.discrete_state_ticket(self._clock)
 
     def _clock_update(self, context, discrete_state):
-        tau, t_last, rate, served = context.get_discrete_state(self._clock).get_value()
+        tau, t_last, rate, served, sigma = context.get_discrete_state(self._clock).get_value()
         now = context.get_time()
         rate_in = min(max(float(self._speed_scale.Eval(context)[0]), 0.0), 1.0)
         discrete_state.get_mutable_vector(self._clock).SetFromVector(
-            [tau + rate * (now - t_last), now, rate_in, served])
+            [tau + rate * (now - t_last), now, rate_in, served, sigma])
         return EventStatus.Succeeded()
 
     def _trajectory_time(self, context, s: PlannerState) -> float:
         """The current trajectory's parameter: wall time since the plan, or the governed tau."""
         if self._clock is None:
             return context.get_time() - s.t0
-        tau, t_last, rate, _ = context.get_discrete_state(self._clock).get_value()
+        tau, t_last, rate = context.get_discrete_state(self._clock).get_value()[:3]
         return float(tau + rate * (context.get_time() - t_last))
 
     def _pending_request(self, context) -> int | None:
@@ -566,24 +573,39 @@ class IrpaPlannerSystem(LeafSystem):
         return request if request > served else None
 
     def _reset_clock(self, context, state, now: float, request: int | None, restart: bool = True) -> None:
-        """After a plan at ``now``: tau restarts at 0 (a new trajectory; ``restart``), the request is served."""
+        """After a plan at ``now``: tau restarts at 0 (a new trajectory; ``restart``) and the
+        trajectory's limit scale is the current one; the request is served."""
         if self._clock is None:
             return
-        tau, t_last, rate, served = context.get_discrete_state(self._clock).get_value()
+        tau, t_last, rate, served, sigma = context.get_discrete_state(self._clock).get_value()
         served = float(request) if request is not None else served
-        clock = [0.0, now, rate, served] if restart else [tau, t_last, rate, served]
+        # Kept (no new plan): a failed "restore_limits" is not tried again at every check.
+        clock = [0.0, now, rate, served, self._limit_scale_now(context)] if restart else \
+            [tau, t_last, rate, served, max(sigma, self._limit_scale_now(context))]
         state.get_mutable_discrete_state(self._clock).SetFromVector(clock)
+
+    def _limit_scale_now(self, context) -> float:
+        return min(max(float(self._limit_scale.Eval(context)[0]), 0.0), 1.0)
+
+    def _limits_restored(self, context, s: PlannerState) -> str | None:
+        """The reason "restore_limits" when the current trajectory was planned with a limit scale
+        below 1 and the governor's is back at 1 (plan again at full speed), else None."""
+        if self._clock is None or s.trajectory is None:
+            return None
+        planned = float(context.get_discrete_state(self._clock).get_value()[4])
+        return "restore_limits" if planned < 1.0 and self._limit_scale_now(context) >= 1.0 else None
 
     def _governed_limits(self, context, grid2) -> dict:
         """The replan's speed limit and IRPA step bound, scaled by the governor's ``limit_scale``."""
         if self._clock is None:
             return {}
-        sigma = min(max(float(self._limit_scale.Eval(context)[0]), 0.0), 1.0)
+        sigma = self._limit_scale_now(context)
         if sigma >= 1.0:
             return {}
         out = {"limits": scaled_limits(self._config.limits, sigma)}
         options = self._options
-        if dataclasses.is_dataclass(options) and hasattr(options, "step_max") and getattr(options, "adaptive_step", False):
+        if dataclasses.is_dataclass(options) and getattr(options, "adaptive_step", False) \
+                and hasattr(options, "step_max"):
             from ptm_drake.planners.base import resolve_range
             from ptm_drake.space import RealVectorSpace
 

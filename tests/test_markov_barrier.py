@@ -216,9 +216,11 @@ def test_curve_scale_is_one_unless_the_free_radius_binds():
     for clearance, want in ((5.0, 1.0), (0.2 + 0.55, 0.5), (0.2 + 0.01, 0.3)):
         curve = safety_curve(p, [0.1, 0.0], clearance, safe_distance=0.2, goal=goal)
         assert curve.equilibrium_error == pytest.approx(1.0)
-        got = curve_scale(curve.safety_radius, curve.equilibrium_error, 0.1, 0.7, params)
+        got = curve_scale(curve.safety_radius, curve.equilibrium_error, 0.1, params)
         assert got == pytest.approx(want)
-    assert curve_scale(0.0, 0.0, 0.0, 0.7, params) == 0.7  # at rest: the last value is kept
+    assert curve_scale(0.0, 0.0, 0.0, params) == 1.0  # at rest: nothing requested
+    assert curve_scale(0.0, -0.3, 0.1, params) == 1.0  # away from the goal, u = 0: nothing requested
+    assert curve_scale(0.0, 0.3, 1e-4, params) == 1.0  # a standing robot's noise
     limits = scaled_limits(DdrLimits(v_max=1.0, a_max=0.8), 0.5)
     assert limits.v_max == 0.5 and limits.a_max == 0.8
     assert scaled_step_max(4.0, 0.2, 0.5) == 2.0 and scaled_step_max(4.0, 0.2, 0.01) == 0.2

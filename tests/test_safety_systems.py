@@ -210,4 +210,4 @@ def test_governor_limit_scale_follows_the_safety_boundary_curve():
     assert dut.GetOutputPort("limit_scale").Eval(context)[0] == pytest.approx(0.5)
     _governor_inputs(dut, context, safety_class=1, leave=0.1, radius=0.0, k=0.0, move=0.0)  # at rest
     simulator.AdvanceTo(0.06)
-    assert dut.GetOutputPort("limit_scale").Eval(context)[0] == pytest.approx(0.5)  # kept
+    assert dut.GetOutputPort("limit_scale").Eval(context)[0] == 1.0  # nothing requested
