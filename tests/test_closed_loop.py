@@ -240,6 +240,9 @@ CROSSING = {"name": "crossing", "dim": 2, "bounds": [[0, 10], [0, 6]], "start": 
 
 
 def test_the_monitor_acting_slows_the_robot_and_keeps_it_farther_from_a_crossing_obstacle():
+    # One scene, where it helps (docs/markov.md, "The monitor acts, measured": with a faster
+    # obstacle that comes at the robot, its stop makes things worse). The test shows that the
+    # switch changes what the robot does, in the direction the design intends here.
     scenario = parse_scenario(CROSSING, "crossing")
     runs = {acts: simulate(build_closed_loop(scenario, config=_config(duration=7.0, predictor=False,
                                                                       monitor_acts=acts)), progress=False)
