@@ -297,3 +297,41 @@ def test_the_governed_planner_follows_its_trajectory_at_the_speed_scale():
     assert [e.reason for e in state.events] == ["no_trajectory", "monitor"]
     # The monitor's limit scale halved the replan's speed limit.
     assert state.trajectory.limit_maxima()["v"] <= 0.5 * IrpaPlannerConfig().limits.v_max + 1e-9
+
+
+def _governed_planner(grid):
+    return IrpaPlannerSystem(grid=grid, goal=[7.0, 4.5], config=IrpaPlannerConfig(),
+                             sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=(1.0, 1.0, 0.0),
+                             clock_period=0.05)
+
+
+def test_a_slow_plan_is_planned_again_when_the_limit_scale_is_back_and_a_failed_monitor_replan_keeps_the_plan():
+    _, grid = _planner()
+    dut = _governed_planner(grid)
+    context = dut.CreateDefaultContext()
+    free = np.full(grid.shape, FREE, dtype=np.int8)
+    inputs = {"occupancy_map": free, "base_state": [1.0, 1.0, 0.0, 0.0, 0.0, 0.0], "speed_scale": [1.0],
+              "replan_request": [0.0], "limit_scale": [0.5]}
+    for port, value in inputs.items():
+        dut.GetInputPort(port).FixValue(context, value)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.1)
+    slow = dut.GetOutputPort("planner_state").Eval(context).trajectory
+    assert slow.limit_maxima()["v"] <= 0.5 * IrpaPlannerConfig().limits.v_max + 1e-9
+    dut.GetInputPort("limit_scale").FixValue(context, [1.0])
+    simulator.AdvanceTo(0.3)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert [e.reason for e in state.events] == ["no_trajectory", "restore_limits"]
+    assert state.trajectory.limit_maxima()["v"] > 0.5 * IrpaPlannerConfig().limits.v_max + 0.1
+    simulator.AdvanceTo(0.5)  # restored: no more replans
+    assert len(dut.GetOutputPort("planner_state").Eval(context).events) == 2
+    # An obstacle right next to the robot: the monitor's replan cannot start, the plan is kept.
+    kept = dut.GetOutputPort("planner_state").Eval(context).trajectory
+    boxed = free.copy()
+    boxed[11:14, 8:13] = OCCUPIED  # x in [1.1, 1.4], y in [0.8, 1.3]: 0.1 m from the base's centre
+    dut.GetInputPort("occupancy_map").FixValue(context, boxed)
+    dut.GetInputPort("replan_request").FixValue(context, [1.0])
+    simulator.AdvanceTo(0.65)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.events[-1].reason == "monitor" and state.events[-1].status == "invalid_start"
+    assert state.trajectory is kept and state.failures == 1
