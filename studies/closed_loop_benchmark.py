@@ -10,6 +10,7 @@ height across the room, which the robot passes carrying its arm forward
 seed, so the variants differ only in the part they change:
 
 - ``full``: the closed loop as shipped (``SimulationConfig()`` defaults);
+- ``no-monitor``: the Markov monitor observes but does not act (no governor);
 - ``no-barrier``: the barrier penalty's gain 0;
 - ``no-predictor``: the Classification LSTM off;
 - ``rrt-connect``: RRT-Connect instead of IRPA, its path shortened by the
@@ -147,6 +148,10 @@ def _variant_full(cfg):
     return cfg
 
 
+def _variant_no_monitor(cfg):
+    return dataclasses.replace(cfg, monitor_acts=False)
+
+
 def _variant_no_barrier(cfg):
     return dataclasses.replace(cfg, barrier_gain=0.0)
 
@@ -162,6 +167,7 @@ def _variant_rrt_connect(cfg):
 
 VARIANTS = {
     "full": _variant_full,
+    "no-monitor": _variant_no_monitor,
     "no-barrier": _variant_no_barrier,
     "no-predictor": _variant_no_predictor,
     "rrt-connect": _variant_rrt_connect,
