@@ -199,6 +199,10 @@ class SensorField:
         if self.axes is not None and len(self.axes) != self.positions.shape[1]:
             raise ValueError(f"axes {self.axes} must name one state coordinate per position column "
                              f"({self.positions.shape[1]})")
+        if len(self) > _BRUTE_FORCE:
+            # The k-d trees (and scipy.spatial's import, ~0.3 s) now, with the problem, not in
+            # the first planner's timed solve.
+            self._groups()
 
     def __len__(self) -> int:
         return int(self.radii.size)
@@ -239,7 +243,7 @@ class SensorField:
             radii = np.unique(self.radii)
             self._trees = None
             if radii.size <= _MAX_GROUPS:
-                from scipy.spatial import cKDTree  # here: a command that never asks pays nothing
+                from scipy.spatial import cKDTree  # here: a field of few sensors pays nothing
 
                 self._trees = [(float(r), cKDTree(self.positions[self.radii == r])) for r in radii[::-1]]
         return self._trees

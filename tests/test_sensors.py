@@ -323,3 +323,25 @@ def test_a_sensor_field_on_axes_sees_only_those_coordinates():
         [True, True, False]
     with pytest.raises(ValueError, match="axes"):
         SensorField([[0.0, 0.0]], [1.0], axes=(0, 1, 2))
+
+
+def test_a_large_sensor_field_builds_its_index_with_the_problem_not_in_the_first_timed_solve():
+    # Fuzz case 65 (300 sensors): IRPA's first solve imported scipy.spatial and built the
+    # k-d trees inside its 0.2 s limit and overran it by 0.25 s.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from ptm_drake.sensors import SensorField\n"
+        "f = SensorField(np.random.default_rng(0).uniform(0, 50, (300, 2)), np.full(300, 2.0))\n"
+        "assert 'scipy.spatial' in sys.modules\n"
+        "assert f.covered([[25.0, 25.0], [-9.0, -9.0]]).tolist()[1] is False\n"
+        "g = SensorField(np.zeros((3, 2)), np.ones(3))\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    small = subprocess.run([sys.executable, "-c", "import sys, numpy as np\n"
+                            "from ptm_drake.sensors import SensorField\n"
+                            "SensorField(np.zeros((3, 2)), np.ones(3)).covered([[0.0, 0.0]])\n"
+                            "print('scipy.spatial' in sys.modules)"], check=True, capture_output=True, text=True)
+    assert small.stdout.strip() == "False"
