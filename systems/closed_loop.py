@@ -51,6 +51,7 @@ from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 
 from ptm_drake.config import load_config
 from ptm_drake.markov import MarkovSafetyParams
+from ptm_drake.obstacle_prediction import ObstaclePredictionConfig
 from ptm_drake.scenario import Scenario, build_problem
 from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
@@ -97,6 +98,11 @@ class SimulationConfig:
     predictor_period: float = 0.2
     predictor: bool = True
     """Run the Classification LSTM on the robot's recent positions."""
+    predict_obstacles: bool = False
+    """Track the moving obstacles the sensors see, predict their motion and let the planner
+    replan before a predicted conflict (systems/obstacle_predictor.py); False: the reactive
+    loop, the same Diagram without the tracker."""
+    obstacle_prediction: ObstaclePredictionConfig = field(default_factory=ObstaclePredictionConfig)
     publish_period: float = 1.0 / 30.0
     """Meshcat publishing (and recording) period (s)."""
     log_period: float = 0.05
@@ -137,6 +143,8 @@ class ClosedLoop:
     visualizer: MeshcatVisualizer | None = None
     meshcat: Meshcat | None = None
     start_pose: tuple = (0.0, 0.0, 0.0)
+    tracker: object | None = None
+    """The ObstacleTrackerSystem (``SimulationConfig.predict_obstacles``), else None."""
 
 
 @dataclass
@@ -252,6 +260,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         grid=grid, period=config.sensor_period, cell_margin=half_diagonal,
         onboard_radius=config.onboard_sensor_radius, prior=prior))
     builder.Connect(obstacles.GetOutputPort("obstacles"), sensor_map.GetInputPort("obstacles"))
+    sensor_pose = None
     if config.onboard_sensor_radius > 0:
         pairs = [(0, 0, 1.0), (1, 1, 1.0)]
         offset = [0.0, 0.0] + ([config.onboard_sensor_height] if dim == 3 else [])
@@ -268,7 +277,17 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
-        start_pose=(start[0], start[1], heading)))
+        start_pose=(start[0], start[1], heading),
+        prediction=config.obstacle_prediction if config.predict_obstacles else None))
+    tracker = None
+    if config.predict_obstacles:
+        from ptm_drake.systems.obstacle_predictor import add_obstacle_tracker
+
+        tracker = add_obstacle_tracker(
+            builder, scenario=scenario, sensors=sensors, obstacles=obstacles, planner=planner,
+            config=config.obstacle_prediction, onboard_radius=config.onboard_sensor_radius,
+            sensor_position_port=None if sensor_pose is None else sensor_pose.get_output_port(),
+            period=config.sensor_period, z_band=planner_cfg.z_band)
     builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
     builder.Connect(planner.GetOutputPort("base_reference"), control.base_reference)
@@ -333,7 +352,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
                       config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
                       predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
-                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading))
+                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), tracker=tracker)
     loop.record = bool(record and visualizer is not None)
     return loop
 

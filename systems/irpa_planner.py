@@ -158,6 +158,9 @@ class PlanEvent:
     route: tuple[tuple[float, float], ...] = ()
     """The accepted trajectory's curve, (x, y) points at most ``ROUTE_SPACING`` m apart
     (empty when no trajectory was accepted): what the Meshcat page draws."""
+    prediction: str = ""
+    """With a ``predicted_obstacles`` input, what the time-indexed check of the plan found
+    (systems/obstacle_predictor.py: "swept@H", "clear" or "conflict"); "" without one."""
 
 
 @dataclass(frozen=True)
@@ -207,6 +210,7 @@ class IrpaPlannerSystem(LeafSystem):
         input_ports:
         - occupancy_map
         - base_state
+        - predicted_obstacles
         output_ports:
         - base_reference
         - arm_reference
@@ -237,13 +241,23 @@ class IrpaPlannerSystem(LeafSystem):
     current pose). With a ``start_pose`` the held pose is always defined (a
     :class:`PlannerState` set by hand with neither a trajectory nor a held
     pose holds ``start_pose``).
+
+    ``prediction`` (an :class:`~ptm_drake.obstacle_prediction.ObstaclePredictionConfig`)
+    adds the abstract input ``predicted_obstacles`` (an
+    :class:`~ptm_drake.obstacle_prediction.ObstaclePrediction`, read by the update
+    only): each check then also tests the trajectory along its time
+    parametrisation against the predicted footprints over the horizon and
+    replans before a predicted conflict (reason ``"predicted_conflict"``), and
+    replans plan around the predicted sweep (:func:`~ptm_drake.systems.obstacle_predictor.plan_against_prediction`).
+    Without it the system is the reactive planner, port for port.
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
                  sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
-                 start_pose=None):
+                 start_pose=None, prediction=None):
         super().__init__()
         self._grid = grid
+        self._prediction = prediction
         self._config = config
         self._goal = np.asarray(goal, dtype=float).reshape(-1)[:2].copy()
         if self._goal.shape != (2,):
@@ -258,6 +272,12 @@ class IrpaPlannerSystem(LeafSystem):
         self._map = self.DeclareAbstractInputPort(
             "occupancy_map", AbstractValue.Make(np.zeros(grid.shape, dtype=np.int8)))
         self._base = self.DeclareVectorInputPort("base_state", 6)
+        self._predicted = None
+        if prediction is not None:
+            from ptm_drake.obstacle_prediction import ObstaclePrediction
+
+            self._predicted = self.DeclareAbstractInputPort("predicted_obstacles",
+                                                            AbstractValue.Make(ObstaclePrediction()))
         hold = None if start_pose is None else tuple(float(v) for v in np.asarray(start_pose, float)[:3])
         self._start_hold = hold
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlannerState(hold=hold)))
@@ -346,10 +366,22 @@ class IrpaPlannerSystem(LeafSystem):
         memo: _FieldMemo = self._field_cache.Eval(context)
         occupancy, grid2, field_ = memo.occupancy, memo.grid, memo.field
         reason = self._replan_reason(s, now, pose, field_)
+        prediction = self._predicted.Eval(context) if self._predicted is not None else None
+        if reason is None and prediction is not None:
+            from ptm_drake.systems.obstacle_predictor import predicted_conflict
+
+            if predicted_conflict(self._prediction, prediction, s, now, self._config.inflation) is not None:
+                reason = "predicted_conflict"
         if reason is None:
             return EventStatus.Succeeded()
         speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
-        s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal)
+        if prediction is None:
+            s = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal)
+        else:
+            from ptm_drake.systems.obstacle_predictor import plan_against_prediction
+
+            s = plan_against_prediction(self, self._prediction, prediction, s, now, pose, max(speed, 0.0),
+                                        occupancy, field_, grid2, reason, goal)
         state.get_mutable_abstract_state(self._state_index).set_value(s)
         return EventStatus.Succeeded()
 

@@ -230,3 +230,21 @@ def test_a_known_map_makes_the_first_plan_a_real_plan():
     straight = float(np.hypot(8.0, 2.0))
     assert plans[False] == pytest.approx(straight, abs=1e-3)  # the start is the base pose, as simulated
     assert plans[True] > straight + 0.1
+
+
+def test_the_predictive_loop_reaches_the_goal_and_plans_with_the_prediction():
+    scenario = parse_scenario(ROOM, "room")
+    result = simulate(build_closed_loop(scenario, config=_config(predictor=False, predict_obstacles=True)),
+                      progress=False)
+    assert result.reached and result.min_signed_distance > 0.0
+    # Every plan went through the time-indexed check (its label says what it found).
+    assert result.events and all(e.prediction for e in result.events if e.status == "exact_solution")
+
+
+def test_predict_obstacles_is_a_config_switch(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text("predict_obstacles: true\nobstacle_prediction: {horizon: 2.0, swept_horizons: [2.0]}\n")
+    config = SimulationConfig.load(path)
+    assert config.predict_obstacles and config.obstacle_prediction.horizon == 2.0
+    assert config.obstacle_prediction.swept_horizons == (2.0,)
+    assert not SimulationConfig().predict_obstacles  # the reactive loop by default

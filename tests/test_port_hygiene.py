@@ -163,7 +163,27 @@ def _cases():
          {("geometry_query", "min_signed_distance"), ("geometry_query", "closest_obstacle_point")}),
         # The LSTM's outputs are functions of its buffer (discrete state).
         ("lstm_predictor", lstm_predictor, set()),
+        # The predictive planner reads the prediction in its update only, as it reads the map.
+        ("irpa_planner_predictive", lambda: _predictive_planner(), set()),
+        # The tracks are state; the obstacles and the onboard position are read by the update only.
+        ("obstacle_tracker", lambda: _obstacle_tracker(0.0), set()),
+        ("obstacle_tracker_onboard", lambda: _obstacle_tracker(3.0), set()),
     ]
+
+
+def _predictive_planner():
+    from ptm_drake.obstacle_prediction import ObstaclePredictionConfig
+
+    grid = OccupancyGrid(np.zeros(2), 0.1, (80, 60), np.ones((80, 60), dtype=bool))
+    return IrpaPlannerSystem(grid=grid, goal=[7.0, 4.5], sensors=SensorField(np.zeros((0, 2)), np.zeros(0)),
+                             start_pose=(1.0, 1.0, 0.0), prediction=ObstaclePredictionConfig())
+
+
+def _obstacle_tracker(onboard_radius):
+    from ptm_drake.systems.obstacle_predictor import ObstacleTrackerSystem
+
+    return ObstacleTrackerSystem(sensors=SensorField([[5.0, 5.0]], [4.0]), static_spheres=0, static_boxes=0,
+                                 dim=2, onboard_radius=onboard_radius)
 
 
 def _barrier_torque(period):
@@ -197,9 +217,10 @@ def test_docstring_lists_the_declared_ports(factory):
     doc_inputs, doc_outputs = docstring_ports(type(system))
     inputs, outputs = declared_ports(system)
     assert outputs == doc_outputs
-    # An optional input (SensorMapSystem's sensor_position) is listed but declared only when used.
+    # An optional input (the onboard sensor_position, the planner's predicted_obstacles) is listed but
+    # declared only when used.
     assert [name for name in doc_inputs if name in inputs] == inputs
-    assert set(doc_inputs) - set(inputs) <= {"sensor_position"}
+    assert set(doc_inputs) - set(inputs) <= {"sensor_position", "predicted_obstacles"}
 
 
 def test_every_leaf_system_of_systems_is_covered():
@@ -299,6 +320,23 @@ def _has_torch() -> bool:
     except ImportError:
         return False
     return True
+
+
+def test_the_predictive_closed_loop_has_no_algebraic_loop_and_the_reactive_one_no_tracker(closed_loop):
+    from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
+
+    assert closed_loop.tracker is None and not closed_loop.planner.HasInputPort("predicted_obstacles")
+    config = dataclasses.replace(SimulationConfig(), duration=1.0, map_resolution=0.1, predictor=False,
+                                 predict_obstacles=True)
+    predictive = build_closed_loop(parse_scenario(ROOM, "room"), config=config)
+    assert _algebraic_loop(predictive.diagram) is None
+    assert feedthroughs(predictive.tracker) == set()
+    def named(loop):  # (loggers have generated names)
+        return {s.get_name() for s in loop.diagram.GetSystems() if not s.get_name().startswith("drake/")}
+
+    # The same Diagram with the tracker (the reactive loop's fixture may add the LSTM predictor).
+    assert named(predictive) - named(closed_loop) == {"obstacle_tracker"}
+    assert named(closed_loop) - named(predictive) <= {"classification_lstm"}
 
 
 def test_the_closed_loop_has_no_algebraic_loop(closed_loop):

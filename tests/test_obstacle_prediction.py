@@ -1,0 +1,176 @@
+"""Obstacle tracking and prediction (ptm_drake/obstacle_prediction.py), the tracker LeafSystem and the
+planner's predicted-conflict replanning (systems/obstacle_predictor.py, systems/irpa_planner.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from ptm_drake.environment import DynamicObstacle, Environment, LinearMotion
+from ptm_drake.geometry import Box, ObstacleSet, Sphere
+from ptm_drake.obstacle_prediction import (
+    ObstaclePrediction,
+    ObstaclePredictionConfig,
+    Track,
+    first_conflict,
+    observe,
+    prediction_errors,
+    swept_footprints,
+    update_tracks,
+)
+from ptm_drake.sensors import FREE, OccupancyGrid, SensorField
+from ptm_drake.trajectory import BaseTrajectory, DdrLimits
+
+
+def test_two_sightings_of_a_constant_velocity_obstacle_give_its_velocity():
+    cfg = ObstaclePredictionConfig()
+    tracks = update_tracks((), {0: Sphere((1.0, 2.0), 0.5)}, 0.0, cfg)
+    assert tracks[0].velocity == (0.0, 0.0) and tracks[0].observations == 1
+    tracks = update_tracks(tracks, {0: Sphere((1.2, 1.9), 0.5)}, 0.2, cfg)
+    assert np.allclose(tracks[0].velocity, [1.0, -0.5])
+    tracks = update_tracks(tracks, {0: Sphere((1.4, 1.8), 0.5)}, 0.4, cfg)
+    assert np.allclose(tracks[0].velocity, [1.0, -0.5]) and tracks[0].observations == 3
+    assert np.allclose(tracks[0].centre_at([1.4])[0], [2.4, 1.3])
+    # Unseen: kept as it was; seen again after max_age: a new track at rest.
+    assert update_tracks(tracks, {}, 0.6, cfg) == tracks
+    again = update_tracks(tracks, {0: Sphere((5.0, 5.0), 0.5)}, 3.0, cfg)
+    assert again[0].observations == 1 and again[0].velocity == (0.0, 0.0)
+
+
+def test_the_constant_velocity_prediction_is_exact_until_a_bounce():
+    env = Environment(np.zeros(2), np.array([20.0, 10.0]), ObstacleSet(2),
+                      [DynamicObstacle(Sphere((2.0, 5.0), 0.5), LinearMotion((1.0, 0.0)))])
+    errors = prediction_errors(env, np.arange(0.0, 10.0, 0.2), [1.0])[1.0]
+    assert errors.size > 40 and np.max(errors) < 1e-6  # x from 2 to 12: never reaches the wall at 19.5
+    errors = prediction_errors(env, np.arange(0.0, 30.0, 0.2), [1.0])[1.0]
+    assert np.max(errors) > 0.5  # the bounce off x = 19.5 is not in the model
+
+
+def test_an_obstacle_is_seen_when_some_part_of_it_is_covered():
+    shapes = [Sphere((5.0, 0.0), 1.0), Box((0.0, 3.2), (1.0, 4.0)), Sphere((10.0, 10.0), 0.5)]
+    assert observe(shapes, [[0.0, 0.0]], [4.0]).tolist() == [True, True, False]
+    assert observe(shapes, [[0.0, 0.0]], [3.5]).tolist() == [False, True, False]
+    assert observe(shapes, [], []).tolist() == [False, False, False]
+
+
+def test_a_sphere_above_the_robots_band_has_no_footprint():
+    track = Track(0, Sphere((0.0, 0.0, 3.0), 1.0), (0.0, 0.0, 3.0), (0.0, 0.0, 0.0), 0.0, 2)
+    low = dataclasses.replace(track, shape=Sphere((0.0, 0.0, 1.5), 1.0), position=(0.0, 0.0, 1.5))
+    high = ObstaclePrediction(time=0.0, tracks=(track,), z_band=(0.0, 0.8), growth=0.0)
+    assert np.isinf(high.footprint_clearance([[0.0, 0.0]], 0.0, 0.0)[0])
+    near = ObstaclePrediction(time=0.0, tracks=(low,), z_band=(0.0, 0.8), growth=0.0)
+    # dz = 0.7 below the centre: the cross-section's radius is sqrt(1 - 0.49).
+    assert near.footprint_clearance([[2.0, 0.0]], 0.0, 0.0)[0] == pytest.approx(2.0 - np.sqrt(0.51))
+
+
+def _straight(y=2.0, length=8.0):
+    return BaseTrajectory(np.array([[0.0, y], [length, y]]), DdrLimits(), start_heading=0.0)
+
+
+def test_a_trajectory_that_meets_a_crossing_obstacle_has_a_predicted_conflict():
+    traj = _straight()
+    # Where is the robot at t = 4 s? The obstacle comes down to exactly there at t = 4 s.
+    x4 = float(traj.at(4.0)[0])
+    crossing = Track(0, Sphere((x4, 6.0), 0.4), (x4, 6.0), (0.0, -1.0), 0.0, 2)
+    prediction = ObstaclePrediction(time=0.0, tracks=(crossing,), growth=0.0)
+    t = first_conflict(prediction, traj, 0.0, 0.0, horizon=6.0, step=0.1, inflation=0.6)
+    assert t is not None and 2.5 < t <= 4.0
+    assert first_conflict(prediction, traj, 0.0, 0.0, horizon=2.0, step=0.1, inflation=0.6) is None  # beyond
+    away = dataclasses.replace(crossing, velocity=(0.0, 1.0))
+    assert first_conflict(ObstaclePrediction(tracks=(away,)), traj, 0.0, 0.0, 6.0, 0.1, 0.6) is None
+    stale = ObstaclePrediction(time=5.0, tracks=(crossing,), max_age=1.0)
+    assert first_conflict(stale, traj, 0.0, 5.0, 6.0, 0.1, 0.6) is None  # not seen for 5 s: not predicted
+
+
+def test_the_sweep_covers_the_predicted_positions():
+    track = Track(0, Sphere((1.0, 1.0), 0.5), (1.0, 1.0), (1.0, 0.0), 0.0, 2)
+    swept = swept_footprints(ObstaclePrediction(tracks=(track,), growth=0.1), 0.0, 2.0, 0.5)
+    assert len(swept.spheres) == 5
+    assert swept.spheres[-1].center == (3.0, 1.0) and swept.spheres[-1].radius == pytest.approx(0.7)
+
+
+def test_the_tracker_system_tracks_only_what_the_sensors_cover():
+    from ptm_drake.systems.obstacle_predictor import ObstacleTrackerSystem
+
+    dut = ObstacleTrackerSystem(sensors=SensorField([[0.0, 0.0]], [3.0]), static_spheres=1, static_boxes=0, dim=2,
+                                period=0.2, onboard_radius=1.0)
+    context = dut.CreateDefaultContext()
+    static = Sphere((0.5, 0.5), 0.2)
+
+    def world(t):  # a static disc; moving disc 0 near the fixed sensor, disc 1 far (seen only on board)
+        return ObstacleSet(2, [static, Sphere((1.0 + t, 0.0), 0.3), Sphere((9.0, 9.0 - t), 0.3)])
+
+    dut.GetInputPort("sensor_position").FixValue(context, [20.0, 20.0])
+    simulator = Simulator(dut, context)
+    for t in (0.0, 0.2, 0.4):
+        dut.GetInputPort("obstacles").FixValue(context, world(t))
+        simulator.AdvanceTo(t + 1e-6)
+    out = dut.GetOutputPort("predicted_obstacles").Eval(context)
+    assert [k.index for k in out.tracks] == [0]
+    assert np.allclose(out.tracks[0].velocity, [1.0, 0.0])
+    dut.GetInputPort("sensor_position").FixValue(context, [9.0, 8.0])  # the robot now sees disc 1
+    dut.GetInputPort("obstacles").FixValue(context, world(0.6))
+    simulator.AdvanceTo(0.6 + 1e-6)
+    out = dut.GetOutputPort("predicted_obstacles").Eval(context)
+    assert [k.index for k in out.tracks] == [0, 1]
+
+
+def _planner(prediction):
+    from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
+
+    grid = OccupancyGrid(np.zeros(2), 0.1, (100, 60), np.ones((100, 60), dtype=bool))
+    return IrpaPlannerSystem(grid=grid, goal=[9.0, 3.0], config=IrpaPlannerConfig(max_iterations=3000),
+                             sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=(1.0, 3.0, 0.0),
+                             prediction=prediction), grid
+
+
+def test_without_a_prediction_config_the_planner_has_no_prediction_input():
+    dut, _ = _planner(None)
+    assert not dut.HasInputPort("predicted_obstacles")
+    dut, _ = _planner(ObstaclePredictionConfig())
+    assert dut.HasInputPort("predicted_obstacles")
+
+
+def test_the_planner_replans_before_a_predicted_conflict_and_its_new_plan_is_clear():
+    cfg = ObstaclePredictionConfig(replan_interval=0.0)
+    dut, grid = _planner(cfg)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    dut.GetInputPort("occupancy_map").FixValue(context, np.full(grid.shape, FREE, dtype=np.int8))
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    dut.GetInputPort("predicted_obstacles").FixValue(context, ObstaclePrediction())
+    simulator.AdvanceTo(0.1)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.replans == 1 and state.events[0].prediction == "clear"
+    # A disc that will cross the plan: at the robot's position at t = 3.5 s, 3.5 s from now, coming down.
+    traj = state.trajectory
+    x, y = (float(v) for v in traj.at(3.5 - state.t0)[:2])
+    crossing = Track(0, Sphere((x, y + 3.5 * 0.8), 0.4), (x, y + 3.5 * 0.8), (0.0, -0.8), 0.1, 3)
+    prediction = ObstaclePrediction(time=0.1, tracks=(crossing,))
+    assert first_conflict(prediction, traj, state.t0, 0.2, cfg.horizon + 1.0, cfg.check_step, 0.65) is not None
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    simulator.AdvanceTo(0.3)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.replans == 2
+    assert state.events[-1].reason == "predicted_conflict" and state.events[-1].prediction.startswith("swept@")
+    # The new plan, checked along its time parametrisation, keeps clear of the predicted disc.
+    assert first_conflict(prediction, state.trajectory, state.t0, state.t0, cfg.horizon, cfg.check_step,
+                          0.45 + 0.2) is None
+    # The map is free: the reactive planner would have kept its plan.
+    reactive, _ = _planner(None)
+    sim = Simulator(reactive)
+    c = sim.get_mutable_context()
+    reactive.GetInputPort("occupancy_map").FixValue(c, np.full(grid.shape, FREE, dtype=np.int8))
+    reactive.GetInputPort("base_state").FixValue(c, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    sim.AdvanceTo(0.3)
+    assert reactive.GetOutputPort("replan_count").Eval(c)[0] == 1
+
+
+def test_a_bad_prediction_config_is_refused():
+    with pytest.raises(ValueError, match="horizon"):
+        ObstaclePredictionConfig(horizon=0.0)
+    with pytest.raises(ValueError, match="position_gain"):
+        ObstaclePredictionConfig(position_gain=0.0)
