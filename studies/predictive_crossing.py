@@ -46,6 +46,13 @@ SCENES = {
             {"type": "circle", "center": [10, 0.8], "radius": 0.5, "velocity": [0.0, 0.6]}],
         "sensors": _SENSORS,
     },
+    # A faster disc (1.2 m/s, faster than the robot's 1 m/s) crossing at x = 7.
+    "crossing-fast": {
+        "dim": 2, "bounds": [[0, 16], [0, 8]], "start": [1, 4], "goal": [15, 4], "goal_tolerance": 0.3,
+        "safe_distance": 0.1,
+        "dynamic_obstacles": [{"type": "circle", "center": [7, 0.6], "radius": 0.5, "velocity": [0.0, 1.2]}],
+        "sensors": _SENSORS,
+    },
     # A box shuttling across a gap between two static walls, and a disc crossing diagonally.
     "crossing-gap": {
         "dim": 2, "bounds": [[0, 16], [0, 8]], "start": [1, 4], "goal": [15, 4], "goal_tolerance": 0.3,

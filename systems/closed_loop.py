@@ -57,7 +57,7 @@ from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
-from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
+from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor, RobotNextPosition
 from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
 from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
 from ptm_drake.systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
@@ -145,6 +145,8 @@ class ClosedLoop:
     start_pose: tuple = (0.0, 0.0, 0.0)
     tracker: object | None = None
     """The ObstacleTrackerSystem (``SimulationConfig.predict_obstacles``), else None."""
+    next_position: object | None = None
+    """The RobotNextPosition feeding the monitor (``SimulationConfig.predictor``), else None."""
 
 
 @dataclass
@@ -181,6 +183,9 @@ class SimulationResult:
     """Share of predictor samples per LSTM class (toward_goal, dead_end, collision, below theta)."""
     events: list
     recording: str | None = None
+    next_position_sources: dict = field(default_factory=dict)
+    """With the predictor: how many of the monitor's predicted next positions came from each
+    rule of ptm_drake/next_position.py (toward_goal, dead_end, collision, fallback)."""
 
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
@@ -191,6 +196,7 @@ class SimulationResult:
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
         out["recording"] = self.recording
+        out["next_position_sources"] = dict(self.next_position_sources)
         return out
 
 
@@ -310,15 +316,16 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         period=config.monitor_period, goal=goal))
     position = builder.AddNamedSystem("base_position", _selector(2, 6, [(0, 0, 1.0), (1, 1, 1.0)]))
     dt = config.monitor_period
-    predicted = builder.AddNamedSystem("predicted_position", _selector(
-        2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
     builder.Connect(control.base_state, position.get_input_port())
-    builder.Connect(control.base_state, predicted.get_input_port())
     builder.Connect(distance.GetOutputPort("min_signed_distance"), monitor.GetInputPort("clearance"))
     builder.Connect(position.get_output_port(), monitor.GetInputPort("position"))
-    builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
+    if not config.predictor:  # with the predictor, RobotNextPosition below (its fallback is this one)
+        predicted = builder.AddNamedSystem("predicted_position", _selector(
+            2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
+        builder.Connect(control.base_state, predicted.get_input_port())
+        builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
 
-    predictor = None
+    predictor = next_position = None
     if config.predictor:
         planar_sensors = None if sensors is None else SensorField(sensors.positions[:, :2], sensors.radii)
         predictor = builder.AddNamedSystem("classification_lstm", ClassificationLstmPredictor(
@@ -327,6 +334,13 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
             sensors=planar_sensors, safe_distance=scenario.safe_distance))
         builder.Connect(position.get_output_port(), predictor.GetInputPort("position"))
         builder.Connect(distance.GetOutputPort("min_signed_distance"), predictor.GetInputPort("clearance"))
+        # The monitor's predicted next position from the LSTM's decision (ptm_drake/next_position.py).
+        next_position = builder.AddNamedSystem("robot_next_position",
+                                               RobotNextPosition(dt=dt, period=config.monitor_period))
+        builder.Connect(control.base_state, next_position.GetInputPort("base_state"))
+        builder.Connect(planner.GetOutputPort("base_reference"), next_position.GetInputPort("base_reference"))
+        builder.Connect(predictor.GetOutputPort("predicted_class"), next_position.GetInputPort("predicted_class"))
+        builder.Connect(next_position.GetOutputPort("predicted_position"), monitor.GetInputPort("predicted_position"))
 
     loggers = {
         "base": LogVectorOutput(control.base_state, builder, config.log_period),
@@ -352,7 +366,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
                       config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
                       predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
-                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), tracker=tracker)
+                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), tracker=tracker,
+                      next_position=next_position)
     loop.record = bool(record and visualizer is not None)
     return loop
 
@@ -419,6 +434,12 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         predictor_share = tuple(float(np.mean(pc == k)) if pc.size else math.nan for k in (0, 1, 2, -1))
     else:
         predictor_share = ()
+    sources = {}
+    if loop.next_position is not None:
+        from ptm_drake.next_position import SOURCES
+
+        counts = loop.next_position.GetOutputPort("source_counts").Eval(loop.next_position.GetMyContextFromRoot(context))
+        sources = {name: int(n) for name, n in zip(SOURCES, counts)}
     so_far = float(loop.distance.GetOutputPort("min_signed_distance_so_far").Eval(
         loop.distance.GetMyContextFromRoot(context))[0])
     min_sd = min(so_far, float(distance_log[:, 1].min()) if len(distance_log) else FAR_DISTANCE)
@@ -442,4 +463,5 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
         refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
-        predictor_class_share=predictor_share, events=list(state.events), recording=recording)
+        predictor_class_share=predictor_share, events=list(state.events), recording=recording,
+        next_position_sources=sources)

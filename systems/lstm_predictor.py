@@ -45,7 +45,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, Valu
 from ptm_drake.learning.features import LABELS, N_CLASSES, N_FEATURES, expansion_features
 from ptm_drake.sensors import SensorField
 
-__all__ = ["ClassificationLstmPredictor"]
+__all__ = ["ClassificationLstmPredictor", "RobotNextPosition"]
 
 
 def _vector(name: str, value, dim: int | None = None) -> np.ndarray:
@@ -229,3 +229,56 @@ class ClassificationLstmPredictor(LeafSystem):
         if self.update_count(context) == 0 or proba[label] < self._theta:
             label = -1
         output.SetAtIndex(0, float(label))
+
+
+class RobotNextPosition(LeafSystem):
+    """The robot's predicted next position from the Classification LSTM's decision
+    (ptm_drake.next_position: the table there), for the Markov monitor's safety curve.
+
+    .. pydrake_system::
+
+        name: RobotNextPosition
+        input_ports:
+        - base_state
+        - base_reference
+        - predicted_class
+        output_ports:
+        - predicted_position
+        - source_counts
+
+    ``base_state`` (6), ``base_reference`` (5, the planner's) and
+    ``predicted_class`` (1, the ClassificationLstmPredictor's: 0, 1, 2 or -1)
+    give ``predicted_position`` (2), the position ``dt`` ahead (direct
+    feedthrough from all three: a pure function of them). Every ``period`` a
+    discrete update counts which rule gave it: ``source_counts`` (4:
+    toward_goal, dead_end, collision, fallback = the LSTM below its theta, the
+    constant-velocity extrapolation), a function of the state only.
+    """
+
+    def __init__(self, *, dt: float, period: float):
+        super().__init__()
+        self._dt = _number("dt", dt, positive=True)
+        period = _number("period", period, positive=True)
+        self._state = self.DeclareVectorInputPort("base_state", 6)
+        self._reference = self.DeclareVectorInputPort("base_reference", 5)
+        self._class = self.DeclareVectorInputPort("predicted_class", 1)
+        self._counts = self.DeclareDiscreteState(4)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
+        self.DeclareVectorOutputPort("predicted_position", 2, self._calc_position,
+                                     {self._state.ticket(), self._reference.ticket(), self._class.ticket()})
+        self.DeclareStateOutputPort("source_counts", self._counts)
+
+    def _predict(self, context):
+        from ptm_drake.next_position import next_position
+
+        return next_position(self._class.Eval(context)[0], self._state.Eval(context),
+                             self._reference.Eval(context), self._dt)
+
+    def _calc_position(self, context, output: BasicVector):
+        output.SetFromVector(self._predict(context)[0])
+
+    def _update(self, context, discrete_state):
+        counts = np.array(context.get_discrete_state(self._counts).get_value())
+        counts[self._predict(context)[1]] += 1.0
+        discrete_state.get_mutable_vector(self._counts).SetFromVector(counts)
+        return EventStatus.Succeeded()

@@ -209,3 +209,41 @@ def test_synthetic_histories_report_and_cost(capsys):
         print(f"  cost per period: update {1e3 * np.median(update):.2f} ms, both outputs (one model call) "
               f"{1e3 * np.median(evaluate):.2f} ms (medians of 60)")
     assert np.median(evaluate) < 0.25  # seconds; one 4 x 100 LSTM call is about 2 ms on an idle core
+
+
+def test_the_next_position_follows_the_lstm_decision_and_counts_the_fallback():
+    from ptm_drake.next_position import next_position
+    from ptm_drake.systems.lstm_predictor import RobotNextPosition
+
+    state = [1.0, 2.0, 0.0, 0.5, 0.0, 0.0]
+    reference = [1.1, 2.0, np.pi / 2, 1.0, 0.0]
+    assert np.allclose(next_position(0, state, reference, 0.1)[0], [1.1, 2.1])  # on the plan
+    assert np.allclose(next_position(1, state, reference, 0.1)[0], [1.05, 2.0])  # its own motion
+    assert np.allclose(next_position(2, state, reference, 0.1)[0], [1.0, 2.0])  # stays
+    p, source = next_position(-1, state, reference, 0.1)
+    assert np.allclose(p, [1.05, 2.0]) and source == 3  # fallback: constant velocity
+    dut = RobotNextPosition(dt=0.1, period=0.05)
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("base_state").FixValue(context, state)
+    dut.GetInputPort("base_reference").FixValue(context, reference)
+    dut.GetInputPort("predicted_class").FixValue(context, [-1.0])
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.12)  # updates at 0, 0.05, 0.1
+    dut.GetInputPort("predicted_class").FixValue(context, [0.0])
+    assert np.allclose(dut.GetOutputPort("predicted_position").Eval(context), [1.1, 2.1])
+    simulator.AdvanceTo(0.16)
+    assert dut.GetOutputPort("source_counts").Eval(context).tolist() == [1.0, 0.0, 0.0, 3.0]
+
+
+def test_in_the_closed_loop_the_monitor_predicts_from_the_lstm():
+    import dataclasses
+
+    from conftest import ROOM
+    from ptm_drake.scenario import parse_scenario
+    from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
+
+    config = dataclasses.replace(SimulationConfig(), duration=2.0, map_resolution=0.1)
+    result = simulate(build_closed_loop(parse_scenario(ROOM, "room"), config=config), progress=False)
+    counts = result.next_position_sources
+    assert set(counts) == {"toward_goal", "dead_end", "collision", "fallback"}
+    assert sum(counts.values()) == round(2.0 / config.monitor_period)  # one per monitor period (not t = 2 s)

@@ -163,12 +163,22 @@ def _cases():
          {("geometry_query", "min_signed_distance"), ("geometry_query", "closest_obstacle_point")}),
         # The LSTM's outputs are functions of its buffer (discrete state).
         ("lstm_predictor", lstm_predictor, set()),
+        # The predicted next position is a pure function of the state, the reference and the LSTM's class.
+        ("robot_next_position", lambda: _next_position(),
+         {("base_state", "predicted_position"), ("base_reference", "predicted_position"),
+          ("predicted_class", "predicted_position")}),
         # The predictive planner reads the prediction in its update only, as it reads the map.
         ("irpa_planner_predictive", lambda: _predictive_planner(), set()),
         # The tracks are state; the obstacles and the onboard position are read by the update only.
         ("obstacle_tracker", lambda: _obstacle_tracker(0.0), set()),
         ("obstacle_tracker_onboard", lambda: _obstacle_tracker(3.0), set()),
     ]
+
+
+def _next_position():
+    from ptm_drake.systems.lstm_predictor import RobotNextPosition
+
+    return RobotNextPosition(dt=0.05, period=0.05)
 
 
 def _predictive_planner():
@@ -326,7 +336,7 @@ def test_the_predictive_closed_loop_has_no_algebraic_loop_and_the_reactive_one_n
     from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop
 
     assert closed_loop.tracker is None and not closed_loop.planner.HasInputPort("predicted_obstacles")
-    config = dataclasses.replace(SimulationConfig(), duration=1.0, map_resolution=0.1, predictor=False,
+    config = dataclasses.replace(SimulationConfig(), duration=1.0, map_resolution=0.1, predictor=_has_torch(),
                                  predict_obstacles=True)
     predictive = build_closed_loop(parse_scenario(ROOM, "room"), config=config)
     assert _algebraic_loop(predictive.diagram) is None
@@ -334,9 +344,9 @@ def test_the_predictive_closed_loop_has_no_algebraic_loop_and_the_reactive_one_n
     def named(loop):  # (loggers have generated names)
         return {s.get_name() for s in loop.diagram.GetSystems() if not s.get_name().startswith("drake/")}
 
-    # The same Diagram with the tracker (the reactive loop's fixture may add the LSTM predictor).
+    # The same Diagram, with the tracker.
     assert named(predictive) - named(closed_loop) == {"obstacle_tracker"}
-    assert named(closed_loop) - named(predictive) <= {"classification_lstm"}
+    assert named(closed_loop) <= named(predictive)
 
 
 def test_the_closed_loop_has_no_algebraic_loop(closed_loop):
