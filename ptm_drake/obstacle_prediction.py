@@ -17,8 +17,8 @@ Our reading (docs/simulation.md, "Predicting the moving obstacles"):
   touch merge), so the tracker reads the obstacles' true poses restricted
   to what the sensors cover.
 * **The model.** Constant velocity: an alpha-beta filter per obstacle
-  (``position_gain`` alpha, ``velocity_gain`` beta; alpha = 1 since the
-  measurement is exact). A track not seen for ``max_age`` seconds is
+  (``position_gain`` alpha, ``velocity_gain`` beta; both 1 by default, since
+  the measurement is exact: the velocity is the last finite difference). A track not seen for ``max_age`` seconds is
   dropped from the prediction (the sensor map keeps its last cells).
   Predicted shapes grow by ``growth`` metres per second of look-ahead (the
   obstacle may turn: a bounce off a wall, a waypoint corner).
@@ -51,8 +51,10 @@ class ObstaclePredictionConfig:
     """Time step (s) of those checks along the plan's time parametrisation."""
     position_gain: float = 1.0
     """alpha of the alpha-beta filter (1: the measurement is exact)."""
-    velocity_gain: float = 0.7
-    """beta of the alpha-beta filter (1: the velocity is the last finite difference)."""
+    velocity_gain: float = 1.0
+    """beta of the alpha-beta filter (1: the velocity is the last finite difference). With exact
+    measurements smoothing only slows the recovery after a bounce (docs/simulation.md: the
+    3 s error's 90th percentile on crossing-fast is 5.8 m at 1.0, 5.9 at 0.7, 6.0 at 0.4)."""
     max_age: float = 1.0
     """A track not seen for this long (s) is not predicted."""
     growth: float = 0.05
