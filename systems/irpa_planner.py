@@ -161,6 +161,9 @@ class PlanEvent:
     prediction: str = ""
     """With a ``predicted_obstacles`` input, what the time-indexed check of the plan found
     (systems/obstacle_predictor.py: "swept@H", "clear" or "conflict"); "" without one."""
+    predicted_tracks: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """With a ``predicted_obstacles`` input: each tracked obstacle's predicted centre (x, y)
+    from the plan's time to its horizon, 0.5 s apart (what the Meshcat page draws)."""
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ __all__ = [
     "save_recording_page",
     "draw_run",
     "PLAN_RGBA",
+    "PREDICTED_RGBA",
     "OLD_PLAN_RGBA",
     "GOAL_RGBA",
     "SENSOR_RGBA",
@@ -116,6 +117,8 @@ PLAN_RGBA = (1.0, 0.55, 0.0, 1.0)
 """The plan being followed: orange."""
 OLD_PLAN_RGBA = (0.45, 0.45, 0.45, 0.8)
 """Plans replaced by a replan: grey."""
+PREDICTED_RGBA = (0.9, 0.1, 0.9, 1.0)
+"""Predicted obstacle motion (while the plan made with it is followed): magenta."""
 GOAL_RGBA = (0.1, 0.8, 0.2, 0.6)
 SENSOR_RGBA = (0.2, 0.45, 1.0, 0.35)
 """Sensor coverage discs: translucent blue."""
@@ -129,7 +132,10 @@ def draw_run(meshcat: Meshcat, *, events, goal, goal_radius: float, sensors=None
     ``events`` are the planner's :class:`~systems.irpa_planner.PlanEvent` records (those with
     a ``route``); ``sensors`` a :class:`~ptm_drake.sensors.SensorField` (its first two
     coordinates are x and y); ``animation``, a recording's ``MeshcatAnimation``: then each plan
-    is visible from its time on, bright until the next plan replaces it, then grey.
+    is visible from its time on, bright until the next plan replaces it, then grey. A plan made
+    with the obstacle prediction also draws, while it is the current one, each tracked obstacle's
+    predicted motion over the horizon as the planner saw it then (``PlanEvent.predicted_tracks``,
+    magenta lines).
     """
     goal = np.asarray(goal, float)
     meshcat.SetObject(f"{prefix}/goal", Sphere(max(float(goal_radius), 0.1)), Rgba(*GOAL_RGBA))
@@ -145,14 +151,22 @@ def draw_run(meshcat: Meshcat, *, events, goal, goal_radius: float, sensors=None
         vertices = np.vstack([xy.T, np.full(len(xy), _LINE_Z)])
         meshcat.SetLine(f"{prefix}/plans/{k}/current", vertices, 4.0, Rgba(*PLAN_RGBA))
         meshcat.SetLine(f"{prefix}/plans/{k}/old", vertices, 1.5, Rgba(*OLD_PLAN_RGBA))
+        parts = [("current", True), ("old", False)]
+        for j, track in enumerate(getattr(event, "predicted_tracks", ())):
+            pts = np.asarray(track, float)
+            if len(pts) >= 2:
+                meshcat.SetLine(f"{prefix}/plans/{k}/predicted/{j}",
+                                np.vstack([pts.T, np.full(len(pts), _LINE_Z + 0.05)]), 3.0, Rgba(*PREDICTED_RGBA))
+                parts.append((f"predicted/{j}", True))
         if animation is None:  # a live view after the run: the last plan bright, the others grey
             last = k == len(plans) - 1
-            meshcat.SetProperty(f"{prefix}/plans/{k}/current", "visible", last)
-            meshcat.SetProperty(f"{prefix}/plans/{k}/old", "visible", not last)
+            for part, current in parts:
+                meshcat.SetProperty(f"{prefix}/plans/{k}/{part}", "visible", last == current)
             continue
         made = animation.frame(float(event.time))
         replaced = animation.frame(float(plans[k + 1].time)) if k + 1 < len(plans) else None
-        for part, shown in (("current", (made, replaced)), ("old", (replaced, None))):
+        for part, current in parts:
+            shown = (made, replaced) if current else (replaced, None)
             path = f"{prefix}/plans/{k}/{part}"
             animation.SetProperty(0, path, "visible", False)
             if shown[0] is not None:

@@ -124,17 +124,20 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
             continue
         if first_conflict(prediction, out.trajectory, now, now, config.horizon, config.check_step,
                           cfg.inflation) is None:
-            return _tag(out, f"swept@{horizon:g}")
+            return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
     out = planner._plan(s, now, pose, speed, occupancy, field_, grid2, reason, goal)
     if out.trajectory is None:
         return out
     clear = first_conflict(prediction, out.trajectory, now, now, config.horizon, config.check_step,
                            cfg.inflation) is None
-    return _tag(out, "clear" if clear else "conflict")
+    return _tag(out, "clear" if clear else "conflict", prediction, now, config.horizon)
 
 
-def _tag(s, label: str):
-    event = dataclasses.replace(s.events[-1], prediction=label)
+def _tag(s, label: str, prediction: ObstaclePrediction, now: float, horizon: float):
+    times = now + np.arange(0.0, horizon + 1e-9, 0.5)
+    tracks = tuple(tuple((round(float(x), 3), round(float(y), 3)) for x, y in k.centre_at(times)[:, :2])
+                   for k in prediction.live(now))
+    event = dataclasses.replace(s.events[-1], prediction=label, predicted_tracks=tracks)
     return dataclasses.replace(s, events=s.events[:-1] + (event,))
 
 

@@ -283,3 +283,22 @@ def test_draw_run_adds_goal_sensors_and_each_plan_shown_from_its_time():
     assert not meshcat.HasPath("/run/plans/2/current")
     # A second draw without a recording (the live view after a run) keeps the same paths.
     assert draw_run(Meshcat(), events=events, goal=(5.0, 2.0), goal_radius=0.3) == 2
+
+
+def test_draw_run_draws_the_predicted_obstacle_motion_with_its_plan():
+    from pydrake.geometry import Meshcat, MeshcatAnimation
+
+    from ptm_drake.systems.irpa_planner import PlanEvent
+    from ptm_drake.systems.meshcat_page import draw_run
+
+    meshcat = Meshcat()
+    track = ((2.0, 3.0), (2.0, 2.5), (2.0, 2.0))
+    events = [PlanEvent(0.0, "no_trajectory", "exact_solution", 0.01, "refined", 5.0, 5.0,
+                        ((0.0, 0.0), (5.0, 0.0)), prediction="clear", predicted_tracks=(track,)),
+              PlanEvent(1.0, "predicted_conflict", "exact_solution", 0.01, "refined", 6.0, 6.0,
+                        ((1.0, 0.0), (5.0, 2.0)), prediction="swept@3", predicted_tracks=(track, track[:1]))]
+    assert draw_run(meshcat, events=events, goal=(5.0, 2.0), goal_radius=0.3,
+                    animation=MeshcatAnimation(frames_per_second=10)) == 2
+    assert meshcat.HasPath("/run/plans/0/predicted/0") and meshcat.HasPath("/run/plans/1/predicted/0")
+    assert not meshcat.HasPath("/run/plans/1/predicted/1")  # a one-point track draws nothing
+    assert draw_run(Meshcat(), events=events, goal=(5.0, 2.0), goal_radius=0.3) == 2

@@ -156,6 +156,8 @@ def test_the_planner_replans_before_a_predicted_conflict_and_its_new_plan_is_cle
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.replans == 2
     assert state.events[-1].reason == "predicted_conflict" and state.events[-1].prediction.startswith("swept@")
+    assert len(state.events[-1].predicted_tracks) == 1  # what the Meshcat page draws: 0, 0.5, ..., 3 s ahead
+    assert np.allclose(state.events[-1].predicted_tracks[0][-1], crossing.centre_at([state.events[-1].time + 3.0])[0], atol=1e-3)
     # The new plan, checked along its time parametrisation, keeps clear of the predicted disc.
     assert first_conflict(prediction, state.trajectory, state.t0, state.t0, cfg.horizon, cfg.check_step,
                           0.45 + 0.2) is None
