@@ -477,15 +477,37 @@ def cmd_dataset(args) -> int:
         raise CliError(f"--out {out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
         raise CliError(f"--out {out}: directory is not empty")
-    check_outputs([("--out", out)], directories=("--out",))
+    closed_loop = args.source == "closed-loop"
+    scenarios, config = [], None
+    if closed_loop:
+        if not args.scenario:
+            raise CliError("--source closed-loop needs --scenario NAME|FILE (one or more)")
+        check_seconds("--duration", args.duration)
+        inputs = [Path(n) for n in args.scenario if Path(n).exists()] + ([Path(args.config)] if args.config else [])
+        check_outputs([("--out", out)], inputs, directories=("--out",))
+        scenarios = [load_scenario(n) for n in args.scenario]
+        from ptm_drake.systems.closed_loop import SimulationConfig
+
+        config = SimulationConfig.load(args.config) if args.config else SimulationConfig()
+    elif args.scenario or args.config:
+        raise CliError("--scenario and --config go with --source closed-loop")
+    else:
+        check_outputs([("--out", out)], directories=("--out",))
     from ptm_drake.learning.dataset import generate_dataset
 
     # Written into a temporary sibling and renamed: an interrupted run leaves nothing half-written.
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        ds = generate_dataset(tmp, episodes=args.episodes, seed=args.seed, seq_len=args.seq_len,
-                              time_limit=args.time_limit, progress=not args.quiet)
+        if closed_loop:
+            from ptm_drake.systems.closed_loop_dataset import generate_closed_loop_dataset
+
+            ds = generate_closed_loop_dataset(tmp, scenarios, episodes=args.episodes, seed=args.seed,
+                                              seq_len=args.seq_len, duration=args.duration, config=config,
+                                              progress=not args.quiet)
+        else:
+            ds = generate_dataset(tmp, episodes=args.episodes, seed=args.seed, seq_len=args.seq_len,
+                                  time_limit=args.time_limit, progress=not args.quiet)
         if out.is_dir():
             out.rmdir()
         os.replace(tmp, out)
@@ -495,6 +517,11 @@ def cmd_dataset(args) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     counts = ", ".join(f"{k} {v}" for k, v in zip(ds.manifest["labels"], ds.manifest["class_counts"]))
+    if closed_loop:
+        reached = sum(r["reached"] for r in ds.manifest["episodes"])
+        print(f"{len(ds)} robot-motion samples from {args.episodes} closed-loop runs ({reached} reached the goal; "
+              f"{counts}) -> {out}")
+        return 0
     solved = sum(r["status"] == "exact_solution" for r in ds.manifest["episodes"])
     print(f"{len(ds)} expansion steps from {solved}/{args.episodes} solved episodes ({counts}) -> {out}")
     return 0
@@ -635,6 +662,12 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--seed", type=int, default=0)
     ds.add_argument("--seq-len", type=int, default=8, help="branch sequence length (default 8)")
     ds.add_argument("--time-limit", type=float, default=5.0, help="seconds per episode (default 5)")
+    ds.add_argument("--source", choices=("planner", "closed-loop"), default="planner",
+                    help="planner: IRPA's expansion steps on random maps (default); closed-loop: the robot's "
+                         "motion in closed-loop runs of --scenario (needs Drake)")
+    ds.add_argument("--scenario", nargs="+", metavar="NAME|FILE", help="closed-loop: scenarios, run in turn")
+    ds.add_argument("--config", metavar="SIM.yaml", help="closed-loop: SimulationConfig overrides")
+    ds.add_argument("--duration", type=float, default=60.0, help="closed-loop: simulated seconds per run (default 60)")
     ds.set_defaults(func=cmd_dataset)
     be = sub.add_parser("bench", help="run a benchmark experiment (or `bench report DIR`)",
                         description="ptm-drake bench EXPERIMENT.yaml --out DIR [--jobs N] [--scheduler ADDRESS] "

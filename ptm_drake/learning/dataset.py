@@ -36,7 +36,7 @@ from ptm_drake.scenario import Scenario, ScenarioError, build_problem, parse_sce
 log = logging.getLogger(__name__)
 
 __all__ = ["DATASET_VERSION", "Dataset", "DatasetError", "ExpansionRecorder", "random_scenario",
-           "generate_dataset", "load_dataset"]
+           "generate_dataset", "save_dataset", "load_dataset"]
 
 DATASET_VERSION = 1
 
@@ -180,6 +180,22 @@ def generate_dataset(out_dir: str | Path, *, episodes: int, seed: int, seq_len: 
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     log.info("dataset of %d samples from %d episodes in %s", manifest["samples"], episodes, out)
     return Dataset(data["sequences"], data["labels"], data["episode"], data["iteration"], manifest)
+
+
+def save_dataset(out_dir: str | Path, *, sequences, labels, episode, iteration, manifest: dict) -> Dataset:
+    """Write a dataset directory from arrays and a source-specific manifest (this adds the
+    version, feature and label names, seq_len, sample and class counts and the sha256)."""
+    data = {"sequences": np.asarray(sequences, np.float32), "labels": np.asarray(labels, np.int64),
+            "episode": np.asarray(episode, np.int32), "iteration": np.asarray(iteration, np.int32)}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out / "data.npz", **data)
+    full = {"version": DATASET_VERSION, "feature_names": list(FEATURE_NAMES), "labels": list(LABELS),
+            "seq_len": int(data["sequences"].shape[1]), **manifest, "samples": int(data["labels"].size),
+            "class_counts": np.bincount(data["labels"], minlength=len(LABELS)).tolist(),
+            "sha256": hashlib.sha256((out / "data.npz").read_bytes()).hexdigest()}
+    (out / "manifest.json").write_text(json.dumps(full, indent=2) + "\n", encoding="utf-8")
+    return Dataset(data["sequences"], data["labels"], data["episode"], data["iteration"], full)
 
 
 def load_dataset(path: str | Path) -> Dataset:
