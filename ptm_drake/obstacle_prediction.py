@@ -45,8 +45,10 @@ __all__ = ["ObstaclePredictionConfig", "Track", "ObstaclePrediction", "observe",
 class ObstaclePredictionConfig:
     """The tracker's filter and the planner's use of its prediction."""
 
-    horizon: float = 3.0
-    """Look-ahead (s) of the planner's time-indexed checks."""
+    horizon: float = 1.5
+    """Look-ahead (s) of the planner's time-indexed checks. 3 s made the robot shuttle beside a
+    fast crosser's line without ever crossing it (docs/simulation.md, "Predicting the moving
+    obstacles"); the constant-velocity error at 3 s is metres where the obstacles bounce."""
     check_step: float = 0.1
     """Time step (s) of those checks along the plan's time parametrisation."""
     position_gain: float = 1.0
@@ -61,7 +63,7 @@ class ObstaclePredictionConfig:
     """Predicted shapes grow by this (m) per second of look-ahead."""
     replan_interval: float = 1.0
     """A predicted conflict triggers a replan at most this often (s) after the last plan."""
-    swept_horizons: tuple[float, ...] = (3.0, 1.5)
+    swept_horizons: tuple[float, ...] = (1.5,)
     """A replan first plans around the obstacles' predicted sweep over each of these
     look-aheads (s) in turn, then, if none gives a conflict-free plan, on the sensor map
     alone (the reactive plan)."""

@@ -98,6 +98,9 @@ class SimulationConfig:
     predictor_period: float = 0.2
     predictor: bool = True
     """Run the Classification LSTM on the robot's recent positions."""
+    predictor_model: str = "pretrained"
+    """The predictor's model: "pretrained" (the shipped one) or a saved model's path stem
+    (e.g. one trained on ``ptm-drake dataset --source closed-loop`` data)."""
     predict_obstacles: bool = False
     """Track the moving obstacles the sensors see, predict their motion and let the planner
     replan before a predicted conflict (systems/obstacle_predictor.py); False: the reactive
@@ -329,7 +332,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     if config.predictor:
         planar_sensors = None if sensors is None else SensorField(sensors.positions[:, :2], sensors.radii)
         predictor = builder.AddNamedSystem("classification_lstm", ClassificationLstmPredictor(
-            goal=goal, lower=np.asarray(scenario.lower)[:2], upper=np.asarray(scenario.upper)[:2],
+            model=config.predictor_model, goal=goal, lower=np.asarray(scenario.lower)[:2], upper=np.asarray(scenario.upper)[:2],
             step_max=planner_cfg.limits.v_max * config.predictor_period, period=config.predictor_period,
             sensors=planar_sensors, safe_distance=scenario.safe_distance))
         builder.Connect(position.get_output_port(), predictor.GetInputPort("position"))

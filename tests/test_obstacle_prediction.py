@@ -135,7 +135,7 @@ def test_without_a_prediction_config_the_planner_has_no_prediction_input():
 
 
 def test_the_planner_replans_before_a_predicted_conflict_and_its_new_plan_is_clear():
-    cfg = ObstaclePredictionConfig(replan_interval=0.0)
+    cfg = ObstaclePredictionConfig(horizon=3.0, swept_horizons=(3.0,), replan_interval=0.0)
     dut, grid = _planner(cfg)
     simulator = Simulator(dut)
     context = simulator.get_mutable_context()
