@@ -72,11 +72,20 @@ def scene(name: str):
     return parse_scenario(dict(SCENES[name], name=name), f"{name}.yaml")
 
 
-def run(name: str, seed: int, predictive: bool, duration: float = 40.0):
+LOOPS = ("reactive", "predictive", "predictive-3s")
+"""reactive: predict_obstacles off; predictive: on, the defaults (1.5 s horizon); predictive-3s:
+on with a 3 s horizon and sweeps of 3 s then 1.5 s (the first version's defaults)."""
+
+
+def run(name: str, seed: int, predictive: bool | str, duration: float = 40.0):
+    from ptm_drake.obstacle_prediction import ObstaclePredictionConfig
     from ptm_drake.systems.closed_loop import SimulationConfig, build_closed_loop, simulate
 
+    loop = predictive if isinstance(predictive, str) else ("predictive" if predictive else "reactive")
+    prediction = (ObstaclePredictionConfig(horizon=3.0, swept_horizons=(3.0, 1.5)) if loop == "predictive-3s"
+                  else ObstaclePredictionConfig())
     config = dataclasses.replace(SimulationConfig(), seed=seed, duration=duration, predictor=False,
-                                 predict_obstacles=predictive)
+                                 predict_obstacles=loop != "reactive", obstacle_prediction=prediction)
     return simulate(build_closed_loop(scene(name), config=config), progress=False)
 
 
@@ -84,16 +93,33 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    ap.add_argument("--loops", nargs="+", default=["reactive", "predictive"], choices=LOOPS)
+    ap.add_argument("--rows-from", type=Path, nargs="*", default=[],
+                    help="runs.csv files of earlier runs of this study to include (the runs are deterministic)")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
+    for path in args.rows_from:
+        with open(path, newline="") as f:
+            for r in csv.DictReader(f):
+                r.update(seed=int(r["seed"]), reached=r["reached"] == "True", collided=r["collided"] == "True",
+                         min_signed_distance=float(r["min_signed_distance"]), replans=int(r["replans"]),
+                         predicted_conflict_replans=int(r["predicted_conflict_replans"]),
+                         blocked_replans=int(r["blocked_replans"]), time_to_goal=float(r["time_to_goal"]),
+                         rtf=float(r["rtf"]))
+                if r["loop"] == "predictive" and "swept@3" in r["plan_labels"]:
+                    r["loop"] = "predictive-3s"  # the first version's runs
+                if r["scene"] in args.scenes and r["seed"] in args.seeds:
+                    rows.append(r)
     for name in args.scenes:
         for seed in args.seeds:
-            for predictive in (False, True):
-                r = run(name, seed, predictive)
+            for loop in args.loops:
+                if any(r["scene"] == name and r["seed"] == seed and r["loop"] == loop for r in rows):
+                    continue
+                r = run(name, seed, loop)
                 reasons = [e.reason for e in r.events]
-                row = {"scene": name, "seed": seed, "loop": "predictive" if predictive else "reactive",
+                row = {"scene": name, "seed": seed, "loop": loop,
                        "reached": r.reached, "collided": r.min_signed_distance < 0,
                        "min_signed_distance": round(r.min_signed_distance, 3), "replans": r.replans,
                        "predicted_conflict_replans": reasons.count("predicted_conflict"),
@@ -107,15 +133,18 @@ def main(argv=None) -> int:
         w.writeheader()
         w.writerows(rows)
     lines = ["# Predictive against reactive replanning, crossing obstacles", "",
-             f"`python -m studies.predictive_crossing --seeds {' '.join(map(str, args.seeds))}`; "
+             f"`python -m studies.predictive_crossing --seeds {' '.join(map(str, args.seeds))} --loops "
+             f"{' '.join(sorted({r['loop'] for r in rows}))}`; "
              "per scene and loop: reached, collided (least signed distance < 0), the least signed distance "
              "over the runs, median replans (of them predicted conflicts, blocked), median time to goal over "
              "the runs that reached it.", "",
              "| scene | loop | reached | collided | least signed distance (m) | replans | predicted / blocked |"
              " time to goal (s) |", "|---|---|---|---|---|---|---|---|"]
     for name in args.scenes:
-        for loop in ("reactive", "predictive"):
+        for loop in LOOPS:
             rs = [r for r in rows if r["scene"] == name and r["loop"] == loop]
+            if not rs:
+                continue
             t = [r["time_to_goal"] for r in rs if r["reached"]]
             lines.append(
                 f"| {name} | {loop} | {sum(r['reached'] for r in rs)}/{len(rs)} | "
