@@ -53,13 +53,14 @@ from pydrake.systems.primitives import AffineSystem, LogVectorOutput
 from ptm_drake.config import load_config
 from ptm_drake.governor import GovernorParams
 from ptm_drake.markov import MarkovSafetyParams, SafetyCurveParams
+from ptm_drake.obstacle_prediction import ObstaclePredictionConfig
 from ptm_drake.scenario import Scenario, build_problem
 from ptm_drake.sensors import OccupancyGrid, SensorField
 from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
 from ptm_drake.systems.governor import SafetyGovernorSystem
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
-from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
+from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor, RobotNextPosition
 from ptm_drake.systems.mobile_manipulation import CameraFollower, add_part_distances, carried_arm, robot_envelope
 from ptm_drake.systems.robot import add_ddr_arm, default_configuration
 from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
@@ -117,6 +118,14 @@ class SimulationConfig:
     predictor_period: float = 0.2
     predictor: bool = True
     """Run the Classification LSTM on the robot's recent positions."""
+    predictor_model: str = "pretrained"
+    """The predictor's model: "pretrained" (the shipped one) or a saved model's path stem
+    (e.g. one trained on ``ptm-drake dataset --source closed-loop`` data)."""
+    predict_obstacles: bool = False
+    """Track the moving obstacles the sensors see, predict their motion and let the planner
+    replan before a predicted conflict (systems/obstacle_predictor.py); False: the reactive
+    loop, the same Diagram without the tracker."""
+    obstacle_prediction: ObstaclePredictionConfig = field(default_factory=ObstaclePredictionConfig)
     publish_period: float = 1.0 / 30.0
     """Meshcat publishing (and recording) period (s)."""
     log_period: float = 0.05
@@ -163,6 +172,10 @@ class ClosedLoop:
     start_pose: tuple = (0.0, 0.0, 0.0)
     governor: SafetyGovernorSystem | None = None
     """The monitor's governor (``SimulationConfig.monitor_acts``), else None."""
+    tracker: object | None = None
+    """The ObstacleTrackerSystem (``SimulationConfig.predict_obstacles``), else None."""
+    next_position: object | None = None
+    """The RobotNextPosition feeding the monitor (``SimulationConfig.predictor``), else None."""
 
 
 @dataclass
@@ -211,6 +224,9 @@ class SimulationResult:
     """Least signed distance (m) of the base's bodies (chassis, wheels, casters) to the obstacles."""
     arm_distance_log: np.ndarray | None = None
     """(T, 2): t, least signed distance arm-obstacles (m)."""
+    next_position_sources: dict = field(default_factory=dict)
+    """With the predictor: how many of the monitor's predicted next positions came from each
+    rule of ptm_drake/next_position.py (toward_goal, dead_end, collision, fallback)."""
 
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
@@ -222,6 +238,7 @@ class SimulationResult:
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
         out["recording"] = self.recording
+        out["next_position_sources"] = dict(self.next_position_sources)
         return out
 
 
@@ -361,6 +378,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         grid=grid, period=config.sensor_period, cell_margin=half_diagonal,
         onboard_radius=config.onboard_sensor_radius, prior=prior))
     builder.Connect(obstacles.GetOutputPort("obstacles"), sensor_map.GetInputPort("obstacles"))
+    sensor_pose = None
     if config.onboard_sensor_radius > 0:
         pairs = [(0, 0, 1.0), (1, 1, 1.0)]
         offset = [0.0, 0.0] + ([config.onboard_sensor_height] if dim == 3 else [])
@@ -378,7 +396,17 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       z_band=(0.0, height + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=carried_arm(config.arm_pose),
-        start_pose=(start[0], start[1], heading), **_clock_kwargs(config)))
+        start_pose=(start[0], start[1], heading), **_clock_kwargs(config),
+        prediction=config.obstacle_prediction if config.predict_obstacles else None))
+    tracker = None
+    if config.predict_obstacles:
+        from ptm_drake.systems.obstacle_predictor import add_obstacle_tracker
+
+        tracker = add_obstacle_tracker(
+            builder, scenario=scenario, sensors=sensors, obstacles=obstacles, planner=planner,
+            config=config.obstacle_prediction, onboard_radius=config.onboard_sensor_radius,
+            sensor_position_port=None if sensor_pose is None else sensor_pose.get_output_port(),
+            period=config.sensor_period, z_band=planner_cfg.z_band)
     builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
     builder.Connect(planner.GetOutputPort("base_reference"), control.base_reference)
@@ -402,24 +430,32 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         period=config.monitor_period, goal=goal, curve=_curve_params(planner_cfg)))
     position = builder.AddNamedSystem("base_position", _selector(2, 6, [(0, 0, 1.0), (1, 1, 1.0)]))
     dt = config.monitor_period
-    predicted = builder.AddNamedSystem("predicted_position", _selector(
-        2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
     builder.Connect(control.base_state, position.get_input_port())
-    builder.Connect(control.base_state, predicted.get_input_port())
     builder.Connect(distance.GetOutputPort("min_signed_distance"), monitor.GetInputPort("clearance"))
     builder.Connect(position.get_output_port(), monitor.GetInputPort("position"))
-    builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
+    if not config.predictor:  # with the predictor, RobotNextPosition below (its fallback is this one)
+        predicted = builder.AddNamedSystem("predicted_position", _selector(
+            2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
+        builder.Connect(control.base_state, predicted.get_input_port())
+        builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
     governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
-
-    predictor = None
+    predictor = next_position = None
     if config.predictor:
         planar_sensors = None if sensors is None else SensorField(sensors.positions[:, :2], sensors.radii)
         predictor = builder.AddNamedSystem("classification_lstm", ClassificationLstmPredictor(
-            goal=goal, lower=np.asarray(scenario.lower)[:2], upper=np.asarray(scenario.upper)[:2],
+            model=config.predictor_model, goal=goal, lower=np.asarray(scenario.lower)[:2],
+            upper=np.asarray(scenario.upper)[:2],
             step_max=planner_cfg.limits.v_max * config.predictor_period, period=config.predictor_period,
             sensors=planar_sensors, safe_distance=scenario.safe_distance))
         builder.Connect(position.get_output_port(), predictor.GetInputPort("position"))
         builder.Connect(distance.GetOutputPort("min_signed_distance"), predictor.GetInputPort("clearance"))
+        # The monitor's predicted next position from the LSTM's decision (ptm_drake/next_position.py).
+        next_position = builder.AddNamedSystem("robot_next_position",
+                                               RobotNextPosition(dt=dt, period=config.monitor_period))
+        builder.Connect(control.base_state, next_position.GetInputPort("base_state"))
+        builder.Connect(planner.GetOutputPort("base_reference"), next_position.GetInputPort("base_reference"))
+        builder.Connect(predictor.GetOutputPort("predicted_class"), next_position.GetInputPort("predicted_class"))
+        builder.Connect(next_position.GetOutputPort("predicted_position"), monitor.GetInputPort("predicted_position"))
 
     loggers = {
         "base": LogVectorOutput(control.base_state, builder, config.log_period),
@@ -452,7 +488,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
                       config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
                       predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
-                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), governor=governor)
+                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), governor=governor,
+                      tracker=tracker, next_position=next_position)
     loop.record = bool(record and visualizer is not None)
     return loop
 
@@ -520,6 +557,13 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         predictor_share = tuple(float(np.mean(pc == k)) if pc.size else math.nan for k in (0, 1, 2, -1))
     else:
         predictor_share = ()
+    sources = {}
+    if loop.next_position is not None:
+        from ptm_drake.next_position import SOURCES
+
+        counts = loop.next_position.GetOutputPort("source_counts").Eval(
+            loop.next_position.GetMyContextFromRoot(context))
+        sources = {name: int(n) for name, n in zip(SOURCES, counts)}
     so_far = float(loop.distance.GetOutputPort("min_signed_distance_so_far").Eval(
         loop.distance.GetMyContextFromRoot(context))[0])
     min_sd = min(so_far, float(distance_log[:, 1].min()) if len(distance_log) else FAR_DISTANCE)
@@ -544,8 +588,8 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
         predictor_class_share=predictor_share, events=list(state.events), recording=recording,
-        min_arm_distance=_least_distance(loop, context, "arm"), min_base_distance=_least_distance(loop, context, "base"),
-        arm_distance_log=_distance_log(loop, context, "arm"), **governed)
+        min_arm_distance=_least_distance(loop, context, "arm"),
+        min_base_distance=_least_distance(loop, context, "base"), arm_distance_log=_distance_log(loop, context, "arm"), next_position_sources=sources, **governed)
 
 
 def _distance_log(loop: ClosedLoop, context, part: str) -> np.ndarray:

@@ -164,6 +164,12 @@ class PlanEvent:
     route: tuple[tuple[float, float], ...] = ()
     """The accepted trajectory's curve, (x, y) points at most ``ROUTE_SPACING`` m apart
     (empty when no trajectory was accepted): what the Meshcat page draws."""
+    prediction: str = ""
+    """With a ``predicted_obstacles`` input, what the time-indexed check of the plan found
+    (systems/obstacle_predictor.py: "swept@H", "clear" or "conflict"); "" without one."""
+    predicted_tracks: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """With a ``predicted_obstacles`` input: each tracked obstacle's predicted centre (x, y)
+    from the plan's time to its horizon, 0.5 s apart (what the Meshcat page draws)."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +222,7 @@ class IrpaPlannerSystem(LeafSystem):
         - speed_scale
         - replan_request
         - limit_scale
+        - predicted_obstacles
         output_ports:
         - base_reference
         - arm_reference
@@ -265,13 +272,23 @@ class IrpaPlannerSystem(LeafSystem):
     ``"restore_limits"``) once sigma is back at 1. When a "monitor" or
     "restore_limits" plan fails, the current trajectory is kept. The three
     are read only by the updates (no feedthrough).
+
+    ``prediction`` (an :class:`~ptm_drake.obstacle_prediction.ObstaclePredictionConfig`)
+    adds the abstract input ``predicted_obstacles`` (an
+    :class:`~ptm_drake.obstacle_prediction.ObstaclePrediction`, read by the update
+    only): each check then also tests the trajectory along its time
+    parametrisation against the predicted footprints over the horizon and
+    replans before a predicted conflict (reason ``"predicted_conflict"``), and
+    replans plan around the predicted sweep (:func:`~ptm_drake.systems.obstacle_predictor.plan_against_prediction`).
+    Without it the system is the reactive planner, port for port.
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
                  sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
-                 start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0):
+                 start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0, prediction=None):
         super().__init__()
         self._grid = grid
+        self._prediction = prediction
         self._config = config
         self._goal = np.asarray(goal, dtype=float).reshape(-1)[:2].copy()
         if self._goal.shape != (2,):
@@ -286,6 +303,12 @@ class IrpaPlannerSystem(LeafSystem):
         self._map = self.DeclareAbstractInputPort(
             "occupancy_map", AbstractValue.Make(np.zeros(grid.shape, dtype=np.int8)))
         self._base = self.DeclareVectorInputPort("base_state", 6)
+        self._predicted = None
+        if prediction is not None:
+            from ptm_drake.obstacle_prediction import ObstaclePrediction
+
+            self._predicted = self.DeclareAbstractInputPort("predicted_obstacles",
+                                                            AbstractValue.Make(ObstaclePrediction()))
         hold = None if start_pose is None else tuple(float(v) for v in np.asarray(start_pose, float)[:3])
         self._start_hold = hold
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlannerState(hold=hold)))
@@ -380,11 +403,25 @@ class IrpaPlannerSystem(LeafSystem):
         reason = reason or self._limits_restored(context, s)
         request = self._pending_request(context)
         reason = "monitor" if request is not None else reason
+        prediction = self._predicted.Eval(context) if self._predicted is not None else None
+        if reason is None and prediction is not None:
+            from ptm_drake.systems.obstacle_predictor import predicted_conflict
+
+            # The trajectory's own clock: governed, it runs at the speed scale, not with wall time.
+            t0 = now - self._trajectory_time(context, s)
+            if predicted_conflict(self._prediction, prediction, s, now, self._config.inflation, t0=t0) is not None:
+                reason = "predicted_conflict"
         if reason is None:
             return EventStatus.Succeeded()
         speed = float(np.hypot(base[3], base[4]) * np.sign(np.cos(pose[2]) * base[3] + np.sin(pose[2]) * base[4]))
-        new = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal,
-                         **self._governed_limits(context, grid2))
+        limits = self._governed_limits(context, grid2)
+        if prediction is None:
+            new = self._plan(s, now, pose, max(speed, 0.0), occupancy, field_, grid2, reason, goal, **limits)
+        else:
+            from ptm_drake.systems.obstacle_predictor import plan_against_prediction
+
+            new = plan_against_prediction(self, self._prediction, prediction, s, now, pose, max(speed, 0.0),
+                                          occupancy, field_, grid2, reason, goal, **limits)
         if (request is not None or reason == "restore_limits") and new.trajectory is None \
                 and s.trajectory is not None:
             # Asked by the monitor or to restore the limits, no plan was found: keep following the

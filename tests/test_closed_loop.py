@@ -355,3 +355,21 @@ def test_a_slow_plan_is_planned_again_when_the_limit_scale_is_back_and_a_failed_
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.events[-1].reason == "monitor" and state.events[-1].status == "invalid_start"
     assert state.trajectory is kept and state.failures == 1
+
+
+def test_the_predictive_loop_reaches_the_goal_and_plans_with_the_prediction():
+    scenario = parse_scenario(ROOM, "room")
+    result = simulate(build_closed_loop(scenario, config=_config(predictor=False, predict_obstacles=True)),
+                      progress=False)
+    assert result.reached and result.min_signed_distance > 0.0
+    # Every plan went through the time-indexed check (its label says what it found).
+    assert result.events and all(e.prediction for e in result.events if e.status == "exact_solution")
+
+
+def test_predict_obstacles_is_a_config_switch(tmp_path):
+    path = tmp_path / "sim.yaml"
+    path.write_text("predict_obstacles: true\nobstacle_prediction: {horizon: 2.0, swept_horizons: [2.0]}\n")
+    config = SimulationConfig.load(path)
+    assert config.predict_obstacles and config.obstacle_prediction.horizon == 2.0
+    assert config.obstacle_prediction.swept_horizons == (2.0,)
+    assert not SimulationConfig().predict_obstacles  # the reactive loop by default
