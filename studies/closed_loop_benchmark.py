@@ -4,18 +4,25 @@ Every scene is drawn from an explicit seed (``--seed`` and the scene's index):
 a 16 x 10 x 3 m room, start on the left, goal on the right, floor-standing
 static clutter at one of three densities, one to three obstacles that move
 across the robot's route (velocity perpendicular to it, reflected by the
-room's walls) at one of three speeds, and, in every other scene, a beam at arm
-height across the room, which the robot passes carrying its arm forward
-(studies/mobile_manipulation.py's pose). Each scene runs once per variant with the same run
-seed, so the variants differ only in the part they change:
+room's walls) at one of three speeds, and, in every other scene, obstacles at
+arm height (a beam across the room to drive under, a shelf board sticking out
+from a wall) which the robot passes carrying its arm forward
+(studies/mobile_manipulation.py's pose). Each scene runs once per variant
+with the same run seed, so the variants differ only in the part they change:
 
-- ``full``: the closed loop as shipped (``SimulationConfig()`` defaults);
-- ``no-monitor``: the Markov monitor observes but does not act (no governor);
-- ``no-barrier``: the barrier penalty's gain 0;
-- ``no-predictor``: the Classification LSTM off;
-- ``rrt-connect``: RRT-Connect instead of IRPA, its path shortened by the
-  common simplifier (``IrpaPlannerConfig.simplify``) as every planner's is in
-  the fair benchmark, then refined and tracked as IRPA's.
+- ``full``: every part acting: the shipped defaults (the Markov monitor's
+  governor, the Classification LSTM's next position for the safety curve,
+  the barrier on arm and base) plus the obstacle prediction
+  (``predict_obstacles``, off by default);
+- ``reactive``: the shipped defaults, i.e. full without the obstacle
+  prediction (replans after a blocked cell, not before a predicted conflict);
+- ``no-monitor``: full, the monitor observing but not acting (no governor);
+- ``no-barrier``: full, the barrier penalty's gain 0;
+- ``no-predictor``: full without the Classification LSTM (the monitor's next
+  position from constant velocity);
+- ``rrt-connect``: full with RRT-Connect instead of IRPA, its path shortened
+  by the common simplifier (``IrpaPlannerConfig.simplify``) as every
+  planner's is in the fair benchmark, then refined and tracked as IRPA's.
 
 A run counts a collision when Drake's least robot-obstacle signed distance
 over the run is below 0. Results go to ``OUT/runs.jsonl`` (one record per
@@ -49,8 +56,11 @@ CROSSING_SPEEDS = (0.3, 0.6, 1.0)
 CLUTTER_COUNTS = (3, 6, 10)
 """Floor-standing static boxes (scene i: CLUTTER_COUNTS[(i // 3) % 3])."""
 CROSSER_COUNTS = (1, 2, 3)
-BEAM_BOTTOM = 1.0
-"""Height (m) of an arm-height beam's underside: above the folded robot's band, so the base may pass under."""
+BEAM_BOTTOM = 1.5
+"""Height (m) of a beam's underside: above the carrying robot's band (0.92 m + d_safe) even after the
+sensor map's cells, so the base drives under it (studies/scenarios/mobile_manipulation.yaml's doorway)."""
+BOARD_HEIGHT = (0.70, 0.78)
+"""A shelf board at arm height (m): in the carrying robot's band, so the planner keeps it clear."""
 KEEP_CLEAR = 1.6
 """No obstacle comes within this (m) of the start or the goal."""
 
@@ -105,9 +115,17 @@ def scene_data(spec: SceneSpec, seed: int) -> dict:
             obstacles.append({"type": "box", "min": [round(float(lo[0]), 2), round(float(lo[1]), 2), 0.0],
                               "max": [round(float(hi[0]), 2), round(float(hi[1]), 2), 1.5]})
     if spec.beam:
+        # A beam across the room that the carrying robot drives under, and a shelf board at arm
+        # height sticking out from one wall towards the route.
         x = float(rng.uniform(5.0, 11.0))
         obstacles.append({"type": "box", "min": [round(x, 2), 0.0, BEAM_BOTTOM],
-                          "max": [round(x + 0.3, 2), ROOM[1], BEAM_BOTTOM + 0.25]})
+                          "max": [round(x + 0.3, 2), ROOM[1], BEAM_BOTTOM + 0.15]})
+        x = float(rng.uniform(3.0, 10.0))
+        reach = float(rng.uniform(2.5, 3.8))
+        side = rng.random() < 0.5
+        y0, y1 = (0.0, reach) if side else (ROOM[1] - reach, ROOM[1])
+        obstacles.append({"type": "box", "min": [round(x, 2), round(y0, 2), BOARD_HEIGHT[0]],
+                          "max": [round(x + 2.0, 2), round(y1, 2), BOARD_HEIGHT[1]]})
     dynamic = []
     xs = np.sort(rng.uniform(4.0, 12.0, size=spec.crossers))
     for x in xs:
@@ -145,28 +163,33 @@ def base_config(spec: SceneSpec, duration: float):
 
 
 def _variant_full(cfg):
+    return dataclasses.replace(cfg, predict_obstacles=True)
+
+
+def _variant_reactive(cfg):
     return cfg
 
 
 def _variant_no_monitor(cfg):
-    return dataclasses.replace(cfg, monitor_acts=False)
+    return dataclasses.replace(_variant_full(cfg), monitor_acts=False)
 
 
 def _variant_no_barrier(cfg):
-    return dataclasses.replace(cfg, barrier_gain=0.0)
+    return dataclasses.replace(_variant_full(cfg), barrier_gain=0.0)
 
 
 def _variant_no_predictor(cfg):
-    return dataclasses.replace(cfg, predictor=False)
+    return dataclasses.replace(_variant_full(cfg), predictor=False)
 
 
 def _variant_rrt_connect(cfg):
-    return dataclasses.replace(cfg, planner=dataclasses.replace(
+    return dataclasses.replace(_variant_full(cfg), planner=dataclasses.replace(
         cfg.planner, planner="rrt_connect", planner_options=(), simplify=True))
 
 
 VARIANTS = {
     "full": _variant_full,
+    "reactive": _variant_reactive,
     "no-monitor": _variant_no_monitor,
     "no-barrier": _variant_no_barrier,
     "no-predictor": _variant_no_predictor,

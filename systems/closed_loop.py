@@ -438,7 +438,6 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
             2, 6, [(0, 0, 1.0), (1, 1, 1.0), (0, 3, dt), (1, 4, dt)]))
         builder.Connect(control.base_state, predicted.get_input_port())
         builder.Connect(predicted.get_output_port(), monitor.GetInputPort("predicted_position"))
-    governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
     predictor = next_position = None
     if config.predictor:
         planar_sensors = None if sensors is None else SensorField(sensors.positions[:, :2], sensors.radii)
@@ -456,6 +455,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         builder.Connect(planner.GetOutputPort("base_reference"), next_position.GetInputPort("base_reference"))
         builder.Connect(predictor.GetOutputPort("predicted_class"), next_position.GetInputPort("predicted_class"))
         builder.Connect(next_position.GetOutputPort("predicted_position"), monitor.GetInputPort("predicted_position"))
+    # After the monitor's inputs are all connected: the governor reads the same ones.
+    governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
 
     loggers = {
         "base": LogVectorOutput(control.base_state, builder, config.log_period),

@@ -34,7 +34,7 @@ def test_scenes_are_valid_varied_and_drawn_from_the_seed():
         scenario = clb.make_scene(spec, seed=7)  # validates: start and goal clear, shapes in bounds
         assert len(scenario.environment().dynamic) == spec.crossers
         statics = scenario.environment().static
-        assert len(statics.boxes) == spec.clutter + spec.beam
+        assert len(statics.boxes) == spec.clutter + 2 * spec.beam
         for p in (scenario.start, scenario.goal):
             assert statics.distances(np.asarray(p)[None]).min() >= clb.KEEP_CLEAR - 1e-9
 
