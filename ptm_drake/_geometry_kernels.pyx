@@ -683,6 +683,10 @@ cdef class Kernels:
         self.grid_entries = items_arr.shape[0]
         return [start_arr, items_arr]
 
+    @property
+    def dim(self):
+        return self.s.dim
+
     def __dealloc__(self):
         free(self._mark)
         free(self._ids)
@@ -818,3 +822,4 @@ cdef class Kernels:
         else:
             batch_distances(&self.s, points, o)
         return out
+include "_planner_loops.pxi"

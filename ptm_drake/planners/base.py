@@ -134,12 +134,16 @@ class Tree:
         self._costs = np.empty(capacity)
         self.size = 0
 
+    def grow(self) -> None:
+        """Double the capacity (the compiled loops call it when the arrays are full)."""
+        grow = self._nodes.shape[0]
+        self._nodes = np.concatenate([self._nodes, np.empty((grow, self.dim))])
+        self._parents = np.concatenate([self._parents, np.empty(grow, dtype=np.int64)])
+        self._costs = np.concatenate([self._costs, np.empty(grow)])
+
     def add(self, point, parent: int, cost: float) -> int:
         if self.size == self._nodes.shape[0]:
-            grow = self._nodes.shape[0]
-            self._nodes = np.concatenate([self._nodes, np.empty((grow, self.dim))])
-            self._parents = np.concatenate([self._parents, np.empty(grow, dtype=np.int64)])
-            self._costs = np.concatenate([self._costs, np.empty(grow)])
+            self.grow()
         i = self.size
         self._nodes[i] = point
         self._parents[i] = parent
@@ -203,18 +207,26 @@ class UniformBatchSampler:
         self._i = 0
         self._j = 0
 
+    def refill_uniform(self) -> None:
+        """The next batch of uniform states (when the current one is used up)."""
+        self._u = self.lower + self.span * self.rng.random((self.batch, self.lower.size))
+        self._i = 0
+
+    def refill_coins(self) -> None:
+        """The next batch of coin flips (when the current one is used up)."""
+        self._coins = self.rng.random(self.batch)
+        self._j = 0
+
     def uniform(self) -> np.ndarray:
         if self._i >= len(self._u):
-            self._u = self.lower + self.span * self.rng.random((self.batch, self.lower.size))
-            self._i = 0
+            self.refill_uniform()
         x = self._u[self._i]
         self._i += 1
         return x
 
     def coin(self) -> float:
         if self._j >= len(self._coins):
-            self._coins = self.rng.random(self.batch)
-            self._j = 0
+            self.refill_coins()
         c = self._coins[self._j]
         self._j += 1
         return float(c)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
@@ -57,6 +58,10 @@ class RRT(Planner):
         tree = Tree(problem.space.dim)
         tree.add(problem.start, -1, 0.0)
         self._begin(problem)
+        plain = type(self)._sample is RRT._sample and type(self)._begin is RRT._begin
+        fast = compiled.usable(self, problem, termination) if plain else None
+        if fast is not None:
+            return self._search_compiled(problem, termination, progress, tree, step, *fast)
         goal = problem.goal
         motion = problem.motion
         while not termination(progress):
@@ -82,4 +87,30 @@ class RRT(Planner):
             progress.solved = True
             self._finish(path)
             return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed)
+        return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed)
+
+    def _search_compiled(self, problem, termination, progress, tree, step, loop, cap) -> SearchOutcome:
+        """The loop of :meth:`_search` in compiled code (same samples, nodes, path and counts)."""
+        kernels = compiled._kernels
+        view, stream, sampler = kernels.TreeView(tree), kernels.SampleStream(), self._sampler
+        chunks = compiled.Chunks(cap)
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            stream.set_uniform(sampler._u, sampler._i)
+            stream.set_coins(sampler._coins, sampler._j)
+            code, done, i_end = kernels.rrt_iterations(loop, view, stream, problem.goal, self.options.goal_bias,
+                                                       problem.goal_tolerance, step, n)
+            chunks.done(done)
+            sampler._i, sampler._j = stream.i_uniform, stream.i_coin
+            progress.iterations += done
+            problem.motion.motion_checks += loop.take_checks()
+            if code == compiled.NEED_SAMPLES:
+                sampler.refill_uniform()
+            elif code == compiled.NEED_COINS:
+                sampler.refill_coins()
+            elif code == compiled.SOLVED:
+                progress.solved = True
+                path = tree.path_to(i_end)
+                self._finish(path)
+                return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed)
         return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed)

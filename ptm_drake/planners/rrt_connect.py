@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
@@ -45,6 +46,9 @@ class RRTConnect(Planner):
         t_start.add(problem.start, -1, 0.0)
         t_goal.add(problem.goal, -1, 0.0)
         sampler = UniformBatchSampler(self.rng, problem.space.lower, problem.space.upper)
+        fast = compiled.usable(self, problem, termination)
+        if fast is not None:
+            return self._search_compiled(problem, termination, progress, t_start, t_goal, sampler, step, *fast)
         a, b = t_start, t_goal
         while not termination(progress):
             if progress.iterations:
@@ -66,6 +70,41 @@ class RRTConnect(Planner):
                     return SearchOutcome(Status.EXACT_SOLUTION, path, [t_start, t_goal], progress.elapsed)
             a, b = b, a
         return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [t_start, t_goal], progress.elapsed)
+
+    def _search_compiled(self, problem, termination, progress, t_start, t_goal, sampler, step, loop,
+                         cap) -> SearchOutcome:
+        """The loop of :meth:`_search` in compiled code (same samples, nodes, path and counts)."""
+        kernels = compiled._kernels
+        views = {id(t): kernels.TreeView(t) for t in (t_start, t_goal)}
+        stream = kernels.SampleStream()
+        chunks = compiled.Chunks(cap)
+        a, b = t_start, t_goal
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            stream.set_uniform(sampler._u, sampler._i)
+            # At an iteration limit the Python loop's last CONNECT hears the limit before it steps.
+            last_connects = not chunks.last_is_final(progress.iterations, n)
+            code, done, swapped, i, j = kernels.rrt_connect_iterations(
+                loop, views[id(a)], views[id(b)], stream, step, n, last_connects)
+            chunks.done(done)
+            sampler._i = stream.i_uniform
+            progress.iterations += done
+            problem.motion.motion_checks += loop.take_checks()
+            if swapped:
+                a, b = b, a
+            if code == compiled.NEED_SAMPLES:
+                sampler.refill_uniform()
+            elif code == compiled.SOLVED:
+                progress.solved = True
+                return SearchOutcome(Status.EXACT_SOLUTION, self._join(a, i, b, j, t_start),
+                                     [t_start, t_goal], progress.elapsed)
+        return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [t_start, t_goal], progress.elapsed)
+
+    @staticmethod
+    def _join(a: Tree, i: int, b: Tree, j: int, t_start: Tree) -> np.ndarray:
+        """The path start -> goal through node i of tree a and node j of tree b."""
+        pa, pb = a.path_to(i), b.path_to(j)
+        return np.vstack([pa, pb[::-1][1:]]) if a is t_start else np.vstack([pb, pa[::-1][1:]])
 
     @staticmethod
     def _connect(tree: Tree, target, step, motion, termination, progress):

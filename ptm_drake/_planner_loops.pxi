@@ -1,0 +1,305 @@
+# Included by _geometry_kernels.pyx (one extension module: the loops call the segment
+# test of a Kernels' Scene directly, without Python in between).
+#
+# The extend and connect loops of RRT (with goal bias) and RRT-Connect for problems
+# whose motion validator is an ObstacleMotionValidator on compiled kernels. Each is a
+# line-by-line port of the planner's Python loop: the same samples (the planner's
+# UniformBatchSampler batches, refilled by Python exactly when the Python loop would
+# draw them), the same floating-point operations in the same order (numpy's dot adds
+# squares in order; einsum "nd,nd->n" does too, except in 3D where it adds
+# (x0^2 + x2^2) + x1^2), the same tie-breaking (the first nearest node), the same
+# counting (one motion check per segment asked). So a seed gives the nodes and path of
+# the Python loop (tests/test_compiled_planners.py).
+#
+# A call runs at most ``iterations`` iterations and returns to Python, which checks the
+# termination condition between calls, refills a sample batch when the loop asks for one
+# and grows a full tree.
+
+cdef enum:
+    LOOP_BUDGET = 0         # the iterations asked for are done
+    LOOP_SOLVED = 1
+    LOOP_NEED_SAMPLES = 2   # the uniform batch is used up: refill it and call again
+    LOOP_NEED_COINS = 3     # the coin batch is used up
+
+
+cdef inline double dot_in_order(const double* x, int d) noexcept nogil:
+    """x @ x as numpy's 1-D dot computes it (in order, from 0)."""
+    cdef double s = 0.0
+    cdef int i
+    for i in range(d):
+        s += x[i] * x[i]
+    return s
+
+
+cdef inline double tree_sq_distance(const double* p, const double* x, int d) noexcept nogil:
+    """|p - x|^2 as Tree.sq_distances computes it (einsum "nd,nd->n" on p - x)."""
+    cdef double diff[MAXD]
+    cdef int i
+    for i in range(d):
+        diff[i] = p[i] - x[i]
+    if d == 3:
+        return (diff[0] * diff[0] + diff[2] * diff[2]) + diff[1] * diff[1]
+    return dot_in_order(diff, d)
+
+
+cdef inline double distance(const double* a, const double* b, int d) noexcept nogil:
+    """np.linalg.norm(b - a) for 1-D arrays: sqrt of the dot."""
+    cdef double diff[MAXD]
+    cdef int i
+    for i in range(d):
+        diff[i] = b[i] - a[i]
+    return sqrt(dot_in_order(diff, d))
+
+
+cdef inline bint steer_point(const double* a, const double* target, double step, double* out,
+                             int d) noexcept nogil:
+    """base.steer: out = the point at most ``step`` from a towards target. True when out
+    equals target (np.array_equal)."""
+    cdef double diff[MAXD]
+    cdef double n
+    cdef int i
+    cdef bint same = True
+    for i in range(d):
+        diff[i] = target[i] - a[i]
+    n = sqrt(dot_in_order(diff, d))
+    for i in range(d):
+        out[i] = target[i] if n <= step else a[i] + diff[i] * (step / n)
+        same = same and out[i] == target[i]
+    return same
+
+
+cdef class TreeView:
+    """A planners.base.Tree's arrays, written in place; grows the Tree when full."""
+
+    cdef object tree
+    cdef double[:, ::1] nodes
+    cdef int64_t[::1] parents
+    cdef double[::1] costs
+    cdef Py_ssize_t size, capacity
+
+    def __init__(self, tree):
+        self.tree = tree
+        self.load()
+
+    cdef void load(self) except *:
+        self.nodes = self.tree._nodes
+        self.parents = self.tree._parents
+        self.costs = self.tree._costs
+        self.size = self.tree.size
+        self.capacity = self.nodes.shape[0]
+
+    cdef Py_ssize_t add(self, const double* x, Py_ssize_t parent, double cost) except -1:
+        cdef int i
+        cdef Py_ssize_t k
+        if self.size == self.capacity:
+            self.tree.size = self.size
+            self.tree.grow()
+            self.load()
+        k = self.size
+        for i in range(self.nodes.shape[1]):
+            self.nodes[k, i] = x[i]
+        self.parents[k] = parent
+        self.costs[k] = cost
+        self.size += 1
+        self.tree.size = self.size
+        return k
+
+    cdef Py_ssize_t nearest(self, const double* x) noexcept:
+        """Tree.nearest: the first node of least squared distance."""
+        cdef int d = self.nodes.shape[1]
+        cdef Py_ssize_t i, best_i = 0
+        cdef double s, best = INFINITY
+        for i in range(self.size):
+            s = tree_sq_distance(&self.nodes[i, 0], x, d)
+            if s < best:
+                best = s
+                best_i = i
+        return best_i
+
+    cdef inline double* node(self, Py_ssize_t i) noexcept:
+        return &self.nodes[i, 0]
+
+
+cdef class MotionLoop:
+    """ObstacleMotionValidator._check_motion on a Kernels' scene: both ends inside the box
+    bounds, then the segment test. Counts every check it answers in ``checks``."""
+
+    cdef Kernels kernels
+    cdef Gather g
+    cdef double lower[MAXD]
+    cdef double upper[MAXD]
+    cdef int dim
+    cdef readonly Py_ssize_t checks
+
+    def __init__(self, Kernels kernels, lower, upper):
+        cdef int i
+        self.kernels = kernels
+        self.dim = kernels.s.dim
+        for i in range(self.dim):
+            self.lower[i] = float(lower[i])
+            self.upper[i] = float(upper[i])
+        self.checks = 0
+
+    cdef bint free(self, const double* a, const double* b) noexcept:
+        cdef int i
+        self.checks += 1
+        for i in range(self.dim):
+            if not (self.lower[i] <= a[i] <= self.upper[i] and self.lower[i] <= b[i] <= self.upper[i]):
+                return False
+        return segment_free(&self.kernels.s, &self.g, a, b)
+
+    cdef int enter(self) except -1:
+        return self.kernels.acquire(&self.g)
+
+    cdef void leave(self):
+        self.kernels.release(&self.g)
+
+    def take_checks(self):
+        """The checks counted since the last call (and reset the count)."""
+        n = self.checks
+        self.checks = 0
+        return n
+
+
+cdef class SampleStream:
+    """A UniformBatchSampler's current batches, read in place; the sampler refills them."""
+
+    cdef const double[:, ::1] uniform
+    cdef const double[::1] coins
+    cdef public Py_ssize_t i_uniform, i_coin
+
+    def set_uniform(self, const double[:, ::1] batch, Py_ssize_t i):
+        self.uniform = batch
+        self.i_uniform = i
+
+    def set_coins(self, const double[::1] batch, Py_ssize_t i):
+        self.coins = batch
+        self.i_coin = i
+
+    cdef inline bint has_uniform(self) noexcept:
+        return self.uniform is not None and self.i_uniform < self.uniform.shape[0]
+
+    cdef inline bint has_coin(self) noexcept:
+        return self.coins is not None and self.i_coin < self.coins.shape[0]
+
+
+def rrt_iterations(MotionLoop motion, TreeView tree, SampleStream samples, const double[::1] goal,
+                   double goal_bias, double goal_tolerance, double step, Py_ssize_t iterations):
+    """At most ``iterations`` iterations of RRT._search's loop body.
+
+    Returns (code, iterations done, the index of the solution's last node or -1)."""
+    cdef int d = motion.dim
+    cdef double x_rand[MAXD]
+    cdef double x_near[MAXD]
+    cdef double x_new[MAXD]
+    cdef const double* sample
+    cdef Py_ssize_t done = 0, i_near, i_new, i
+    cdef double d_new, d_goal
+    cdef int code = LOOP_BUDGET
+    motion.enter()
+    try:
+        while done < iterations:
+            # Sample: a coin first when the goal bias is on, then a uniform state unless the
+            # coin chose the goal; ask Python for a batch exactly when the Python loop draws one.
+            if goal_bias > 0.0:
+                if not samples.has_coin():
+                    code = LOOP_NEED_COINS
+                    break
+                if samples.coins[samples.i_coin] < goal_bias:
+                    sample = &goal[0]
+                elif not samples.has_uniform():
+                    code = LOOP_NEED_SAMPLES
+                    break
+                else:
+                    sample = &samples.uniform[samples.i_uniform, 0]
+                    samples.i_uniform += 1
+                samples.i_coin += 1
+            elif not samples.has_uniform():
+                code = LOOP_NEED_SAMPLES
+                break
+            else:
+                sample = &samples.uniform[samples.i_uniform, 0]
+                samples.i_uniform += 1
+            done += 1
+            for i in range(d):
+                x_rand[i] = sample[i]
+            i_near = tree.nearest(x_rand)
+            for i in range(d):
+                x_near[i] = tree.node(i_near)[i]
+            steer_point(x_near, x_rand, step, x_new, d)
+            if not motion.free(x_near, x_new):
+                continue
+            d_new = distance(x_near, x_new, d)
+            i_new = tree.add(x_new, i_near, tree.costs[i_near] + d_new)
+            d_goal = distance(x_new, &goal[0], d)
+            if d_goal <= goal_tolerance:
+                return LOOP_SOLVED, done, i_new
+            if d_goal <= step and motion.free(x_new, &goal[0]):
+                return LOOP_SOLVED, done, tree.add(&goal[0], i_new, tree.costs[i_new] + d_goal)
+    finally:
+        motion.leave()
+    return code, done, -1
+
+
+cdef Py_ssize_t connect(MotionLoop motion, TreeView tree, const double* target, double step) except -2:
+    """RRTConnect._connect: step ``tree`` towards target; the node that reached it, or -1."""
+    cdef int d = motion.dim
+    cdef double x[MAXD]
+    cdef double x_next[MAXD]
+    cdef Py_ssize_t i = tree.nearest(target), k
+    cdef bint reached
+    while True:
+        for k in range(d):
+            x[k] = tree.node(i)[k]
+        reached = steer_point(x, target, step, x_next, d)
+        if not motion.free(x, x_next):
+            return -1
+        i = tree.add(x_next, i, tree.costs[i] + distance(x, x_next, d))
+        if reached:
+            return i
+
+
+def rrt_connect_iterations(MotionLoop motion, TreeView a, TreeView b, SampleStream samples, double step,
+                           Py_ssize_t iterations, bint last_connects):
+    """At most ``iterations`` iterations of RRTConnect._search's loop body, tree ``a``
+    extending first; the trees swap after every iteration that does not solve.
+
+    ``last_connects`` False: the last iteration asked for is the run's last (an iteration
+    limit), where the Python loop's CONNECT hears the limit before its first step.
+    Returns (code, iterations done, whether a and b swapped an odd number of times,
+    the extending tree's new node, the other tree's node that reached it)."""
+    cdef int d = motion.dim
+    cdef double x_rand[MAXD]
+    cdef double x_near[MAXD]
+    cdef double x_new[MAXD]
+    cdef Py_ssize_t done = 0, i_near, i_new, j, i
+    cdef bint swapped = False
+    cdef int code = LOOP_BUDGET
+    cdef TreeView t
+    motion.enter()
+    try:
+        while done < iterations:
+            if not samples.has_uniform():
+                code = LOOP_NEED_SAMPLES
+                break
+            for i in range(d):
+                x_rand[i] = samples.uniform[samples.i_uniform, i]
+            samples.i_uniform += 1
+            done += 1
+            i_near = a.nearest(x_rand)
+            for i in range(d):
+                x_near[i] = a.node(i_near)[i]
+            steer_point(x_near, x_rand, step, x_new, d)
+            if motion.free(x_near, x_new):
+                i_new = a.add(x_new, i_near, a.costs[i_near] + distance(x_new, x_near, d))
+                if last_connects or done < iterations:
+                    j = connect(motion, b, x_new, step)
+                    if j >= 0:
+                        return LOOP_SOLVED, done, swapped, i_new, j
+            t = a
+            a = b
+            b = t
+            swapped = not swapped
+    finally:
+        motion.leave()
+    return code, done, swapped, -1, -1

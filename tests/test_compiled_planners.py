@@ -1,0 +1,64 @@
+"""The compiled search loops (ptm_drake/_planner_loops.pxi) give the Python loops' runs.
+
+For the same seed and termination condition a planner gives the same status, iterations,
+nodes, parents, path and counts with its compiled loop and with its Python loop
+(``compiled.ENABLED = False``), on the paper's 2D and 3D maps, in first-solution runs and
+under iteration limits (which end runs in the middle of a batch of samples)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ptm_drake.geometry import compiled_kernels_loaded
+from ptm_drake.planners import compiled, make_planner
+from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit
+from ptm_drake.scenario import build_problem, load_scenario
+
+COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect"]
+
+pytestmark = pytest.mark.skipif(not compiled_kernels_loaded(), reason="the compiled kernels are not built")
+
+
+def _run(name, scenario, seed, termination, enabled, monkeypatch):
+    monkeypatch.setattr(compiled, "ENABLED", enabled)
+    r = make_planner(name, rng=np.random.default_rng(seed)).solve(build_problem(scenario), termination)
+    return (r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries,
+            r.path.tolist(), r.tree_nodes.tolist(), r.tree_parents.tolist())
+
+
+@pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])
+@pytest.mark.parametrize("name", COMPILED)
+def test_a_seed_gives_the_python_loops_run(name, scene, monkeypatch):
+    scenario = load_scenario(scene)
+    for seed in range(12):
+        for termination in (TimeLimit(10.0) | ExactSolution(), IterationLimit(5 + 3 * seed)):
+            python = _run(name, scenario, seed, termination, False, monkeypatch)
+            fast = _run(name, scenario, seed, termination, True, monkeypatch)
+            assert fast == python, f"{name} seed {seed} {termination}"
+
+
+def test_the_compiled_loop_is_used_only_for_obstacle_validators(monkeypatch):
+    problem = build_problem(load_scenario("paper-2d"))
+    planner = make_planner("rrt", rng=0)
+    assert compiled.usable(planner, problem, TimeLimit(1.0)) is not None
+
+    class Custom(type(problem.motion)):
+        pass
+
+    problem.motion = Custom(problem.space, problem.motion.obstacles)
+    assert compiled.usable(planner, problem, TimeLimit(1.0)) is None
+
+
+def test_an_unknown_termination_condition_keeps_the_python_loop():
+    problem = build_problem(load_scenario("paper-2d"))
+    planner = make_planner("rrt", rng=0)
+
+    class Never(TimeLimit):  # a subclass may stop on anything: not a time limit
+        def __call__(self, progress):
+            return False
+
+    assert compiled.iteration_cap(IterationLimit(5) | TimeLimit(1.0) | ExactSolution()) == 5
+    assert compiled.usable(planner, problem, TimeLimit(1.0) | ExactSolution()) is not None
+    assert compiled.usable(planner, problem, Never(1.0)) is None
+    assert compiled.usable(planner, problem, IterationLimit(3) | Never(1.0)) is None
