@@ -15,6 +15,8 @@
 # termination condition between calls, refills a sample batch when the loop asks for one
 # and grows a full tree.
 
+from libc.math cimport pow
+
 cdef enum:
     LOOP_BUDGET = 0         # the iterations asked for are done
     LOOP_SOLVED = 1
@@ -303,3 +305,175 @@ def rrt_connect_iterations(MotionLoop motion, TreeView a, TreeView b, SampleStre
     finally:
         motion.leave()
     return code, done, swapped, -1, -1
+
+
+# --------------------------------------------------------------------------
+# RRT*: choose-parent and rewiring (RRTStar._insert), the children of each node as
+# linked lists (the order of a node's children does not change any cost: a rewired
+# subtree gets one delta added to each of its nodes once, in any order).
+
+cdef class ChildLists:
+    """Each node's children: first_child[i], then next_sibling[...] (-1 ends a list)."""
+
+    cdef int64_t[::1] first
+    cdef int64_t[::1] next
+    cdef object _first, _next
+
+    def __init__(self, Py_ssize_t capacity=1024):
+        self._first = np.full(capacity, -1, dtype=np.int64)
+        self._next = np.full(capacity, -1, dtype=np.int64)
+        self.first = self._first
+        self.next = self._next
+
+    cdef void reserve(self, Py_ssize_t n) except *:
+        cdef Py_ssize_t cap = self.first.shape[0]
+        if n <= cap:
+            return
+        grow = max(cap, n - cap)
+        self._first = np.concatenate([self._first, np.full(grow, -1, dtype=np.int64)])
+        self._next = np.concatenate([self._next, np.full(grow, -1, dtype=np.int64)])
+        self.first = self._first
+        self.next = self._next
+
+    cdef void append(self, Py_ssize_t parent, Py_ssize_t child) noexcept:
+        """Append child to parent's list (the Python planner's children[parent].append)."""
+        cdef int64_t k = self.first[parent]
+        self.next[child] = -1
+        if k < 0:
+            self.first[parent] = child
+            return
+        while self.next[k] >= 0:
+            k = self.next[k]
+        self.next[k] = child
+
+    cdef void remove(self, Py_ssize_t parent, Py_ssize_t child) noexcept:
+        cdef int64_t k = self.first[parent]
+        if k == child:
+            self.first[parent] = self.next[child]
+            return
+        while k >= 0 and self.next[k] != child:
+            k = self.next[k]
+        if k >= 0:
+            self.next[k] = self.next[child]
+
+    cdef void propagate(self, double[::1] costs, Py_ssize_t k, double cost, int64_t[::1] stack) noexcept:
+        """RRTStar._propagate: add (cost - costs[k]) to k and every node below it."""
+        cdef double delta = cost - costs[k]
+        cdef Py_ssize_t top = 1, m
+        cdef int64_t c
+        stack[0] = k
+        while top:
+            top -= 1
+            m = stack[top]
+            costs[m] += delta
+            c = self.first[m]
+            while c >= 0:
+                stack[top] = c
+                top += 1
+                c = self.next[c]
+
+
+cdef Py_ssize_t rrt_star_insert(MotionLoop motion, TreeView tree, ChildLists children, Py_ssize_t i_near,
+                                const double* x_new, double radius, int64_t[::1] near,
+                                double[::1] dist, unsigned char[::1] ok, int64_t[::1] stack) except -1:
+    """RRTStar._insert: choose the parent, add x_new, rewire the neighbours through it."""
+    cdef int d = motion.dim
+    cdef double r2 = radius * radius, via, best, new_cost
+    cdef Py_ssize_t n = 0, i, j, k, parent = i_near, i_new
+    cdef double cost = tree.costs[i_near] + distance(x_new, tree.node(i_near), d)
+    cdef double diff[MAXD]
+    for i in range(tree.size):  # tree.near(x_new, radius) without i_near, ascending
+        if i != i_near and tree_sq_distance(tree.node(i), x_new, d) <= r2:
+            near[n] = i
+            n += 1
+    best = INFINITY
+    k = -1
+    for j in range(n):  # the norms of nodes[near] - x_new (add.reduce over the axis: in order)
+        for i in range(d):
+            diff[i] = tree.node(near[j])[i] - x_new[i]
+        dist[j] = sqrt(dot_in_order(diff, d))
+        ok[j] = motion.free(tree.node(near[j]), x_new)
+        via = tree.costs[near[j]] + dist[j]
+        if ok[j] and via < best:  # argmin of where(ok, via, inf): the first least
+            best = via
+            k = j
+    if k >= 0 and best < cost:
+        parent, cost = near[k], best
+    i_new = tree.add(x_new, parent, cost)
+    children.reserve(tree.size)
+    children.append(parent, i_new)
+    for j in range(n):  # `better` is decided before any rewiring, as in the Python planner
+        ok[j] = ok[j] and cost + dist[j] < tree.costs[near[j]] - 1e-12
+    for j in range(n):
+        if ok[j]:
+            k = near[j]
+            children.remove(tree.parents[k], k)
+            tree.parents[k] = i_new
+            children.append(i_new, k)
+            children.propagate(tree.costs, k, cost + dist[j], stack)
+    return i_new
+
+
+def rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children, SampleStream samples,
+                        const double[::1] goal, double goal_bias, double step, double gamma, double cap,
+                        double inv_d, Py_ssize_t iterations):
+    """At most ``iterations`` iterations of RRTStar._search's loop body; returns at the
+    first iteration that connects a node to the goal. The radius rule is
+    rewiring_radius_rule's: min(gamma (ln n / n)^(1/d), cap), cap for n <= 1.
+
+    Returns (code, iterations done, the goal-connected node or -1)."""
+    cdef int d = motion.dim
+    cdef double x_rand[MAXD]
+    cdef double x_near[MAXD]
+    cdef double x_new[MAXD]
+    cdef const double* sample
+    cdef Py_ssize_t done = 0, i_near, i_new, i, n
+    cdef double radius
+    cdef int code = LOOP_BUDGET
+    cdef int64_t[::1] near, stack
+    cdef double[::1] dist
+    cdef unsigned char[::1] ok
+    motion.enter()
+    try:
+        while done < iterations:
+            if goal_bias > 0.0:
+                if not samples.has_coin():
+                    code = LOOP_NEED_COINS
+                    break
+                if samples.coins[samples.i_coin] < goal_bias:
+                    sample = &goal[0]
+                elif not samples.has_uniform():
+                    code = LOOP_NEED_SAMPLES
+                    break
+                else:
+                    sample = &samples.uniform[samples.i_uniform, 0]
+                    samples.i_uniform += 1
+                samples.i_coin += 1
+            elif not samples.has_uniform():
+                code = LOOP_NEED_SAMPLES
+                break
+            else:
+                sample = &samples.uniform[samples.i_uniform, 0]
+                samples.i_uniform += 1
+            done += 1
+            for i in range(d):
+                x_rand[i] = sample[i]
+            i_near = tree.nearest(x_rand)
+            for i in range(d):
+                x_near[i] = tree.node(i_near)[i]
+            steer_point(x_near, x_rand, step, x_new, d)
+            if not motion.free(x_near, x_new):
+                continue
+            n = tree.size + 1
+            radius = min(gamma * pow(log(<double>n) / n, inv_d), cap) if n > 1 else cap
+            if near is None or near.shape[0] < n:
+                near = np.empty(2 * n, dtype=np.int64)
+                stack = np.empty(2 * n, dtype=np.int64)
+                dist = np.empty(2 * n)
+                ok = np.empty(2 * n, dtype=np.uint8)
+            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack)
+            if distance(x_new, &goal[0], d) <= step and motion.free(x_new, &goal[0]):
+                return LOOP_SOLVED, done, i_new
+    finally:
+        motion.leave()
+    return code, done, -1

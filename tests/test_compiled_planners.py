@@ -15,7 +15,7 @@ from ptm_drake.planners import compiled, make_planner
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
 
-COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect"]
+COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect", "rrt_star"]
 
 pytestmark = pytest.mark.skipif(not compiled_kernels_loaded(), reason="the compiled kernels are not built")
 
@@ -62,3 +62,19 @@ def test_an_unknown_termination_condition_keeps_the_python_loop():
     assert compiled.usable(planner, problem, TimeLimit(1.0) | ExactSolution()) is not None
     assert compiled.usable(planner, problem, Never(1.0)) is None
     assert compiled.usable(planner, problem, IterationLimit(3) | Never(1.0)) is None
+
+
+def test_rrt_star_refining_after_its_first_solution_gives_the_python_loops_run(monkeypatch):
+    # Rewiring after the first solution: costs propagate down rewired subtrees.
+    from ptm_drake.planners.rrt_star import RRTStar, RRTStarOptions
+
+    scenario = load_scenario("paper-2d")
+    for seed in range(4):
+        runs = []
+        for enabled in (False, True):
+            monkeypatch.setattr(compiled, "ENABLED", enabled)
+            r = RRTStar(rng=np.random.default_rng(seed), options=RRTStarOptions(refine_iterations=200)).solve(
+                build_problem(scenario), IterationLimit(1500))
+            runs.append((r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.path.tolist(),
+                         r.tree_parents.tolist(), r.extra.keys()))
+        assert runs[0][0].value == "exact_solution" and runs[1] == runs[0]

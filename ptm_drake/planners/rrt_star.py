@@ -19,22 +19,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
-__all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule"]
+__all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule", "rewiring_radius_constants"]
 
 
-def rewiring_radius_rule(gamma: float | None, max_radius: float | None, step: float, space):
-    """n -> min(gamma (ln n / n)^(1/d), max_radius), with OMPL's defaults for None
-    (``RRTstar::calculateRewiringLowerBounds``: rewire factor 1.1, the space's measure)."""
+def rewiring_radius_constants(gamma: float | None, max_radius: float | None, step: float, space):
+    """(gamma, cap) of :func:`rewiring_radius_rule`, OMPL's defaults for None."""
     d = space.dim
     if gamma is None:
         measure = float(np.prod(space.upper - space.lower))
         unit_ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
         gamma = 1.1 * 2.0 * (1.0 + 1.0 / d) ** (1.0 / d) * (measure / unit_ball) ** (1.0 / d)
-    cap = step if max_radius is None else float(max_radius)
-    inv_d = 1.0 / d
+    return gamma, (step if max_radius is None else float(max_radius))
+
+
+def rewiring_radius_rule(gamma: float | None, max_radius: float | None, step: float, space):
+    """n -> min(gamma (ln n / n)^(1/d), max_radius), with OMPL's defaults for None
+    (``RRTstar::calculateRewiringLowerBounds``: rewire factor 1.1, the space's measure)."""
+    gamma, cap = rewiring_radius_constants(gamma, max_radius, step, space)
+    inv_d = 1.0 / space.dim
 
     def radius(n: int) -> float:
         return min(gamma * (math.log(n) / n) ** inv_d, cap) if n > 1 else cap
@@ -82,6 +88,9 @@ class RRTStar(Planner):
         first_solution_s = 0.0
         step = resolve_range(o.step, problem.space)
         self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
+        fast = compiled.usable(self, problem, termination)
+        if fast is not None:
+            return self._search_compiled(problem, termination, progress, tree, sampler, step, *fast)
         while not termination(progress):
             if solved_at is not None and o.refine_iterations is not None \
                     and progress.iterations - solved_at >= o.refine_iterations:
@@ -105,11 +114,49 @@ class RRTStar(Planner):
                     progress.solved = True
             if goal_nodes:  # rewiring may have shortened the best solution
                 progress.best_length = self._best_goal_cost(tree, goal_nodes, goal)
-        if solved_at is None:
+        return self._outcome(problem, tree, goal_nodes, first_solution_s, progress)
+
+    def _outcome(self, problem, tree, goal_nodes, first_solution_s, progress) -> SearchOutcome:
+        if not goal_nodes:
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed)
-        path = self._goal_path(tree, goal_nodes, goal)
+        path = self._goal_path(tree, goal_nodes, problem.goal)
         return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed,
                              extra={"first_solution_s": first_solution_s})
+
+    def _search_compiled(self, problem, termination, progress, tree, sampler, step, loop, cap) -> SearchOutcome:
+        """The loop of :meth:`_search` in compiled code (same samples, nodes, path and counts)."""
+        o, kernels = self.options, compiled._kernels
+        gamma, radius_cap = rewiring_radius_constants(o.gamma, o.max_radius, step, problem.space)
+        view, stream, children = kernels.TreeView(tree), kernels.SampleStream(), kernels.ChildLists()
+        goal_nodes: list[int] = []
+        solved_at, first_solution_s = None, 0.0
+        chunks = compiled.Chunks(cap)
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            if solved_at is not None and o.refine_iterations is not None:
+                n = min(n, solved_at + o.refine_iterations - progress.iterations)
+                if n <= 0:
+                    break
+            stream.set_uniform(sampler._u, sampler._i)
+            stream.set_coins(sampler._coins, sampler._j)
+            code, done, i_goal = kernels.rrt_star_iterations(loop, view, children, stream, problem.goal, o.goal_bias,
+                                                             step, gamma, radius_cap, 1.0 / problem.space.dim, n)
+            chunks.done(done)
+            sampler._i, sampler._j = stream.i_uniform, stream.i_coin
+            progress.iterations += done
+            problem.motion.motion_checks += loop.take_checks()
+            if code == compiled.NEED_SAMPLES:
+                sampler.refill_uniform()
+            elif code == compiled.NEED_COINS:
+                sampler.refill_coins()
+            elif code == compiled.SOLVED:
+                goal_nodes.append(i_goal)
+                if solved_at is None:
+                    solved_at, first_solution_s = progress.iterations, progress.elapsed
+                    progress.solved = True
+            if goal_nodes:
+                progress.best_length = self._best_goal_cost(tree, goal_nodes, problem.goal)
+        return self._outcome(problem, tree, goal_nodes, first_solution_s, progress)
 
     def _insert(self, tree: Tree, children, motion, i_near: int, x_new: np.ndarray) -> tuple[float, int]:
         """Choose-parent and rewiring for a new node x_new reached from i_near: (cost, index)."""
