@@ -15,7 +15,7 @@
 # termination condition between calls, refills a sample batch when the loop asks for one
 # and grows a full tree.
 
-from libc.math cimport pow
+from libc.math cimport pow, fabs
 
 cdef enum:
     LOOP_BUDGET = 0         # the iterations asked for are done
@@ -177,6 +177,38 @@ cdef class SampleStream:
     def set_coins(self, const double[::1] batch, Py_ssize_t i):
         self.coins = batch
         self.i_coin = i
+
+    # Drawing in place (DW-RRT draws a varying number of samples and coins per
+    # iteration): a used-up batch is refilled by the bound sampler, as it would refill it.
+    cdef object sampler
+
+    def bind(self, sampler):
+        """Read and refill ``sampler``'s batches (a UniformBatchSampler); ``store`` writes
+        the positions back."""
+        self.sampler = sampler
+        self.set_uniform(sampler._u, sampler._i)
+        self.set_coins(sampler._coins, sampler._j)
+
+    def store(self):
+        self.sampler._i = self.i_uniform
+        self.sampler._j = self.i_coin
+
+    cdef int draw_uniform(self, double* out, int d) except -1:
+        cdef int i
+        if not self.has_uniform():
+            self.sampler.refill_uniform()
+            self.set_uniform(self.sampler._u, 0)
+        for i in range(d):
+            out[i] = self.uniform[self.i_uniform, i]
+        self.i_uniform += 1
+        return 0
+
+    cdef double draw_coin(self) except? -1.0:
+        if not self.has_coin():
+            self.sampler.refill_coins()
+            self.set_coins(self.sampler._coins, 0)
+        self.i_coin += 1
+        return self.coins[self.i_coin - 1]
 
     cdef inline bint has_uniform(self) noexcept:
         return self.uniform is not None and self.i_uniform < self.uniform.shape[0]
@@ -477,3 +509,188 @@ def rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children, S
     finally:
         motion.leave()
     return code, done, -1
+
+
+# --------------------------------------------------------------------------
+# DW-RRT: dw_rrt.WeightMap's cell, weight_of, segment_cells, edge_weight and
+# observe_collision on the map's own arrays (static, excess, stamp, written in place).
+
+import math as _math
+
+
+cdef class WeightCells:
+    """A dw_rrt.WeightMap, read and updated in place by the compiled DW-RRT loop."""
+
+    cdef double[::1] static, excess
+    cdef int64_t[::1] stamp
+    cdef double lower[MAXD]
+    cdef double inv[MAXD]
+    cdef int64_t hi[MAXD]
+    cdef int64_t stride[MAXD]
+    cdef int dim
+    cdef double keep, rise, half_min_size
+    cdef int64_t[::1] cells       # segment_cells' output buffers
+    cdef double[::1] t_lo, t_hi
+    cdef Py_ssize_t count
+
+    def __init__(self, wmap):
+        cdef int i
+        self.static, self.excess, self.stamp = wmap.static, wmap.excess, wmap.stamp
+        self.dim = len(wmap._l)
+        for i in range(self.dim):
+            self.lower[i], self.inv[i] = wmap._l[i], wmap._inv[i]
+            self.hi[i], self.stride[i] = wmap._hi[i], wmap._st[i]
+        self.keep, self.rise, self.half_min_size = wmap.keep, wmap.rise, wmap._half_min_size
+        self.reserve(64)
+
+    cdef void reserve(self, Py_ssize_t n) except *:
+        if self.cells is None or self.cells.shape[0] < n:
+            self.cells = np.empty(2 * n, dtype=np.int64)
+            self.t_lo = np.empty(2 * n)
+            self.t_hi = np.empty(2 * n)
+
+    cdef int64_t cell(self, const double* x) noexcept:
+        cdef int64_t c = 0, k
+        cdef int i
+        for i in range(self.dim):
+            k = <int64_t>((x[i] - self.lower[i]) * self.inv[i])
+            c += (0 if k < 0 else self.hi[i] if k > self.hi[i] else k) * self.stride[i]
+        return c
+
+    cdef double weight_of(self, int64_t c, int64_t it) noexcept:
+        cdef double e = self.excess[c]
+        if e == 0.0:
+            return self.static[c]
+        return self.static[c] + e * pow(self.keep, <double>(it - self.stamp[c]))
+
+    cdef int segment_cells(self, const double* a, const double* b) except -1:
+        """WeightMap.segment_cells into cells[:count], t_lo, t_hi."""
+        cdef double u[MAXD]
+        cdef double x[MAXD]
+        cdef double t
+        cdef int i
+        cdef int64_t c
+        cdef Py_ssize_t k, q, n
+        # math.dist (correctly rounded), as the Python map computes it.
+        n = max(1, <Py_ssize_t>_math.ceil(_math.dist([a[i] for i in range(self.dim)],
+                                                    [b[i] for i in range(self.dim)]) / self.half_min_size))
+        self.reserve(n + 1)
+        for i in range(self.dim):
+            u[i] = b[i] - a[i]
+        self.count = 0
+        for k in range(n + 1):
+            t = <double>k / <double>n
+            for i in range(self.dim):
+                x[i] = a[i] + t * u[i]
+            c = self.cell(x)
+            if self.count and c == self.cells[self.count - 1]:
+                self.t_hi[self.count - 1] = t
+                continue
+            for q in range(self.count):
+                if self.cells[q] == c:
+                    break
+            else:
+                q = self.count
+            if q < self.count:  # a corner clipped between two samples
+                self.t_hi[q] = t
+            else:
+                self.cells[q], self.t_lo[q], self.t_hi[q] = c, t, t
+                self.count += 1
+        return 0
+
+    cdef double edge_weight(self, const double* a, const double* b, int64_t it) except -1.0:
+        cdef double w = 0.0, v
+        cdef Py_ssize_t q
+        self.segment_cells(a, b)
+        for q in range(1, self.count):
+            v = self.weight_of(self.cells[q], it)
+            if v > w:
+                w = v
+        return w
+
+    cdef int observe_collision(self, const double* a, const double* b, int64_t it, bint both_ends_valid) except -1:
+        cdef double lo, hi, f, cur
+        cdef Py_ssize_t q
+        cdef int64_t c
+        self.segment_cells(a, b)
+        for q in range(self.count):
+            c, lo, hi = self.cells[q], self.t_lo[q], self.t_hi[q]
+            if both_ends_valid:
+                f = 1.0 if lo <= 0.5 <= hi else max(1.0 - fabs(2.0 * lo - 1.0), 1.0 - fabs(2.0 * hi - 1.0))
+            else:
+                f = hi
+            if f <= 0.0:
+                continue
+            cur = self.weight_of(c, it)
+            self.excess[c] = (cur + f * self.rise * (1.0 - cur)) - self.static[c]
+            self.stamp[c] = it
+        return 0
+
+
+cdef enum:  # DW-RRT's counters (the search's ``extra``), and its pre-rejection run
+    PREREJECTED = 0
+    FORCED = 1
+    OBSERVED = 2
+    REFUSALS = 3
+    IN_A_ROW = 4
+
+
+def dw_rrt_iterations(MotionLoop motion, TreeView tree, WeightCells wmap, SampleStream samples,
+                      const double[::1] goal, double goal_bias, double goal_tolerance, double step,
+                      double threshold, int64_t max_prerejections, int max_sample_tries,
+                      int64_t[::1] counters, int64_t iterations_before, Py_ssize_t iterations):
+    """At most ``iterations`` iterations of DWRRT._search's loop body (no recorder);
+    samples drawn from ``samples`` (bound to the planner's sampler). ``counters``:
+    prerejected edges, forced checks, observed collisions, sample refusals, pre-rejections
+    in a row. Returns (code, iterations done, the solution's last node or -1)."""
+    cdef int d = motion.dim
+    cdef double x_rand[MAXD]
+    cdef double x_near[MAXD]
+    cdef double x_new[MAXD]
+    cdef Py_ssize_t done = 0, i_near, i_new, i
+    cdef int64_t it
+    cdef int tries
+    cdef double w_max, d_goal
+    motion.enter()
+    try:
+        while done < iterations:
+            done += 1
+            it = iterations_before + done
+            if goal_bias > 0.0 and samples.draw_coin() < goal_bias:
+                for i in range(d):
+                    x_rand[i] = goal[i]
+            else:
+                for tries in range(max_sample_tries):
+                    samples.draw_uniform(x_rand, d)
+                    if samples.draw_coin() < 1.0 - wmap.weight_of(wmap.cell(x_rand), it):
+                        break
+                    counters[REFUSALS] += 1
+            i_near = tree.nearest(x_rand)
+            for i in range(d):
+                x_near[i] = tree.node(i_near)[i]
+            steer_point(x_near, x_rand, step, x_new, d)
+            w_max = wmap.edge_weight(x_near, x_new, it) if threshold < 1.0 else 0.0
+            if threshold < 1.0 and w_max > threshold:
+                if counters[IN_A_ROW] < max_prerejections:
+                    counters[IN_A_ROW] += 1
+                    counters[PREREJECTED] += 1
+                    continue
+                counters[FORCED] += 1
+            counters[IN_A_ROW] = 0
+            if not motion.free(x_near, x_new):
+                counters[OBSERVED] += 1
+                wmap.observe_collision(x_near, x_new, it, False)
+                continue
+            i_new = tree.add(x_new, i_near, tree.costs[i_near] + distance(x_near, x_new, d))
+            d_goal = distance(x_new, &goal[0], d)
+            if d_goal <= goal_tolerance:
+                return LOOP_SOLVED, done, i_new
+            if d_goal <= step:
+                if not motion.free(x_new, &goal[0]):
+                    counters[OBSERVED] += 1
+                    wmap.observe_collision(x_new, &goal[0], it, True)
+                    continue
+                return LOOP_SOLVED, done, tree.add(&goal[0], i_new, tree.costs[i_new] + d_goal)
+    finally:
+        motion.leave()
+    return LOOP_BUDGET, done, -1

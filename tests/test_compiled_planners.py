@@ -15,7 +15,7 @@ from ptm_drake.planners import compiled, make_planner
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
 
-COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect", "rrt_star"]
+COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect", "rrt_star", "dw_rrt"]
 
 pytestmark = pytest.mark.skipif(not compiled_kernels_loaded(), reason="the compiled kernels are not built")
 
@@ -24,7 +24,8 @@ def _run(name, scenario, seed, termination, enabled, monkeypatch):
     monkeypatch.setattr(compiled, "ENABLED", enabled)
     r = make_planner(name, rng=np.random.default_rng(seed)).solve(build_problem(scenario), termination)
     return (r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries,
-            r.path.tolist(), r.tree_nodes.tolist(), r.tree_parents.tolist())
+            r.path.tolist(), r.tree_nodes.tolist(), r.tree_parents.tolist(),
+            {k: v for k, v in r.extra.items() if not k.endswith("_s")})  # DW-RRT's counters and map, no timings
 
 
 @pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])

@@ -64,6 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, steer, check_options
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition, in_chunks
 from ptm_drake.space import ClearanceOracle, StateValidityChecker
@@ -321,6 +322,10 @@ class DWRRT(Planner):
             extra["raised_cells"] = int(np.count_nonzero(w.ravel() > wmap.static + 1e-3))
             return SearchOutcome(status, path, [tree], progress.elapsed, extra=extra)
 
+        fast = compiled.usable(self, problem, termination) if recorder is None else None
+        if fast is not None:
+            return self._search_compiled(problem, termination, progress, tree, wmap, sampler, step, extra, done,
+                                         *fast)
         while not termination(progress):
             if progress.iterations:
                 self._notify(progress, [tree])
@@ -371,3 +376,30 @@ class DWRRT(Planner):
             progress.solved = True
             return done(Status.EXACT_SOLUTION, path)
         return done(Status.TIMEOUT, np.zeros((0, dim)))
+
+    def _search_compiled(self, problem, termination, progress, tree, wmap, sampler, step, extra, done, loop,
+                         cap) -> SearchOutcome:
+        """The loop of :meth:`_search` in compiled code, without a recorder (same samples, map,
+        nodes, path and counts)."""
+        o, kernels = self.options, compiled._kernels
+        view, cells, stream = kernels.TreeView(tree), kernels.WeightCells(wmap), kernels.SampleStream()
+        stream.bind(sampler)
+        names = ("prerejected_edges", "forced_checks", "observed_collisions", "sample_refusals")
+        counters = np.zeros(len(names) + 1, dtype=np.int64)  # and the pre-rejections in a row
+        chunks = compiled.Chunks(cap)
+        code, i_end = 0, -1
+        while code != compiled.SOLVED and not termination(progress):
+            n = chunks.next(progress.iterations)
+            code, ran, i_end = kernels.dw_rrt_iterations(
+                loop, view, cells, stream, problem.goal, o.goal_bias, problem.goal_tolerance, step,
+                o.prereject_threshold, o.max_prerejections, o.max_sample_tries, counters, progress.iterations, n)
+            chunks.done(ran)
+            stream.store()
+            progress.iterations += ran
+            problem.motion.motion_checks += loop.take_checks()
+        for name, count in zip(names, counters.tolist()):
+            extra[name] += count
+        if code != compiled.SOLVED:
+            return done(Status.TIMEOUT, np.zeros((0, problem.space.dim)))
+        progress.solved = True
+        return done(Status.EXACT_SOLUTION, tree.path_to(i_end))
