@@ -128,10 +128,14 @@ cdef class MotionLoop:
 
     cdef Kernels kernels
     cdef Gather g
+    cdef Kernels envelopes  # BP-RRT*'s sphere envelopes (bp_rrt_star.EnvelopedMotion), or None
+    cdef Gather g_envelopes
     cdef double lower[MAXD]
     cdef double upper[MAXD]
+    cdef double env_lower[MAXD]
+    cdef double env_upper[MAXD]
     cdef int dim
-    cdef readonly Py_ssize_t checks
+    cdef readonly Py_ssize_t checks, tested, certified
 
     def __init__(self, Kernels kernels, lower, upper):
         cdef int i
@@ -142,19 +146,52 @@ cdef class MotionLoop:
             self.upper[i] = float(upper[i])
         self.checks = 0
 
-    cdef bint free(self, const double* a, const double* b) noexcept:
+    def set_envelopes(self, Kernels envelopes, lower, upper):
+        """Certify segments that miss every envelope (inside the envelopes' bounds) before
+        the exact check, as EnvelopedMotion does; counted in ``tested`` and ``certified``."""
         cdef int i
-        self.checks += 1
+        self.envelopes = envelopes
         for i in range(self.dim):
-            if not (self.lower[i] <= a[i] <= self.upper[i] and self.lower[i] <= b[i] <= self.upper[i]):
+            self.env_lower[i] = float(lower[i])
+            self.env_upper[i] = float(upper[i])
+
+    cdef bint inside(self, const double* lo, const double* hi, const double* a, const double* b) noexcept:
+        cdef int i
+        for i in range(self.dim):
+            if not (lo[i] <= a[i] <= hi[i] and lo[i] <= b[i] <= hi[i]):
                 return False
-        return segment_free(&self.kernels.s, &self.g, a, b)
+        return True
+
+    cdef bint free(self, const double* a, const double* b) noexcept:
+        if self.envelopes is not None:
+            self.tested += 1
+            if self.inside(self.env_lower, self.env_upper, a, b) and \
+                    segment_free(&self.envelopes.s, &self.g_envelopes, a, b):
+                self.certified += 1
+                return True
+        self.checks += 1
+        return self.inside(self.lower, self.upper, a, b) and segment_free(&self.kernels.s, &self.g, a, b)
 
     cdef int enter(self) except -1:
-        return self.kernels.acquire(&self.g)
+        self.kernels.acquire(&self.g)
+        if self.envelopes is not None:
+            try:
+                self.envelopes.acquire(&self.g_envelopes)
+            except BaseException:
+                self.kernels.release(&self.g)
+                raise
+        return 0
 
     cdef void leave(self):
+        if self.envelopes is not None:
+            self.envelopes.release(&self.g_envelopes)
         self.kernels.release(&self.g)
+
+    def take_envelope_counts(self):
+        """(tested, certified) since the last call (and reset them)."""
+        out = (self.tested, self.certified)
+        self.tested = self.certified = 0
+        return out
 
     def take_checks(self):
         """The checks counted since the last call (and reset the count)."""
@@ -691,6 +728,82 @@ def dw_rrt_iterations(MotionLoop motion, TreeView tree, WeightCells wmap, Sample
                     wmap.observe_collision(x_new, &goal[0], it, True)
                     continue
                 return LOOP_SOLVED, done, tree.add(&goal[0], i_new, tree.costs[i_new] + d_goal)
+    finally:
+        motion.leave()
+    return LOOP_BUDGET, done, -1
+
+
+# --------------------------------------------------------------------------
+# BP-RRT*: one stage's iterations (the stage logic, the BP network and the region
+# updates stay in Python, once per stage).
+
+cdef enum:  # BP-RRT*'s per-stage state passed in ``state``
+    BP_BEST_GOAL = 0
+    BP_STAGE_VALID = 1
+
+
+def bp_rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children, SampleStream samples,
+                           const double[::1] goal, double goal_bias, double step, double gamma, double cap,
+                           double inv_d, const double[::1] cumulative, const double[:, ::1] cell_lower,
+                           const double[::1] cell, double[::1] stage_attempts, double[::1] stage_valid,
+                           double[::1] state, Py_ssize_t iterations):
+    """At most ``iterations`` iterations of BPRRTStar._search's loop body within one stage
+    (no recorder), the split sampler's regions given by ``cumulative`` (its cumulative
+    probabilities), ``cell_lower`` and ``cell``; returns at the first iteration that
+    connects a node to the goal. ``state``: the best goal distance, the stage's valid
+    expansions. Returns (code, iterations done, the goal-connected node or -1)."""
+    cdef int d = motion.dim
+    cdef double x_rand[MAXD]
+    cdef double x_near[MAXD]
+    cdef double x_new[MAXD]
+    cdef double unit[MAXD]
+    cdef Py_ssize_t done = 0, i_near, i_new, i, n, region, k = cumulative.shape[0]
+    cdef double radius, coin, d_goal
+    cdef bint valid
+    cdef int64_t[::1] near, stack
+    cdef double[::1] dist
+    cdef unsigned char[::1] ok
+    motion.enter()
+    try:
+        while done < iterations:
+            done += 1
+            region = -1
+            if goal_bias > 0.0 and samples.draw_coin() < goal_bias:
+                for i in range(d):
+                    x_rand[i] = goal[i]
+            else:  # SplitSampler.sample(unit.uniform(), unit.coin())
+                samples.draw_uniform(unit, d)
+                coin = samples.draw_coin()
+                region = 0  # searchsorted(cumulative, coin, side="right"), capped at k - 1
+                while region < k and cumulative[region] <= coin:
+                    region += 1
+                region = min(region, k - 1)
+                for i in range(d):
+                    x_rand[i] = cell_lower[region, i] + unit[i] * cell[i]
+            i_near = tree.nearest(x_rand)
+            for i in range(d):
+                x_near[i] = tree.node(i_near)[i]
+            steer_point(x_near, x_rand, step, x_new, d)
+            valid = motion.free(x_near, x_new)
+            if region >= 0:
+                stage_attempts[region] += 1.0
+                if valid:
+                    stage_valid[region] += 1.0
+            if not valid:
+                continue
+            state[BP_STAGE_VALID] += 1.0
+            n = tree.size + 1
+            radius = min(gamma * pow(log(<double>n) / n, inv_d), cap) if n > 1 else cap
+            if near is None or near.shape[0] < n:
+                near = np.empty(2 * n, dtype=np.int64)
+                stack = np.empty(2 * n, dtype=np.int64)
+                dist = np.empty(2 * n)
+                ok = np.empty(2 * n, dtype=np.uint8)
+            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack)
+            d_goal = distance(x_new, &goal[0], d)
+            state[BP_BEST_GOAL] = min(state[BP_BEST_GOAL], d_goal)
+            if d_goal <= step and motion.free(x_new, &goal[0]):
+                return LOOP_SOLVED, done, i_new
     finally:
         motion.leave()
     return LOOP_BUDGET, done, -1

@@ -15,7 +15,7 @@ from ptm_drake.planners import compiled, make_planner
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
 
-COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect", "rrt_star", "dw_rrt"]
+COMPILED = ["rrt", "goal_bias_rrt", "rrt_connect", "rrt_star", "dw_rrt", "bp_rrt_star"]
 
 pytestmark = pytest.mark.skipif(not compiled_kernels_loaded(), reason="the compiled kernels are not built")
 

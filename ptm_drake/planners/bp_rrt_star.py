@@ -86,8 +86,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.geometry import ObstacleSet
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import SearchOutcome, Tree, UniformBatchSampler, check_options, resolve_range, steer
-from ptm_drake.planners.rrt_star import RRTStar, rewiring_radius_rule
+from ptm_drake.planners.rrt_star import RRTStar, rewiring_radius_constants, rewiring_radius_rule
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.space import (
     DiscreteMotionValidator,
@@ -184,6 +185,8 @@ class SphereEnvelopes:
         scale = max(1.0, float(np.abs(np.concatenate([self.lower, self.upper])).max(initial=0.0)))
         self.radii = np.concatenate([obstacles.radii, box_radii]) + obstacles.safe_distance + 1e-9 * scale
         self._set = ObstacleSet.from_arrays(dim, self.centers, self.radii)
+        self.compiled = self._set._kernels
+        """The set's compiled kernels (None without them), for the compiled BP-RRT* loop."""
         self._py_lower = self.lower.tolist()
         self._py_upper = self.upper.tolist()
 
@@ -464,16 +467,14 @@ class BPRRTStar(RRTStar):
         goal_nodes: list[int] = []
         solved_at = None
         first_solution_s = 0.0
-
-        stage_sizes: list[int] = []
-        stage_left = 0
-        stage_size = 0
-        stage_valid = 0
-        stage_features = None
-        rate = 0.5  # no stage yet: an uninformative valid-expansion rate
+        stages = _Stages(self, network, regions, start_goal)
         recorder = self.recorder
         if recorder is not None:
             recorder.begin(problem)
+        fast = compiled.usable(self, problem, termination) if recorder is None else None
+        if fast is not None and (motion.envelopes is None or motion.envelopes.compiled is not None):
+            return self._search_compiled(problem, termination, progress, tree, motion, regions, unit, stages,
+                                         step, *fast)
 
         while not termination(progress):
             if solved_at is not None and o.refine_iterations is not None \
@@ -481,21 +482,8 @@ class BPRRTStar(RRTStar):
                 break
             if progress.iterations:
                 self._notify(progress, [tree])
-            if stage_left == 0:
-                if stage_features is not None:
-                    rate = stage_valid / stage_size
-                    network.observe(stage_features, rate)
-                    regions.update()
-                stage_features = self._stage_features(tree, best_goal, start_goal, rate, regions,
-                                                      solved_at is not None)
-                y = network.predict(stage_features)
-                stage_size = int(round(o.stage_min + (o.stage_max - o.stage_min) * y))
-                stage_sizes.append(stage_size)
-                stage_left = stage_size
-                stage_valid = 0
-                if recorder is not None:
-                    recorder.stage(progress.iterations + 1, stage_features, y, stage_size)
-            stage_left -= 1
+            stages.begin_if_due(tree, best_goal, solved_at is not None, progress.iterations, recorder)
+            stages.left -= 1
             progress.iterations += 1
 
             region = -1
@@ -513,7 +501,7 @@ class BPRRTStar(RRTStar):
                 regions.record(region, valid)
             if not valid:
                 continue
-            stage_valid += 1
+            stages.valid += 1
             cost, i_new = self._insert(tree, children, motion, i_near, x_new)
             d_goal = float(np.linalg.norm(goal - x_new))
             best_goal = min(best_goal, d_goal)
@@ -525,19 +513,100 @@ class BPRRTStar(RRTStar):
                     progress.solved = True
             if goal_nodes:
                 progress.best_length = self._best_goal_cost(tree, goal_nodes, goal)
+        return self._bp_outcome(problem, tree, goal_nodes, first_solution_s, progress, stages, regions, motion)
 
+    def _bp_outcome(self, problem, tree, goal_nodes, first_solution_s, progress, stages, regions,
+                    motion) -> SearchOutcome:
         extra = {
-            "stages": len(stage_sizes),
-            "stage_sizes": stage_sizes[: self.MAX_REPORTED_STAGES],
+            "stages": len(stages.sizes),
+            "stage_sizes": stages.sizes[: self.MAX_REPORTED_STAGES],
             "regions": regions.count,
             "envelopes": motion.envelopes.count if motion.envelopes is not None else 0,
             "envelope_tested": motion.tested,
             "envelope_certified": motion.certified,
         }
-        if solved_at is None:
-            return SearchOutcome(Status.TIMEOUT, np.zeros((0, dim)), [tree], progress.elapsed, extra=extra,
-                                 certified_motions=motion.certified)
-        path = self._goal_path(tree, goal_nodes, goal)
+        if not goal_nodes:
+            return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed,
+                                 extra=extra, certified_motions=motion.certified)
+        path = self._goal_path(tree, goal_nodes, problem.goal)
         extra["first_solution_s"] = first_solution_s
         return SearchOutcome(Status.EXACT_SOLUTION, path, [tree], progress.elapsed, extra=extra,
                              certified_motions=motion.certified)
+
+    def _search_compiled(self, problem, termination, progress, tree, motion, regions, unit, stages, step, loop,
+                         cap) -> SearchOutcome:
+        """The loop of :meth:`_search` in compiled code, a stage at most per call, without a
+        recorder (same samples, stages, nodes, path and counts)."""
+        o, kernels = self.options, compiled._kernels
+        if motion.envelopes is not None:
+            loop.set_envelopes(motion.envelopes.compiled, motion.envelopes.lower, motion.envelopes.upper)
+        gamma, radius_cap = rewiring_radius_constants(o.gamma, o.max_radius, step, problem.space)
+        view, stream, children = kernels.TreeView(tree), kernels.SampleStream(), kernels.ChildLists()
+        stream.bind(unit)
+        state = np.array([stages.start_goal, 0.0])  # the best goal distance, the stage's valid expansions
+        goal_nodes: list[int] = []
+        solved_at, first_solution_s = None, 0.0
+        chunks = compiled.Chunks(cap)
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            if solved_at is not None and o.refine_iterations is not None:
+                n = min(n, solved_at + o.refine_iterations - progress.iterations)
+                if n <= 0:
+                    break
+            stages.begin_if_due(tree, float(state[0]), solved_at is not None, progress.iterations, None)
+            state[1] = stages.valid
+            n = min(n, stages.left)
+            code, done, i_goal = kernels.bp_rrt_star_iterations(
+                loop, view, children, stream, problem.goal, o.goal_bias, step, gamma, radius_cap,
+                1.0 / problem.space.dim, regions._cumulative, regions.cell_lower, regions.cell,
+                regions._stage_attempts, regions._stage_valid, state, n)
+            chunks.done(done)
+            stream.store()
+            stages.left -= done
+            stages.valid = int(state[1])
+            progress.iterations += done
+            problem.motion.motion_checks += loop.take_checks()
+            tested, certified = loop.take_envelope_counts()
+            motion.tested += tested
+            motion.certified += certified
+            if code == compiled.SOLVED:
+                goal_nodes.append(i_goal)
+                if solved_at is None:
+                    solved_at, first_solution_s = progress.iterations, progress.elapsed
+                    progress.solved = True
+            if goal_nodes:
+                progress.best_length = self._best_goal_cost(tree, goal_nodes, problem.goal)
+        return self._bp_outcome(problem, tree, goal_nodes, first_solution_s, progress, stages, regions, motion)
+
+
+class _Stages:
+    """The stepwise sampling's stages: the BP network sizes each from the stage features,
+    learns from the rate the last one reached, and the regions re-adapt between them."""
+
+    def __init__(self, planner: BPRRTStar, network: StageSizeNetwork, regions: SplitSampler, start_goal: float):
+        self.planner, self.network, self.regions, self.start_goal = planner, network, regions, start_goal
+        self.sizes: list[int] = []
+        self.left = 0
+        self.size = 0
+        self.valid = 0
+        self.features = None
+        self.rate = 0.5  # no stage yet: an uninformative valid-expansion rate
+
+    def begin_if_due(self, tree: Tree, best_goal: float, solved: bool, iteration: int, recorder) -> None:
+        """Start the next stage when the current one is used up."""
+        if self.left:
+            return
+        o = self.planner.options
+        if self.features is not None:
+            self.rate = self.valid / self.size
+            self.network.observe(self.features, self.rate)
+            self.regions.update()
+        self.features = self.planner._stage_features(tree, best_goal, self.start_goal, self.rate, self.regions,
+                                                     solved)
+        y = self.network.predict(self.features)
+        self.size = int(round(o.stage_min + (o.stage_max - o.stage_min) * y))
+        self.sizes.append(self.size)
+        self.left = self.size
+        self.valid = 0
+        if recorder is not None:
+            recorder.stage(iteration + 1, self.features, y, self.size)
