@@ -807,3 +807,47 @@ def bp_rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children
     finally:
         motion.leave()
     return LOOP_BUDGET, done, -1
+
+
+# --------------------------------------------------------------------------
+# Tree.nearest and Tree.min_sq_distance for the Python loops (IRPA, any validator).
+
+def nearest_node(const double[:, :] nodes, Py_ssize_t size, const double[:] x):
+    """argmin of Tree.sq_distances(x) over the first ``size`` nodes (the first least)."""
+    cdef double p[MAXD]
+    cdef double q[MAXD]
+    cdef int i, d = nodes.shape[1]
+    cdef Py_ssize_t k, best_k = 0
+    cdef double s, best = INFINITY
+    if d > MAXD or x.shape[0] != d or size > nodes.shape[0]:
+        raise ValueError("nearest_node: shapes")
+    for i in range(d):
+        q[i] = x[i]
+    for k in range(size):
+        for i in range(d):
+            p[i] = nodes[k, i]
+        s = tree_sq_distance(p, q, d)
+        if s < best:
+            best = s
+            best_k = k
+    return best_k
+
+
+def min_sq_distance(const double[:, :] nodes, Py_ssize_t size, const double[:] x):
+    """min of Tree.sq_distances(x) over the first ``size`` nodes (inf for none)."""
+    cdef double p[MAXD]
+    cdef double q[MAXD]
+    cdef int i, d = nodes.shape[1]
+    cdef Py_ssize_t k
+    cdef double s, best = INFINITY
+    if d > MAXD or x.shape[0] != d or size > nodes.shape[0]:
+        raise ValueError("min_sq_distance: shapes")
+    for i in range(d):
+        q[i] = x[i]
+    for k in range(size):
+        for i in range(d):
+            p[i] = nodes[k, i]
+        s = tree_sq_distance(p, q, d)
+        if s < best:
+            best = s
+    return best

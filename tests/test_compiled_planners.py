@@ -79,3 +79,35 @@ def test_rrt_star_refining_after_its_first_solution_gives_the_python_loops_run(m
             runs.append((r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.path.tolist(),
                          r.tree_parents.tolist(), r.extra.keys()))
         assert runs[0][0].value == "exact_solution" and runs[1] == runs[0]
+
+
+@pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])
+def test_the_compiled_nearest_node_gives_irpas_runs(scene, monkeypatch):
+    # Tree.nearest and Tree.min_sq_distance (IRPA's nearest node and barrier marks) in
+    # compiled code against numpy's argmin and min of Tree.sq_distances.
+    from ptm_drake.planners import base
+
+    scenario = load_scenario(scene)
+    kernels = base._kernels
+    for seed in range(5):
+        for termination in (TimeLimit(10.0) | ExactSolution(), IterationLimit(20 + 7 * seed)):
+            runs = []
+            for k in (None, kernels):
+                monkeypatch.setattr(base, "_kernels", k)
+                r = make_planner("irpa", rng=np.random.default_rng(seed)).solve(build_problem(scenario), termination)
+                runs.append((r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries,
+                             r.path.tolist(), r.tree_nodes.tolist(), r.tree_parents.tolist()))
+            assert runs[1] == runs[0], f"seed {seed} {termination}"
+
+
+def test_tree_nearest_takes_any_vector():
+    from ptm_drake.planners.base import Tree
+
+    dut = Tree(2)
+    for p in ([0.0, 0.0], [1.0, 1.0], [2.0, 0.0]):
+        dut.add(np.array(p), -1, 0.0)
+    assert dut.nearest(np.array([1.9, 0.2])) == 2
+    assert dut.nearest([1, 1]) == 1                      # a list of ints: the numpy path
+    strided = np.array([[0.0, 5.0], [0.1, 0.1]])[:, 1]  # (5.0, 0.1), a strided view
+    assert dut.nearest(strided) == int(np.argmin(dut.sq_distances(strided))) == 2
+    assert dut.min_sq_distance(np.array([1.0, 2.0])) == 1.0

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ptm_drake.geometry import _geometry_kernels as _kernels
 from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition, path_length
 from ptm_drake.space import CheckerError
 from ptm_drake.validation import segments_valid
@@ -168,7 +169,23 @@ class Tree:
         return np.einsum("nd,nd->n", d, d)
 
     def nearest(self, x) -> int:
+        """The first node of least squared distance to x."""
+        if _kernels is not None and self.dim <= _kernels.MAX_DIM and self.size:
+            try:  # the same sums as sq_distances, without the (N, d) temporaries
+                return _kernels.nearest_node(self._nodes, self.size, x)
+            except (TypeError, ValueError):  # not a float64 vector of the tree's dimension
+                pass
         return int(np.argmin(self.sq_distances(x)))
+
+    def min_sq_distance(self, x) -> float:
+        """min of :meth:`sq_distances` (inf for an empty tree)."""
+        if _kernels is not None and self.dim <= _kernels.MAX_DIM:
+            try:
+                return _kernels.min_sq_distance(self._nodes, self.size, x)
+            except (TypeError, ValueError):
+                pass
+        d2 = self.sq_distances(x)
+        return float(d2.min()) if d2.size else math.inf
 
     def near(self, x, radius: float) -> np.ndarray:
         return np.nonzero(self.sq_distances(x) <= radius * radius)[0]

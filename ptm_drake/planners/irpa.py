@@ -469,7 +469,7 @@ class _Search:
         # Phi >= goal distance, so this cheap test rejects most bad moves early.
         if self.gating and not gate_open and self.length_potential and d_goal >= self.phi[i_near]:
             return self._gated()
-        if o.barrier_marks and tree.size > 1 and float(tree.sq_distances(x_new).min()) < self.barrier_r2:
+        if o.barrier_marks and tree.size > 1 and tree.min_sq_distance(x_new) < self.barrier_r2:
             self.extra["barrier_rejections"] += 1
             return None
         r_new, phi_new, c_new = self._probe(x_new, d_goal)
@@ -487,6 +487,8 @@ class _Search:
                           known_invalid=trivial, features=f_new, sequence=seq, iteration=self.progress.iterations)
 
     def _nearest(self, x) -> int:
+        if not (self.prune and self.n_dead):
+            return self.tree.nearest(x)
         d2 = self.tree.sq_distances(x)
         if self.prune and self.n_dead:
             d2 = d2 + self.dead_pen[: self.tree.size]
