@@ -33,6 +33,8 @@ def test_the_compiled_kernels_are_loaded_where_required():
         pytest.skip("PTM_DRAKE_REQUIRE_KERNELS is not set")
     assert compiled_kernels_loaded(), "ptm_drake._geometry_kernels did not import"
     assert ObstacleSet(2, [Sphere((0.0, 0.0), 1.0)])._kernels is not None
+    from ptm_drake.planners import compiled
+    assert compiled.loops_loaded(), "the compiled planner loops (_planner_loops.pxi) are missing: a stale build?"
 
 
 # --------------------------------------------------------------------------

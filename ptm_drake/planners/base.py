@@ -15,6 +15,9 @@ from ptm_drake.problem import PlanResult, Problem, Progress, Status, Termination
 from ptm_drake.space import CheckerError
 from ptm_drake.validation import segments_valid
 
+if _kernels is not None and not hasattr(_kernels, "nearest_node"):
+    _kernels = None  # a build from before the compiled nearest node: numpy answers
+
 __all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
            "RANGE_FRACTION", "resolve_range", "check_length", "check_options", "coerce_option"]
 

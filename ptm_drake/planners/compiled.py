@@ -22,7 +22,7 @@ from ptm_drake import geometry
 from ptm_drake.problem import AnyOf, ExactSolution, IterationLimit, TimeLimit
 from ptm_drake.space import ObstacleMotionValidator
 
-__all__ = ["ENABLED", "Chunks", "motion_loop", "iteration_cap", "usable", "NEED_SAMPLES", "NEED_COINS", "SOLVED"]
+__all__ = ["ENABLED", "loops_loaded", "Chunks", "motion_loop", "iteration_cap", "usable", "NEED_SAMPLES", "NEED_COINS", "SOLVED"]
 
 ENABLED = True
 """Switch for tests and measurements: False runs every planner on its Python loop."""
@@ -31,6 +31,13 @@ SOLVED, NEED_SAMPLES, NEED_COINS = 1, 2, 3
 """The loops' return codes (LOOP_* in _planner_loops.pxi); 0 is "iterations done"."""
 
 _kernels = geometry._geometry_kernels
+if _kernels is not None and not hasattr(_kernels, "bp_rrt_star_iterations"):
+    _kernels = None  # a build from before the planner loops: the Python loops run (PTM_DRAKE_REQUIRE_KERNELS fails)
+
+
+def loops_loaded() -> bool:
+    """True when the compiled planner loops imported (with the geometry kernels)."""
+    return _kernels is not None
 
 
 class _Unbounded(Exception):
