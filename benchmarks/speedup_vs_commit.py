@@ -11,7 +11,9 @@ planning times.
     python -m benchmarks.speedup_vs_commit --old 3f0ce79             # paper-2d, 20 seeds x 3 rounds
     python -m benchmarks.speedup_vs_commit --old 3f0ce79 --scenario ptm_drake/bench/suite/maze-8x8.yaml
 
-Prints one row per planner: solved, median time old and new (ms), new / old.
+Prints one row per planner: solved, median time old and new (ms), new / old; then the same
+for the CPU time of the planning thread (``time.thread_time`` around ``solve``), which on a
+shared, loaded machine does not count the time the run waited for a core.
 """
 
 from __future__ import annotations
@@ -44,8 +46,9 @@ for name in planners:
     for seed in range(seeds):
         problem = build_problem(sc)
         planner = make_planner(name, rng=np.random.default_rng(seed))
+        cpu = time.thread_time()
         result = planner.solve(problem, TimeLimit(limit) | ExactSolution())  # first-solution mode
-        rows.append([bool(result.success), float(result.planning_time_s)])
+        rows.append([bool(result.success), float(result.planning_time_s), time.thread_time() - cpu])
     out[name] = rows
 print(json.dumps(out))
 """
@@ -78,6 +81,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     planners = args.planners.split(",")
     times = {side: {p: [] for p in planners} for side in ("old", "new")}
+    cpu = {side: {p: [] for p in planners} for side in ("old", "new")}
     solved = {side: {p: 0 for p in planners} for side in ("old", "new")}
     with tempfile.TemporaryDirectory() as tmp:
         old_tree = _worktree(args.old, Path(tmp))
@@ -85,20 +89,23 @@ def main(argv=None) -> None:
             for _ in tqdm(range(args.rounds), desc="rounds (old and new)"):
                 for side, tree in (("old", old_tree), ("new", ROOT)):
                     for name, rows in _run(tree, args, planners).items():
-                        times[side][name] += [t for _, t in rows]
-                        solved[side][name] += sum(ok for ok, _ in rows)
+                        times[side][name] += [t for _, t, _ in rows]
+                        cpu[side][name] += [c for _, _, c in rows]
+                        solved[side][name] += sum(ok for ok, _, _ in rows)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old_tree)],
                            capture_output=True)
     total = args.seeds * args.rounds
     print(f"{args.scenario}: median planning time (ms), seeds 0-{args.seeds - 1} x {args.rounds} rounds, "
           f"old = {args.old}, new = this checkout, interleaved")
-    print(f"| planner | solved old | solved new | old (ms) | new (ms) | new / old |")
-    print("|---|---|---|---|---|---|")
-    for name in planners:
-        old, new = statistics.median(times["old"][name]), statistics.median(times["new"][name])
-        print(f"| {name} | {solved['old'][name]}/{total} | {solved['new'][name]}/{total} | {1000 * old:.2f} | "
-              f"{1000 * new:.2f} | {new / old:.3f} |")
+    for label, table in (("planning time (wall clock)", times), ("CPU time of the planning thread", cpu)):
+        print(f"\n{label}, median")
+        print(f"| planner | solved old | solved new | old (ms) | new (ms) | new / old |")
+        print("|---|---|---|---|---|---|")
+        for name in planners:
+            old, new = statistics.median(table["old"][name]), statistics.median(table["new"][name])
+            print(f"| {name} | {solved['old'][name]}/{total} | {solved['new'][name]}/{total} | {1000 * old:.2f} | "
+                  f"{1000 * new:.2f} | {new / old:.3f} |")
 
 
 if __name__ == "__main__":
