@@ -851,3 +851,19 @@ def min_sq_distance(const double[:, :] nodes, Py_ssize_t size, const double[:] x
         if s < best:
             best = s
     return best
+
+
+def within_any(const double[:, :] positions, const double[:] radii, const double[:] x):
+    """SensorField.covered for one point x: some |x - p_j|^2 <= r_j^2 (the squares and
+    their sum in numpy's order)."""
+    cdef double diff[MAXD]
+    cdef int i, d = positions.shape[1]
+    cdef Py_ssize_t j
+    if d > MAXD or x.shape[0] != d or radii.shape[0] != positions.shape[0]:
+        raise ValueError("within_any: shapes")
+    for j in range(positions.shape[0]):
+        for i in range(d):
+            diff[i] = x[i] - positions[j, i]
+        if dot_in_order(diff, d) <= radii[j] * radii[j]:
+            return True
+    return False

@@ -25,7 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.space import StateValidityChecker
+
+_within_any = getattr(_geometry_kernels, "within_any", None)
+"""The compiled one-point coverage test (None without the kernels, or with a stale build)."""
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
            "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
@@ -224,6 +228,11 @@ class SensorField:
                 with np.errstate(over="ignore"):
                     out[rest] = d * d <= radius * radius
             return out
+        if p.shape[0] == 1 and _within_any is not None:  # one point (IRPA's dead zones): no temporaries
+            try:
+                return np.array([_within_any(self.positions, self.radii, p[0])])
+            except (TypeError, ValueError):  # not float64 arrays of the kernels' dimensions
+                pass
         out = np.empty(p.shape[0], dtype=bool)
         rows = max(1, _PAIRS // len(self))
         with np.errstate(over="ignore", invalid="ignore"):  # a radius of 1e200 covers all: inf

@@ -111,3 +111,17 @@ def test_tree_nearest_takes_any_vector():
     strided = np.array([[0.0, 5.0], [0.1, 0.1]])[:, 1]  # (5.0, 0.1), a strided view
     assert dut.nearest(strided) == int(np.argmin(dut.sq_distances(strided))) == 2
     assert dut.min_sq_distance(np.array([1.0, 2.0])) == 1.0
+
+
+def test_one_point_coverage_is_the_batch_answer():
+    # SensorField.covered answers one point in compiled code (IRPA's dead zones), many with numpy.
+    from ptm_drake.sensors import SensorField
+
+    rng = np.random.default_rng(0)
+    for dim in (2, 3):
+        for _ in range(50):
+            m = int(rng.integers(1, 30))
+            dut = SensorField(rng.uniform(0, 10, (m, dim)), rng.uniform(0.1, 3, m))
+            points = rng.uniform(0, 10, (40, dim))
+            points[0] = dut.positions[0] + np.eye(dim)[0] * dut.radii[0]  # on a sensor's rim
+            assert [bool(dut.covered(p)[0]) for p in points] == dut.covered(points).tolist()

@@ -268,6 +268,7 @@ class _Search:
         self.planner, self.problem, self.progress, self.sensors = planner, problem, progress, sensors
         space = problem.space
         self.goal, self.motion = problem.goal, problem.motion
+        self.goal_list = problem.goal.tolist()
         self.lower, self.upper = space.lower, space.upper
         self.bounds_lower, self.bounds_upper = space.lower.tolist(), space.upper.tolist()
         self.recorder = planner.recorder
@@ -464,7 +465,7 @@ class _Search:
             x_new, length = x_rand.copy(), dist
         else:
             x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
-        d_goal = math.dist(x_new, goal)
+        d_goal = math.dist(x_new.tolist(), self.goal_list)  # the same floats, without numpy scalars
         gate_open = gate_open or self.rejections >= o.max_rejections
         # Phi >= goal distance, so this cheap test rejects most bad moves early.
         if self.gating and not gate_open and self.length_potential and d_goal >= self.phi[i_near]:
