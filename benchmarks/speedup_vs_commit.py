@@ -10,6 +10,7 @@ planning times.
 
     python -m benchmarks.speedup_vs_commit --old 3f0ce79             # paper-2d, 20 seeds x 3 rounds
     python -m benchmarks.speedup_vs_commit --old 3f0ce79 --scenario ptm_drake/bench/suite/maze-8x8.yaml
+    python -m benchmarks.speedup_vs_commit --old 1eb0b85 --build    # an old commit with compiled kernels
 
 Prints one row per planner: solved, median time old and new (ms), new / old; then the same
 for the CPU time of the planning thread (``time.thread_time`` around ``solve``), which on a
@@ -54,10 +55,13 @@ print(json.dumps(out))
 """
 
 
-def _worktree(commit: str, where: Path) -> Path:
+def _worktree(commit: str, where: Path, build: bool) -> Path:
     path = where / f"old-{commit}"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", str(path), commit],
                    check=True, capture_output=True)
+    if build and (path / "setup.py").exists():  # the old commit's compiled kernels, as its install would have them
+        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=str(path), check=True,
+                       capture_output=True)
     return path
 
 
@@ -78,13 +82,16 @@ def main(argv=None) -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--time-limit", type=float, default=5.0)
     ap.add_argument("--planners", default=",".join(PLANNERS))
+    ap.add_argument("--build", action="store_true",
+                    help="build the old commit's extension in its worktree (commits that have setup.py); "
+                         "without it such a commit runs on its numpy fallback")
     args = ap.parse_args(argv)
     planners = args.planners.split(",")
     times = {side: {p: [] for p in planners} for side in ("old", "new")}
     cpu = {side: {p: [] for p in planners} for side in ("old", "new")}
     solved = {side: {p: 0 for p in planners} for side in ("old", "new")}
     with tempfile.TemporaryDirectory() as tmp:
-        old_tree = _worktree(args.old, Path(tmp))
+        old_tree = _worktree(args.old, Path(tmp), args.build)
         try:
             for _ in tqdm(range(args.rounds), desc="rounds (old and new)"):
                 for side, tree in (("old", old_tree), ("new", ROOT)):
