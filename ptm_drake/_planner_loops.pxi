@@ -867,3 +867,43 @@ def within_any(const double[:, :] positions, const double[:] radii, const double
         if dot_in_order(diff, d) <= radii[j] * radii[j]:
             return True
     return False
+
+
+def irpa_move(const double[:, :] nodes, Py_ssize_t i_near, const double[:] x_rand, const double[:] goal,
+              double radius, double goal_dist_near, bint adaptive, double gain, double step_min,
+              double step_max, double step_fixed):
+    """IRPA's move from node i_near towards x_rand (irpa._Search._adaptive_move_numpy, the
+    reference): (x_new, length), or None when x_rand is the node itself."""
+    cdef double direction[MAXD]
+    cdef double unit[MAXD]
+    cdef double to_goal[MAXD]
+    cdef int i, d = nodes.shape[1]
+    cdef double dist, cos_goal = 0.0, step, s = 0.0
+    if d > MAXD or x_rand.shape[0] != d or goal.shape[0] != d:
+        raise ValueError("irpa_move: shapes")
+    for i in range(d):
+        direction[i] = x_rand[i] - nodes[i_near, i]
+    dist = sqrt(dot_in_order(direction, d))
+    if dist == 0.0:
+        return None
+    if adaptive and goal_dist_near > 0:
+        for i in range(d):
+            unit[i] = direction[i] / dist
+            to_goal[i] = goal[i] - nodes[i_near, i]
+            s += unit[i] * to_goal[i]
+        cos_goal = s / goal_dist_near
+    if adaptive:  # clip(R + k_t step_min cos, step_min, step_max), as Python's min(max(...))
+        step = radius + gain * step_min * cos_goal
+        step = step_min if step_min > step else step
+        step = step_max if step_max < step else step
+    else:
+        step = step_fixed
+    out = np.empty(d)
+    cdef double[::1] x_new = out
+    if dist <= step:
+        for i in range(d):
+            x_new[i] = x_rand[i]
+        return out, dist
+    for i in range(d):
+        x_new[i] = nodes[i_near, i] + direction[i] * (step / dist)
+    return out, step

@@ -125,3 +125,21 @@ def test_one_point_coverage_is_the_batch_answer():
             points = rng.uniform(0, 10, (40, dim))
             points[0] = dut.positions[0] + np.eye(dim)[0] * dut.radii[0]  # on a sensor's rim
             assert [bool(dut.covered(p)[0]) for p in points] == dut.covered(points).tolist()
+
+
+@pytest.mark.parametrize("options", [{}, {"adaptive_step": False}, {"gating": False, "equilibrium_gain": 2.0}])
+def test_irpas_compiled_move_gives_the_numpy_moves_runs(options, monkeypatch):
+    from ptm_drake.planners import irpa
+
+    scenario = load_scenario("paper-2d")
+    compiled_move = irpa._irpa_move
+    assert compiled_move is not None
+    for seed in range(4):
+        runs = []
+        for move in (None, compiled_move):
+            monkeypatch.setattr(irpa, "_irpa_move", move)
+            r = irpa.IRPA(rng=np.random.default_rng(seed), options=irpa.IRPAOptions(**options)).solve(
+                build_problem(scenario), TimeLimit(10.0) | ExactSolution())
+            runs.append((r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries,
+                         r.path.tolist(), r.tree_nodes.tolist()))
+        assert runs[1] == runs[0], f"seed {seed}"

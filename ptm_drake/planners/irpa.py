@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.config import ConfigError
+from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_range, check_options
 from ptm_drake.postprocess import refine
@@ -158,6 +159,10 @@ class IRPAOptions:
                 raise ValueError(f"IRPAOptions.{name} must be one of {', '.join(map(repr, allowed))}, "
                                  f"got {getattr(self, name)!r}")
         check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+
+
+_irpa_move = getattr(_geometry_kernels, "irpa_move", None)
+"""The compiled adaptive move (None without the kernels, or with a stale build)."""
 
 
 def _out_of_time(termination: TerminationCondition, progress: Progress) -> bool:
@@ -451,20 +456,11 @@ class _Search:
         o, goal, tree = self.o, self.goal, self.tree
         x_rand = goal if (o.goal_bias > 0 and self.sampler.coin() < o.goal_bias) else self.sampler.uniform()
         i_near = self._nearest(x_rand)
-        x_near = tree.nodes[i_near]
-        direction = x_rand - x_near
-        dist = math.sqrt(float(direction @ direction))
-        if dist == 0.0:
+        move = self._adaptive_move(i_near, x_rand)
+        if move is None:
             return None
+        x_new, length = move
         radius = self.radii[i_near]  # R: the real-time safety radius (0 when unknown)
-        cos_goal = 0.0
-        if self.adaptive and self.goal_dist[i_near] > 0:
-            cos_goal = float((direction / dist) @ (goal - x_near)) / self.goal_dist[i_near]
-        step = self._adaptive_step(radius, cos_goal)
-        if dist <= step:
-            x_new, length = x_rand.copy(), dist
-        else:
-            x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
         d_goal = math.dist(x_new.tolist(), self.goal_list)  # the same floats, without numpy scalars
         gate_open = gate_open or self.rejections >= o.max_rejections
         # Phi >= goal distance, so this cheap test rejects most bad moves early.
@@ -486,6 +482,30 @@ class _Search:
         return _Candidate(i_near=i_near, x_new=x_new, length=length, radius_near=radius, goal_distance=d_goal,
                           clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
                           known_invalid=trivial, features=f_new, sequence=seq, iteration=self.progress.iterations)
+
+    def _adaptive_move(self, i_near: int, x_rand):
+        """(x_new, length): the adaptive step from node i_near towards x_rand (None: x_rand is
+        that node). Compiled when the kernels are built; the numpy reference otherwise."""
+        if _irpa_move is not None:
+            o = self.o
+            return _irpa_move(self.tree._nodes, i_near, x_rand, self.goal, self.radii[i_near],
+                              self.goal_dist[i_near], self.adaptive, o.equilibrium_gain, self.step_min,
+                              self.step_max, self.step_fixed)
+        return self._adaptive_move_numpy(i_near, x_rand)
+
+    def _adaptive_move_numpy(self, i_near: int, x_rand):
+        x_near = self.tree.nodes[i_near]
+        direction = x_rand - x_near
+        dist = math.sqrt(float(direction @ direction))
+        if dist == 0.0:
+            return None
+        cos_goal = 0.0
+        if self.adaptive and self.goal_dist[i_near] > 0:
+            cos_goal = float((direction / dist) @ (self.goal - x_near)) / self.goal_dist[i_near]
+        step = self._adaptive_step(self.radii[i_near], cos_goal)
+        if dist <= step:
+            return x_rand.copy(), dist
+        return x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
 
     def _nearest(self, x) -> int:
         if not (self.prune and self.n_dead):
