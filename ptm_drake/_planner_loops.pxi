@@ -444,8 +444,10 @@ cdef class ChildLists:
 
 cdef Py_ssize_t rrt_star_insert(MotionLoop motion, TreeView tree, ChildLists children, Py_ssize_t i_near,
                                 const double* x_new, double radius, int64_t[::1] near,
-                                double[::1] dist, unsigned char[::1] ok, int64_t[::1] stack) except -1:
-    """RRTStar._insert: choose the parent, add x_new, rewire the neighbours through it."""
+                                double[::1] dist, unsigned char[::1] ok, int64_t[::1] stack,
+                                double rewire_eps) except -1:
+    """RRTStar._insert: choose the parent, add x_new, rewire the neighbours (those it shortens by
+    more than ``rewire_eps``) through it."""
     cdef int d = motion.dim
     cdef double r2 = radius * radius, via, best, new_cost
     cdef Py_ssize_t n = 0, i, j, k, parent = i_near, i_new
@@ -472,7 +474,7 @@ cdef Py_ssize_t rrt_star_insert(MotionLoop motion, TreeView tree, ChildLists chi
     children.reserve(tree.size)
     children.append(parent, i_new)
     for j in range(n):  # `better` is decided before any rewiring, as in the Python planner
-        ok[j] = ok[j] and cost + dist[j] < tree.costs[near[j]] - 1e-12
+        ok[j] = ok[j] and cost + dist[j] < tree.costs[near[j]] - rewire_eps
     for j in range(n):
         if ok[j]:
             k = near[j]
@@ -485,7 +487,7 @@ cdef Py_ssize_t rrt_star_insert(MotionLoop motion, TreeView tree, ChildLists chi
 
 def rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children, SampleStream samples,
                         const double[::1] goal, double goal_bias, double step, double gamma, double cap,
-                        double inv_d, Py_ssize_t iterations):
+                        double inv_d, double rewire_eps, Py_ssize_t iterations):
     """At most ``iterations`` iterations of RRTStar._search's loop body; returns at the
     first iteration that connects a node to the goal. The radius rule is
     rewiring_radius_rule's: min(gamma (ln n / n)^(1/d), cap), cap for n <= 1.
@@ -540,7 +542,8 @@ def rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children, S
                 stack = np.empty(2 * n, dtype=np.int64)
                 dist = np.empty(2 * n)
                 ok = np.empty(2 * n, dtype=np.uint8)
-            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack)
+            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack,
+                                    rewire_eps)
             if distance(x_new, &goal[0], d) <= step and motion.free(x_new, &goal[0]):
                 return LOOP_SOLVED, done, i_new
     finally:
@@ -746,7 +749,7 @@ def bp_rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children
                            const double[::1] goal, double goal_bias, double step, double gamma, double cap,
                            double inv_d, const double[::1] cumulative, const double[:, ::1] cell_lower,
                            const double[::1] cell, double[::1] stage_attempts, double[::1] stage_valid,
-                           double[::1] state, Py_ssize_t iterations):
+                           double[::1] state, double rewire_eps, Py_ssize_t iterations):
     """At most ``iterations`` iterations of BPRRTStar._search's loop body within one stage
     (no recorder), the split sampler's regions given by ``cumulative`` (its cumulative
     probabilities), ``cell_lower`` and ``cell``; returns at the first iteration that
@@ -799,7 +802,8 @@ def bp_rrt_star_iterations(MotionLoop motion, TreeView tree, ChildLists children
                 stack = np.empty(2 * n, dtype=np.int64)
                 dist = np.empty(2 * n)
                 ok = np.empty(2 * n, dtype=np.uint8)
-            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack)
+            i_new = rrt_star_insert(motion, tree, children, i_near, x_new, radius, near, dist, ok, stack,
+                                    rewire_eps)
             d_goal = distance(x_new, &goal[0], d)
             state[BP_BEST_GOAL] = min(state[BP_BEST_GOAL], d_goal)
             if d_goal <= step and motion.free(x_new, &goal[0]):

@@ -40,6 +40,14 @@ backtrack_step`` of path the spacing grows (a map written in millimetres would o
 resample a 60 m path into 300,000 points every round)."""
 
 
+EXPENSIVE_MIN_GAIN = 0.005
+"""Least relative gain of a refinement round that makes another round worth it with an
+expensive validator. On the robot (paper-2d, base joints, seeds 0-2) the rounds it drops
+shortened the paths by 0.002-0.25 % each (55.097 -> 55.098, 56.734 -> 56.753, 55.073 ->
+55.111) and cost 10-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
+4697 -> 2716)."""
+
+
 def densify(path: np.ndarray, spacing: float) -> np.ndarray:
     """Insert points so consecutive waypoints are at most ``spacing`` apart."""
     path = np.asarray(path, float)
@@ -57,26 +65,20 @@ def _farthest_valid(origin: np.ndarray, targets: np.ndarray, motion: MotionValid
     """Index of the farthest-indexed target whose link from ``origin`` is valid, or None.
 
     A cheap validator answers all links in one batched query. An expensive one
-    (``motion.expensive``) is asked farthest first, ``_EXPENSIVE_BATCH`` links per query,
-    until one is valid: the nearer valid links, each a fully sampled segment, are never
-    checked. Both give the same index.
+    (``motion.expensive``) is asked for the first valid link farthest first
+    (``motion.first_valid``): the nearer valid links, each a fully sampled segment, are
+    never certified. Both give the same index. (On the robot, paper-2d, base joints, seeds
+    0-2, before ``first_valid``: one link per query sampled 13.4k-22.5k configurations per
+    solve, 4 per query 15.8k-26.5k, 8 19.1k-29.0k, all at once 20.5k-30.1k: the same paths.)
     """
     n = len(targets)
     if not n:
         return None
-    batch = _EXPENSIVE_BATCH if getattr(motion, "expensive", False) else n
-    for hi in range(n, 0, -batch):
-        lo = max(0, hi - batch)
-        hits = np.nonzero(motion.check_motions(np.repeat(origin[None], hi - lo, 0), targets[lo:hi]))[0]
-        if hits.size:
-            return lo + int(hits[-1])
-    return None
-
-
-_EXPENSIVE_BATCH = 1
-"""Links per query for an expensive validator. On the robot (paper-2d, base joints, seeds
-0-2) one link at a time sampled 13.4k-22.5k configurations per solve, 4 per query 15.8k-26.5k,
-8 19.1k-29.0k, all at once 20.5k-30.1k: the same paths."""
+    if getattr(motion, "expensive", False):
+        k = motion.first_valid(np.repeat(origin[None], n, 0), targets[::-1])
+        return None if k is None else n - 1 - k
+    hits = np.nonzero(motion.check_motions(np.repeat(origin[None], n, 0), targets))[0]
+    return int(hits[-1]) if hits.size else None
 
 
 def _farthest_reachable(path: np.ndarray, i: int, motion: MotionValidator) -> int:
@@ -145,10 +147,9 @@ def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
         first = np.zeros(k.size, dtype=int)
         cut = np.zeros(k.size, dtype=bool)
         for j in range(k.size):
-            for fi in range(len(fractions)):
-                if motion.check_motion(u[fi, j], w[fi, j]):
-                    first[j], cut[j] = fi, True
-                    break
+            fi = motion.first_valid(u[:, j], w[:, j])
+            if fi is not None:
+                first[j], cut[j] = fi, True
     else:
         ok = motion.check_motions(u.reshape(-1, dim), w.reshape(-1, dim)).reshape(len(fractions), k.size)
         first = np.argmax(ok, axis=0)
@@ -180,6 +181,8 @@ def refine(
     max_rounds: int = 20,
     max_points: int = MAX_REFINE_POINTS,
     should_stop: Callable[[], bool] | None = None,
+    collinear_eps: float = 1e-9,
+    min_gain: float | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     """Iterate backtracking and dead-zone simplification to a fixed point.
 
@@ -188,8 +191,17 @@ def refine(
     path and its length after each round. A round resamples the path every
     ``backtrack_step``, or every length / ``max_points`` when that is longer.
     ``should_stop``, if given, is asked before every round: when it says stop,
-    the path of the last finished round is returned (a valid one).
+    the path of the last finished round is returned (a valid one). ``collinear_eps`` is the
+    length by which a waypoint's detour may exceed its neighbours' link for it to be dropped as
+    collinear: give it in the scene's units (IRPA passes 1e-9 x the scene's length unit), so a
+    map written in millimetres drops the same waypoints as in metres.
+    ``min_gain`` stops refining after a round that shortened the path by less than that
+    fraction of its length; None: ``EXPENSIVE_MIN_GAIN`` for a validator that declares
+    itself ``expensive`` (a round costs it thousands of sampled configurations), else 0
+    (``tolerance`` alone decides).
     """
+    if min_gain is None:
+        min_gain = EXPENSIVE_MIN_GAIN if getattr(motion, "expensive", False) else 0.0
     path = np.asarray(path, float)
     lengths = [path_length(path)]
     if not (backtracking or dead_zone_simplification) or len(path) < 3:
@@ -208,14 +220,14 @@ def refine(
             dense, seen = dense[keep_idx], seen[keep_idx]
         if backtracking:
             dense = cut_corners(dense, seen, motion)
-        new = _drop_collinear(dense, motion)
+        new = _drop_collinear(dense, motion, collinear_eps)
         # A round's pieces of earlier segments were never asked about as such: a round is
         # kept only when the motion validator accepts every segment of its result.
         if not segments_valid(new, motion).all():
             break
         lengths.append(path_length(new))
         path = new
-        if abs(lengths[-2] - lengths[-1]) < tolerance:
+        if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
             break
     return path, lengths
 
@@ -249,6 +261,19 @@ def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
         return i + 1
     best = int(corners[k])
     if k + 1 < len(corners):
+        if getattr(motion, "expensive", False):
+            # The link to corner k is valid and the one to corner k + 1 is not: bisect the
+            # points between them (log2 of their number links instead of up to all of them).
+            # The same point as the farthest-first scan unless visibility is lost and regained
+            # along this one segment; either way a link the validator accepted.
+            lo, hi = best, int(corners[k + 1])
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if motion.check_motion(path[i], path[mid]):
+                    lo = mid
+                else:
+                    hi = mid
+            return lo
         cand = np.arange(best + 1, int(corners[k + 1]))
         h = _farthest_valid(path[i], path[cand], motion)
         if h is not None:

@@ -8,6 +8,7 @@ one state check per state, one motion check per segment.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -17,6 +18,8 @@ from ptm_drake.geometry import ObstacleSet
 
 __all__ = [
     "CheckerError",
+    "REFERENCE_EXTENT",
+    "length_unit",
     "RealVectorSpace",
     "StateValidityChecker",
     "MotionValidator",
@@ -46,6 +49,23 @@ def _ask(checker, query, *args):
         raise CheckerError(f"{type(checker).__name__}: {type(exc).__name__}: {exc}") from exc
 
 
+REFERENCE_EXTENT = float(np.linalg.norm(np.array([51.0, 31.0])))
+"""The maximum extent (diagonal) of the paper's map, paper-2d, bounds [0, 51] x [0, 31]: 59.68.
+Length defaults that follow the scene are ``value x length_unit(extent)``, the value they had on
+that map, so they are unchanged there (to the bit: the unit is exactly 1) and scale with a map
+written in other units (docs/benchmarking.md, "Ranges")."""
+
+
+def length_unit(extent: float) -> float:
+    """The scene's length unit: its maximum extent / :data:`REFERENCE_EXTENT` (exactly 1 on the
+    paper map, 1000 for it written in millimetres). Scene-relative lengths and tolerances of the
+    planners and the post-processing are multiples of it."""
+    extent = float(extent)
+    if not (extent > 0 and math.isfinite(extent)):
+        raise ValueError(f"the space's extent must be finite and > 0 to scale a length, got {extent}")
+    return extent / REFERENCE_EXTENT
+
+
 class RealVectorSpace:
     """An axis-aligned box of R^d with the Euclidean metric."""
 
@@ -65,6 +85,11 @@ class RealVectorSpace:
     def extent(self) -> float:
         """Length of the space's diagonal."""
         return float(np.linalg.norm(self.upper - self.lower))
+
+    @property
+    def length_unit(self) -> float:
+        """:func:`length_unit` of the extent: 1 on the paper map, scaling with the space."""
+        return length_unit(self.extent)
 
     def sample_uniform(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(self.lower, self.upper, size=(n, self.dim))
@@ -118,6 +143,26 @@ class MotionValidator(ABC):
         b = np.asarray(b, dtype=float).reshape(1, -1)
         self.motion_checks += 1
         return _ask(self, self._check_motion, a, b)
+
+    def first_valid(self, a, b) -> int | None:
+        """Index of the first segment a[k] -> b[k], in the given order, that the validator
+        accepts, or None: what "the farthest valid of these links" asks (post-processing).
+
+        Declared capability: the default asks one segment at a time, so the segments after
+        the first valid one are never asked, and each one asked counts one motion check; a
+        validator may answer with batched queries instead (Drake's checks cheap samples of
+        several segments in one call first), with the same answer as the default.
+        """
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        return _ask(self, self._first_valid, a, b)
+
+    def _first_valid(self, a: np.ndarray, b: np.ndarray) -> int | None:
+        for k in range(a.shape[0]):
+            self.motion_checks += 1
+            if self._check_motion(a[k: k + 1], b[k: k + 1]):
+                return k
+        return None
 
     @abstractmethod
     def _check_motions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:

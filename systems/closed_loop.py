@@ -41,7 +41,8 @@ import numpy as np
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
+__all__ = ["SimulationConfig", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate", "map_resolution",
+           "MAP_RESOLUTION"]
 
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlant
@@ -57,7 +58,8 @@ from ptm_drake.systems.barrier_torque import BarrierPenaltyTorque
 from ptm_drake.systems.ddr_drive import DriveConfig, add_robot_control, configure_robot_plant
 from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem, PlannerState
 from ptm_drake.systems.lstm_predictor import ClassificationLstmPredictor
-from ptm_drake.systems.robot import FOLDED_ARM, FOOTPRINT_RADIUS, ROBOT_HEIGHT, add_ddr_arm, default_configuration
+from ptm_drake.systems.mobile_manipulation import CameraFollower, add_part_distances, carried_arm, robot_envelope
+from ptm_drake.systems.robot import add_ddr_arm, default_configuration
 from ptm_drake.systems.safety import MarkovSafetyMonitorSystem
 from ptm_drake.systems.scene import FAR_DISTANCE, RobotObstacleDistance, add_dynamic_obstacles, add_scenario_geometry
 from ptm_drake.systems.sensor_map import SensorMapSystem
@@ -73,8 +75,11 @@ class SimulationConfig:
     """Simulated-time limit (s): the run stops there if the goal was not reached."""
     extrude_height: float = 1.5
     """Height (m) of a 2D scenario's obstacles."""
-    map_resolution: float = 0.25
-    """Cell size (m) of the sensor map."""
+    map_resolution: float | None = None
+    """Cell size (m) of the sensor map. None: sized from the scene, ``MAP_RESOLUTION`` (0.25 m)
+    unless the bounds then need more than ``ptm_drake.sensors.GRID_CELLS[dim]`` cells (2^16 in
+    2D, 2^18 in 3D), else the size that tiles them in that many (:func:`map_resolution`). An
+    explicit one needing more than ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused."""
     sensor_period: float = 0.2
     onboard_sensor_radius: float = 3.0
     """The robot's own sensor (m); 0 for the paper's fixed sensors only."""
@@ -88,9 +93,16 @@ class SimulationConfig:
     planner: IrpaPlannerConfig = field(default_factory=IrpaPlannerConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
     barrier_gain: float = 20.0
-    """P^k (N) of the arm's barrier penalty torque; 0 switches it off."""
+    """P^k (N) of the barrier penalty (arm torques and the base's wheel torques); 0 switches it off."""
     barrier_safe_distance: float = 0.3
-    """d_safe (m) of the arm's barrier: its extended areas around obstacles."""
+    """d_safe (m) of the barrier: its extended areas around obstacles."""
+    barrier_on_base: bool = True
+    """Add the barrier's wheel torques (the base's share of P(ch(q))) to the wheel motors."""
+    arm_pose: tuple[float, ...] | None = None
+    """The arm's reference while the base drives (6 joint angles, rad); None: folded. The planner
+    plans the base as the disc and height band that hold the robot in this pose (docs/barrier.md)."""
+    camera_follow: bool = True
+    """In a live Meshcat view, keep the camera behind the robot (a recording keeps the overview)."""
     monitor_period: float = 0.05
     """Markov monitor and distance logging period (s)."""
     markov_margin: float = 0.5
@@ -106,11 +118,15 @@ class SimulationConfig:
         for name in ("metres_per_unit", "duration", "extrude_height", "map_resolution", "sensor_period",
                      "monitor_period", "predictor_period", "publish_period", "log_period", "obstacle_pose_period"):
             v = getattr(self, name)
+            if v is None and name == "map_resolution":
+                continue
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         for name in ("onboard_sensor_radius", "barrier_gain", "barrier_safe_distance", "markov_margin"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0")
+        if self.arm_pose is not None:
+            object.__setattr__(self, "arm_pose", tuple(float(a) for a in carried_arm(self.arm_pose)))
 
     @classmethod
     def load(cls, path) -> "SimulationConfig":
@@ -173,17 +189,47 @@ class SimulationResult:
     """Share of predictor samples per LSTM class (toward_goal, dead_end, collision, below theta)."""
     events: list
     recording: str | None = None
+    min_arm_distance: float = math.nan
+    """Least signed distance (m) of the arm's bodies to the obstacles over the run."""
+    min_base_distance: float = math.nan
+    """Least signed distance (m) of the base's bodies (chassis, wheels, casters) to the obstacles."""
+    arm_distance_log: np.ndarray | None = None
+    """(T, 2): t, least signed distance arm-obstacles (m)."""
 
     def summary(self) -> dict:
         keys = ("scenario", "seed", "reached", "time_to_goal", "sim_time", "wall_time", "real_time_factor",
                 "replans", "plan_failures", "min_signed_distance", "driven_length", "planned_length",
                 "refined_length", "planning_wall_time", "final_distance_to_goal", "refined_plans",
-                "unrefined_plans", "refinement_change")
+                "unrefined_plans", "refinement_change", "min_arm_distance", "min_base_distance")
         out = {k: getattr(self, k) for k in keys}
         out["safety_class_share"] = list(self.safety_class_share)
         out["predictor_class_share"] = list(self.predictor_class_share)
         out["recording"] = self.recording
         return out
+
+
+MAP_RESOLUTION = 0.25
+"""The sensor map's cell size (m) when the scene's cell budget allows it (``SimulationConfig.map_resolution``)."""
+
+
+def map_resolution(scenario: Scenario, resolution: float | None = None) -> float:
+    """The sensor map's cell size for ``scenario`` (in metres): ``resolution`` if it needs at
+    most ``MAX_GRID_CELLS`` cells (else :class:`~ptm_drake.sensors.GridBudgetError`, one line),
+    or for None ``MAP_RESOLUTION`` when the bounds need at most ``GRID_CELLS[dim]`` cells of
+    it (paper-2d: 25,296; paper-3d: 256,000), else the size that tiles them in that many."""
+    from ptm_drake.sensors import GRID_CELLS, MAX_GRID_CELLS, GridBudgetError, auto_resolution, grid_cells
+
+    auto = MAP_RESOLUTION  # a finer one would need more cells, so auto_resolution is coarser
+    if grid_cells(scenario.lower, scenario.upper, auto) > GRID_CELLS.get(scenario.dim, GRID_CELLS[3]):
+        auto = auto_resolution(scenario.lower, scenario.upper)
+    if resolution is None:
+        return auto
+    n = grid_cells(scenario.lower, scenario.upper, resolution)
+    if n > MAX_GRID_CELLS:
+        raise GridBudgetError(f"map_resolution {resolution:g} m asks for {n:.4g} sensor-map cells over scenario "
+                              f"{scenario.name}, more than the {MAX_GRID_CELLS} allowed; leave it out for the "
+                              f"automatic one ({auto:.4g} m here) or give a coarser one")
+    return float(resolution)
 
 
 def _grid(scenario: Scenario, resolution: float) -> OccupancyGrid:
@@ -211,7 +257,7 @@ def _deployed_sensors(scenario: Scenario) -> SensorField | None:
     from ptm_drake.planners.irpa import IRPAOptions
     from ptm_drake.sensors import deploy_greedy, occupancy_grid
 
-    o = IRPAOptions()
+    o = IRPAOptions().resolve(problem.space)  # the radius in the scene's length unit, as IRPA's own
     return deploy_greedy(occupancy_grid(problem.validity, scenario.lower, scenario.upper, o.auto_sensor_resolution,
                                         radius=o.auto_sensor_radius), o.auto_sensor_count, o.auto_sensor_radius)
 
@@ -224,6 +270,15 @@ def _known_map(scenario: Scenario, grid: OccupancyGrid, margin: float) -> np.nda
     return np.where(static, OCCUPIED, UNKNOWN).astype(np.int8)
 
 
+def _connect_wheel_barrier(builder, barrier, control, on: bool) -> None:
+    """The barrier's wheel torques into the wheel motors (or zeros: the arm's share only)."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    source = barrier.GetOutputPort("wheel_torque") if on else builder.AddNamedSystem(
+        "no_wheel_barrier", ConstantVectorSource(np.zeros(2))).get_output_port()
+    builder.Connect(source, control.wheel_torque_offset)
+
+
 def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = SimulationConfig(),
                       meshcat: Meshcat | None = None, record: bool = False) -> ClosedLoop:
     """The closed-loop Diagram for ``scenario`` (see the module docstring)."""
@@ -231,6 +286,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         raise ValueError(f"scenario {scenario.name}: dim must be 2 or 3")
     if config.metres_per_unit != 1.0:
         scenario = scenario.scaled(config.metres_per_unit)
+    resolution = map_resolution(scenario, config.map_resolution)
     dim = scenario.dim
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(config.drive.plant_config(), builder)
@@ -244,8 +300,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
                                       pose_period=config.obstacle_pose_period)
 
     sensors = _deployed_sensors(scenario)
-    grid = _grid(scenario, config.map_resolution)
-    half_diagonal = 0.5 * config.map_resolution * math.sqrt(dim)
+    grid = _grid(scenario, resolution)
+    half_diagonal = 0.5 * resolution * math.sqrt(dim)
     prior = _known_map(scenario, grid, half_diagonal) if config.known_map else None
     sensor_map = builder.AddNamedSystem("sensor_map", SensorMapSystem(
         sensors=sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0)),
@@ -262,12 +318,13 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     goal = np.asarray(scenario.goal, float)[:2]
     start = np.asarray(scenario.start, float)[:2]
     heading = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
-    # The run's seed, the scenario's d_safe, and the robot's footprint and height band.
+    # The run's seed, the scenario's d_safe, and the footprint and height band of the robot carrying its arm.
+    radius, height = robot_envelope(config.arm_pose)
     planner_cfg = dataclasses.replace(config.planner, seed=config.seed, safe_distance=scenario.safe_distance,
-                                      robot_radius=max(config.planner.robot_radius, FOOTPRINT_RADIUS),
-                                      z_band=(0.0, ROBOT_HEIGHT + scenario.safe_distance))
+                                      robot_radius=max(config.planner.robot_radius, radius),
+                                      z_band=(0.0, height + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
-        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=FOLDED_ARM,
+        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=carried_arm(config.arm_pose),
         start_pose=(start[0], start[1], heading)))
     builder.Connect(sensor_map.GetOutputPort("occupancy_map"), planner.GetInputPort("occupancy_map"))
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
@@ -280,6 +337,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(plant.get_state_output_port(), barrier.GetInputPort("plant_state"))
     builder.Connect(scene_graph.get_query_output_port(), barrier.GetInputPort("geometry_query"))
     builder.Connect(barrier.GetOutputPort("arm_torque"), control.arm_torque_offset)
+    _connect_wheel_barrier(builder, barrier, control, config.barrier_on_base)
 
     distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
         plant=plant, scene_graph=scene_graph, robot=robot, max_distance=5.0, period=config.monitor_period))
@@ -314,6 +372,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         "distance": LogVectorOutput(distance.GetOutputPort("min_signed_distance"), builder, config.monitor_period),
         "safety_class": LogVectorOutput(monitor.GetOutputPort("safety_class"), builder, config.monitor_period),
     }
+    loggers.update(add_part_distances(builder, plant=plant, scene_graph=scene_graph, robot=robot,
+                                      period=config.monitor_period))
     if predictor is not None:
         loggers["predicted_class"] = LogVectorOutput(predictor.GetOutputPort("predicted_class"), builder,
                                                      config.predictor_period)
@@ -325,6 +385,9 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
         meshcat.SetCameraPose(camera_in_world=centre + np.array([-0.1 * span, -0.75 * span, 0.6 * span]),
                               target_in_world=centre)
+        if config.camera_follow and not record:
+            builder.Connect(control.base_state, builder.AddNamedSystem(
+                "camera_follower", CameraFollower(meshcat=meshcat, period=config.publish_period)).get_input_port())
         visualizer = MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
@@ -347,7 +410,7 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
     simulator = Simulator(loop.diagram)
     context = simulator.get_mutable_context()
     plant_context = loop.plant.GetMyMutableContextFromRoot(context)
-    q0 = default_configuration(loop.plant, loop.robot, base_pose=loop.start_pose, arm=FOLDED_ARM)
+    q0 = default_configuration(loop.plant, loop.robot, base_pose=loop.start_pose, arm=carried_arm(cfg.arm_pose))
     loop.plant.SetPositions(plant_context, q0)
     if loop.record:
         loop.visualizer.StartRecording(False)
@@ -423,4 +486,17 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         final_distance_to_goal=float(np.linalg.norm(pose - np.asarray(loop.scenario.goal)[:2])),
         refined_plans=len(refined), unrefined_plans=len(made) - len(refined), refinement_change=change,
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
-        predictor_class_share=predictor_share, events=list(state.events), recording=recording)
+        predictor_class_share=predictor_share, events=list(state.events), recording=recording,
+        min_arm_distance=_least_distance(loop, context, "arm"), min_base_distance=_least_distance(loop, context, "base"),
+        arm_distance_log=_distance_log(loop, context, "arm"))
+
+
+def _distance_log(loop: ClosedLoop, context, part: str) -> np.ndarray:
+    log = loop.loggers[f"{part}_distance"].FindLog(context)
+    return np.column_stack([log.sample_times(), log.data().T])
+
+
+def _least_distance(loop: ClosedLoop, context, part: str) -> float:
+    """The least signed distance of ``part`` ("arm" or "base") over the run's samples (every monitor period)."""
+    log = loop.loggers[f"{part}_distance"].FindLog(context).data().ravel()
+    return float(log.min()) if log.size else FAR_DISTANCE

@@ -25,6 +25,10 @@ from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 
 __all__ = ["RRTStar", "RRTStarOptions", "rewiring_radius_rule", "rewiring_radius_constants"]
 
+REWIRE_EPS = 1e-12
+"""A neighbour is rewired when the new node shortens its cost by more than this many of the
+scene's length units (``ptm_drake.space.length_unit``: 1e-12 on the paper map, 1e-9 in mm)."""
+
 
 def rewiring_radius_constants(gamma: float | None, max_radius: float | None, step: float, space):
     """(gamma, cap) of :func:`rewiring_radius_rule`, OMPL's defaults for None."""
@@ -88,6 +92,7 @@ class RRTStar(Planner):
         first_solution_s = 0.0
         step = resolve_range(o.step, problem.space)
         self._radius_rule = rewiring_radius_rule(o.gamma, o.max_radius, step, problem.space)
+        self._rewire_eps = REWIRE_EPS * problem.space.length_unit
         fast = compiled.usable(self, problem, termination)
         if fast is not None:
             return self._search_compiled(problem, termination, progress, tree, sampler, step, *fast)
@@ -140,7 +145,8 @@ class RRTStar(Planner):
             stream.set_uniform(sampler._u, sampler._i)
             stream.set_coins(sampler._coins, sampler._j)
             code, done, i_goal = kernels.rrt_star_iterations(loop, view, children, stream, problem.goal, o.goal_bias,
-                                                             step, gamma, radius_cap, 1.0 / problem.space.dim, n)
+                                                             step, gamma, radius_cap, 1.0 / problem.space.dim,
+                                                             self._rewire_eps, n)
             chunks.done(done)
             sampler._i, sampler._j = stream.i_uniform, stream.i_coin
             progress.iterations += done
@@ -182,7 +188,7 @@ class RRTStar(Planner):
         # Rewire neighbours through the new node when that is cheaper.
         if near.size:
             new_cost = cost + dist
-            better = ok & (new_cost < tree.costs[near] - 1e-12)
+            better = ok & (new_cost < tree.costs[near] - self._rewire_eps)
             for j in np.nonzero(better)[0]:
                 k = int(near[j])
                 children[int(tree.parents[k])].remove(k)
