@@ -143,3 +143,14 @@ def test_irpas_compiled_move_gives_the_numpy_moves_runs(options, monkeypatch):
             runs.append((r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries,
                          r.path.tolist(), r.tree_nodes.tolist()))
         assert runs[1] == runs[0], f"seed {seed}"
+
+
+@pytest.mark.parametrize("name", ["rrt_star", "bp_rrt_star", "dw_rrt"])
+def test_a_seed_gives_the_python_loops_run_on_the_map_in_millimetres(name, monkeypatch):
+    # The length-unit-scaled options (RRT*'s rewiring threshold, DW-RRT's cells) reach the loops.
+    scenario = load_scenario("paper-2d").scaled(1000.0)
+    for seed in range(4):
+        for termination in (TimeLimit(10.0) | ExactSolution(), IterationLimit(200)):
+            python = _run(name, scenario, seed, termination, False, monkeypatch)
+            fast = _run(name, scenario, seed, termination, True, monkeypatch)
+            assert fast == python, f"{name} seed {seed} {termination}"
