@@ -10,9 +10,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ptm_drake.geometry import _geometry_kernels as _kernels
 from ptm_drake.problem import PlanResult, Problem, Progress, Status, TerminationCondition, path_length
 from ptm_drake.space import CheckerError
 from ptm_drake.validation import segments_valid
+
+if _kernels is not None and not hasattr(_kernels, "nearest_node"):
+    _kernels = None  # a build from before the compiled nearest node: numpy answers
 
 __all__ = ["Tree", "Planner", "SearchOutcome", "steer", "UniformBatchSampler", "InvalidSolutionError",
            "RANGE_FRACTION", "resolve_range", "resolve_length", "check_length", "check_options", "coerce_option"]
@@ -144,12 +148,16 @@ class Tree:
         self._costs = np.empty(capacity)
         self.size = 0
 
+    def grow(self) -> None:
+        """Double the capacity (the compiled loops call it when the arrays are full)."""
+        grow = self._nodes.shape[0]
+        self._nodes = np.concatenate([self._nodes, np.empty((grow, self.dim))])
+        self._parents = np.concatenate([self._parents, np.empty(grow, dtype=np.int64)])
+        self._costs = np.concatenate([self._costs, np.empty(grow)])
+
     def add(self, point, parent: int, cost: float) -> int:
         if self.size == self._nodes.shape[0]:
-            grow = self._nodes.shape[0]
-            self._nodes = np.concatenate([self._nodes, np.empty((grow, self.dim))])
-            self._parents = np.concatenate([self._parents, np.empty(grow, dtype=np.int64)])
-            self._costs = np.concatenate([self._costs, np.empty(grow)])
+            self.grow()
         i = self.size
         self._nodes[i] = point
         self._parents[i] = parent
@@ -174,7 +182,23 @@ class Tree:
         return np.einsum("nd,nd->n", d, d)
 
     def nearest(self, x) -> int:
+        """The first node of least squared distance to x."""
+        if _kernels is not None and self.dim <= _kernels.MAX_DIM and self.size:
+            try:  # the same sums as sq_distances, without the (N, d) temporaries
+                return _kernels.nearest_node(self._nodes, self.size, x)
+            except (TypeError, ValueError):  # not a float64 vector of the tree's dimension
+                pass
         return int(np.argmin(self.sq_distances(x)))
+
+    def min_sq_distance(self, x) -> float:
+        """min of :meth:`sq_distances` (inf for an empty tree)."""
+        if _kernels is not None and self.dim <= _kernels.MAX_DIM:
+            try:
+                return _kernels.min_sq_distance(self._nodes, self.size, x)
+            except (TypeError, ValueError):
+                pass
+        d2 = self.sq_distances(x)
+        return float(d2.min()) if d2.size else math.inf
 
     def near(self, x, radius: float) -> np.ndarray:
         return np.nonzero(self.sq_distances(x) <= radius * radius)[0]
@@ -213,18 +237,26 @@ class UniformBatchSampler:
         self._i = 0
         self._j = 0
 
+    def refill_uniform(self) -> None:
+        """The next batch of uniform states (when the current one is used up)."""
+        self._u = self.lower + self.span * self.rng.random((self.batch, self.lower.size))
+        self._i = 0
+
+    def refill_coins(self) -> None:
+        """The next batch of coin flips (when the current one is used up)."""
+        self._coins = self.rng.random(self.batch)
+        self._j = 0
+
     def uniform(self) -> np.ndarray:
         if self._i >= len(self._u):
-            self._u = self.lower + self.span * self.rng.random((self.batch, self.lower.size))
-            self._i = 0
+            self.refill_uniform()
         x = self._u[self._i]
         self._i += 1
         return x
 
     def coin(self) -> float:
         if self._j >= len(self._coins):
-            self._coins = self.rng.random(self.batch)
-            self._j = 0
+            self.refill_coins()
         c = self._coins[self._j]
         self._j += 1
         return float(c)

@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptm_drake.config import ConfigError
+from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
 from ptm_drake.postprocess import refine
@@ -187,6 +188,10 @@ _POTENTIAL_EPS = 1e-6
 """The ratio potential's 1/(d + eps) guard, in the scene's length unit."""
 
 
+_irpa_move = getattr(_geometry_kernels, "irpa_move", None)
+"""The compiled adaptive move (None without the kernels, or with a stale build)."""
+
+
 def _out_of_time(termination: TerminationCondition, progress: Progress) -> bool:
     """Whether ``termination`` would stop a search that had done nothing yet at this elapsed
     time: the time budget alone. The refinement after a solution asks this, not the
@@ -295,6 +300,7 @@ class _Search:
         self.planner, self.problem, self.progress, self.sensors = planner, problem, progress, sensors
         space = problem.space
         self.goal, self.motion = problem.goal, problem.motion
+        self.goal_list = problem.goal.tolist()
         self.lower, self.upper = space.lower, space.upper
         self.bounds_lower, self.bounds_upper = space.lower.tolist(), space.upper.tolist()
         self.recorder = planner.recorder
@@ -478,26 +484,17 @@ class _Search:
         o, goal, tree = self.o, self.goal, self.tree
         x_rand = goal if (o.goal_bias > 0 and self.sampler.coin() < o.goal_bias) else self.sampler.uniform()
         i_near = self._nearest(x_rand)
-        x_near = tree.nodes[i_near]
-        direction = x_rand - x_near
-        dist = math.sqrt(float(direction @ direction))
-        if dist == 0.0:
+        move = self._adaptive_move(i_near, x_rand)
+        if move is None:
             return None
+        x_new, length = move
         radius = self.radii[i_near]  # R: the real-time safety radius (0 when unknown)
-        cos_goal = 0.0
-        if self.adaptive and self.goal_dist[i_near] > 0:
-            cos_goal = float((direction / dist) @ (goal - x_near)) / self.goal_dist[i_near]
-        step = self._adaptive_step(radius, cos_goal)
-        if dist <= step:
-            x_new, length = x_rand.copy(), dist
-        else:
-            x_new, length = x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
-        d_goal = math.dist(x_new, goal)
+        d_goal = math.dist(x_new.tolist(), self.goal_list)  # the same floats, without numpy scalars
         gate_open = gate_open or self.rejections >= o.max_rejections
         # Phi >= goal distance, so this cheap test rejects most bad moves early.
         if self.gating and not gate_open and self.length_potential and d_goal >= self.phi[i_near]:
             return self._gated()
-        if o.barrier_marks and tree.size > 1 and float(tree.sq_distances(x_new).min()) < self.barrier_r2:
+        if o.barrier_marks and tree.size > 1 and tree.min_sq_distance(x_new) < self.barrier_r2:
             self.extra["barrier_rejections"] += 1
             return None
         r_new, phi_new, c_new = self._probe(x_new, d_goal)
@@ -514,7 +511,33 @@ class _Search:
                           clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
                           known_invalid=trivial, features=f_new, sequence=seq, iteration=self.progress.iterations)
 
+    def _adaptive_move(self, i_near: int, x_rand):
+        """(x_new, length): the adaptive step from node i_near towards x_rand (None: x_rand is
+        that node). Compiled when the kernels are built; the numpy reference otherwise."""
+        if _irpa_move is not None:
+            o = self.o
+            return _irpa_move(self.tree._nodes, i_near, x_rand, self.goal, self.radii[i_near],
+                              self.goal_dist[i_near], self.adaptive, o.equilibrium_gain, self.step_min,
+                              self.step_max, self.step_fixed)
+        return self._adaptive_move_numpy(i_near, x_rand)
+
+    def _adaptive_move_numpy(self, i_near: int, x_rand):
+        x_near = self.tree.nodes[i_near]
+        direction = x_rand - x_near
+        dist = math.sqrt(float(direction @ direction))
+        if dist == 0.0:
+            return None
+        cos_goal = 0.0
+        if self.adaptive and self.goal_dist[i_near] > 0:
+            cos_goal = float((direction / dist) @ (self.goal - x_near)) / self.goal_dist[i_near]
+        step = self._adaptive_step(self.radii[i_near], cos_goal)
+        if dist <= step:
+            return x_rand.copy(), dist
+        return x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
+
     def _nearest(self, x) -> int:
+        if not (self.prune and self.n_dead):
+            return self.tree.nearest(x)
         d2 = self.tree.sq_distances(x)
         if self.prune and self.n_dead:
             d2 = d2 + self.dead_pen[: self.tree.size]
