@@ -505,7 +505,7 @@ class _Search:
         trivial = self.oracle is not None and r_new <= 0.0
         f_new = seq = None
         if self.need_seq and not trivial:
-            f_new = self._features(x_near, x_new, radius, c_new, new_in_dead_zone)
+            f_new = self._features(tree.nodes[i_near], x_new, radius, c_new, new_in_dead_zone)
             seq = branch_sequence(self.node_features, tree.parents, i_near, f_new, self.seq_len)
         return _Candidate(i_near=i_near, x_new=x_new, length=length, radius_near=radius, goal_distance=d_goal,
                           clearances=c_new, potential=phi_new, radius_new=r_new, in_dead_zone=new_in_dead_zone,
