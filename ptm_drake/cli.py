@@ -410,14 +410,17 @@ def cmd_scenarios(args) -> int:
 def cmd_schema(args) -> int:
     """``ptm-drake schema scenario|experiment [--out FILE.json]``: the format's JSON Schema
     (draft 2020-12), written from the definition the loaders check with (ptm_drake.formats)."""
-    from ptm_drake.formats import json_schema
+    from ptm_drake.formats import json_schema, markdown_table
 
-    text = json.dumps(json_schema(args.format), indent=2) + "\n"
+    if args.keys:
+        text = markdown_table(args.format) + "\n"
+    else:
+        text = json.dumps(json_schema(args.format), indent=2) + "\n"
     if args.out is None:
         sys.stdout.write(text)
         return 0
     out = Path(args.out)
-    _check_output(out, "--out", (".json",))
+    _check_output(out, "--out", (".md",) if args.keys else (".json",))
     check_outputs([("--out", out)])
 
     def write(tmp):
@@ -428,7 +431,7 @@ def cmd_schema(args) -> int:
         _atomic_write(out, write)
     except OSError as exc:
         raise CliError(f"--out {out}: cannot write it ({_os_error(exc)})") from None
-    print(f"the {args.format} schema written to {out}")
+    print(f"the {args.format} {'key table' if args.keys else 'schema'} written to {out}")
     return 0
 
 
@@ -676,7 +679,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "(draft 2020-12) of the format, from the definition the loaders check with "
                                      "(docs/scenario-format.md)")
     sch.add_argument("format", choices=("scenario", "experiment"), help="which file format")
-    sch.add_argument("--out", default=None, metavar="FILE.json", help="write it here instead of stdout")
+    sch.add_argument("--keys", action="store_true",
+                     help="the format's keys with their defaults as a markdown table (docs/scenario-format.md's)")
+    sch.add_argument("--out", default=None, metavar="FILE.json", help="write it here instead of stdout "
+                                                                      "(FILE.md with --keys)")
     sch.set_defaults(func=cmd_schema)
     tr = sub.add_parser("train", help="train the Classification LSTM on a dataset directory")
     tr.add_argument("--data", required=True, metavar="DIR", help="dataset directory (manifest.json + data.npz)")

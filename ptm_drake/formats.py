@@ -938,15 +938,10 @@ def _rows(node: Node, prefix: str = "", variant: str = "") -> list[tuple[str, st
 
 def markdown_table(name: str) -> str:
     """The key table of a format for docs/scenario-format.md: key, for (which kind of entry),
-    default, value (``python -m ptm_drake.formats scenario|experiment`` prints it)."""
+    default, value (``ptm-drake schema scenario|experiment --keys`` prints it)."""
     lines = ["| key | for | default | value |", "|---|---|---|---|"]
     for path, variant, default, what in _rows(FORMATS[name]):
         shown = default if not (default[:1] in '"0123456789' or default.startswith("-")) else f"`{default}`"
         lines.append(f"| `{path}` | {variant} | {shown} | {what} |")
     return "\n".join(lines)
 
-
-if __name__ == "__main__":
-    import sys
-
-    print(markdown_table(sys.argv[1] if len(sys.argv) > 1 else "scenario"))

@@ -57,6 +57,19 @@ def test_the_schemas_are_draft_2020_12_and_printed_by_the_command(validator, cap
         assert json.loads(out.read_text()) == dut
 
 
+def test_schema_keys_prints_the_key_tables_the_docs_hold(capsys, tmp_path):
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "scenario-format.md").read_text()
+    for name in FORMATS:
+        assert main(["schema", name, "--keys"]) == 0
+        table = capsys.readouterr().out.strip()
+        assert table.startswith("| key | for | default | value |") and table in docs
+        out = tmp_path / f"{name}.md"
+        assert main(["schema", name, "--keys", "--out", str(out)]) == 0
+        assert out.read_text().strip() == table
+        assert main(["schema", name, "--keys", "--out", str(tmp_path / "keys.json")]) == 1
+        assert "expected a .md file name" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("case", ["directory", "suffix", "model"])
 def test_schema_out_is_refused_in_one_line_where_the_command_line_refuses_outputs(tmp_path, capsys, case):
     if case == "directory":
