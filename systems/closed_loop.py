@@ -357,7 +357,6 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     if config.metres_per_unit != 1.0:
         scenario = scenario.scaled(config.metres_per_unit)
     resolution = map_resolution(scenario, config.map_resolution)
-    dim = scenario.dim
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(config.drive.plant_config(), builder)
     robot = add_ddr_arm(plant)
@@ -368,7 +367,43 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     obstacles = add_dynamic_obstacles(builder, scene_graph=scene_graph, scenario=scenario,
                                       extrude_height=config.extrude_height,
                                       pose_period=config.obstacle_pose_period)
+    sensors, grid, sensor_map, sensor_pose = _add_sensor_map(builder, scenario, config, resolution, obstacles,
+                                                             control)
+    goal = np.asarray(scenario.goal, float)[:2]
+    start = np.asarray(scenario.start, float)[:2]
+    start_pose = (float(start[0]), float(start[1]), float(math.atan2(goal[1] - start[1], goal[0] - start[0])))
+    planner, planner_cfg, tracker = _add_planner(builder, scenario, config, grid=grid, sensors=sensors,
+                                                 obstacles=obstacles, sensor_map=sensor_map,
+                                                 sensor_pose=sensor_pose, control=control, start_pose=start_pose)
+    _add_barrier(builder, config, plant=plant, robot=robot, scene_graph=scene_graph, control=control,
+                 obstacles=obstacles)
+    distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
+        plant=plant, scene_graph=scene_graph, robot=robot, max_distance=5.0, period=config.monitor_period))
+    builder.Connect(scene_graph.get_query_output_port(), distance.GetInputPort("geometry_query"))
+    monitor, predictor, next_position, governor = _add_monitor(
+        builder, scenario, config, planner_cfg=planner_cfg, control=control, distance=distance, planner=planner,
+        sensors=sensors)
+    loggers = _add_loggers(builder, config, control=control, distance=distance, monitor=monitor,
+                           governor=governor, predictor=predictor, plant=plant, scene_graph=scene_graph, robot=robot)
+    visualizer = None
+    if meshcat is not None:
+        visualizer = _add_meshcat(builder, scenario, config, meshcat=meshcat, record=record,
+                                  scene_graph=scene_graph, control=control)
+    diagram = builder.Build()
+    diagram.set_name(f"closed_loop[{scenario.name}]")
+    loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
+                      config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
+                      predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
+                      meshcat=meshcat, start_pose=start_pose, governor=governor,
+                      tracker=tracker, next_position=next_position)
+    loop.record = bool(record and visualizer is not None)
+    return loop
 
+
+def _add_sensor_map(builder, scenario: Scenario, config: SimulationConfig, resolution: float, obstacles, control):
+    """The deployed sensors, the map's grid, the SensorMapSystem and the onboard sensor's position
+    (None without one)."""
+    dim = scenario.dim
     sensors = _deployed_sensors(scenario)
     grid = _grid(scenario, resolution)
     half_diagonal = 0.5 * resolution * math.sqrt(dim)
@@ -385,18 +420,21 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         sensor_pose = builder.AddNamedSystem("onboard_sensor_position", _selector(dim, 6, pairs, offset))
         builder.Connect(control.base_state, sensor_pose.get_input_port())
         builder.Connect(sensor_pose.get_output_port(), sensor_map.GetInputPort("sensor_position"))
+    return sensors, grid, sensor_map, sensor_pose
 
-    goal = np.asarray(scenario.goal, float)[:2]
-    start = np.asarray(scenario.start, float)[:2]
-    heading = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
+
+def _add_planner(builder, scenario: Scenario, config: SimulationConfig, *, grid, sensors, obstacles, sensor_map,
+                 sensor_pose, control, start_pose):
+    """IrpaPlannerSystem (and, with ``predict_obstacles``, its obstacle tracker) driving the robot's
+    references: (planner, its config, tracker or None)."""
     # The run's seed, the scenario's d_safe, and the footprint and height band of the robot carrying its arm.
     radius, height = robot_envelope(config.arm_pose)
     planner_cfg = dataclasses.replace(config.planner, seed=config.seed, safe_distance=scenario.safe_distance,
                                       robot_radius=max(config.planner.robot_radius, radius),
                                       z_band=(0.0, height + scenario.safe_distance))
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
-        grid=grid, goal=goal, config=planner_cfg, sensors=sensors, arm_configuration=carried_arm(config.arm_pose),
-        start_pose=(start[0], start[1], heading), **_clock_kwargs(config),
+        grid=grid, goal=np.asarray(scenario.goal, float)[:2], config=planner_cfg, sensors=sensors,
+        arm_configuration=carried_arm(config.arm_pose), start_pose=start_pose, **_clock_kwargs(config),
         prediction=config.obstacle_prediction if config.predict_obstacles else None))
     tracker = None
     if config.predict_obstacles:
@@ -411,7 +449,11 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(control.base_state, planner.GetInputPort("base_state"))
     builder.Connect(planner.GetOutputPort("base_reference"), control.base_reference)
     builder.Connect(planner.GetOutputPort("arm_reference"), control.arm_reference)
+    return planner, planner_cfg, tracker
 
+
+def _add_barrier(builder, config: SimulationConfig, *, plant, robot, scene_graph, control, obstacles) -> None:
+    """The barrier penalty P(ch(q)): its arm torques and (``barrier_on_base``) wheel torques."""
     barrier = builder.AddNamedSystem("barrier_penalty_torque", BarrierPenaltyTorque(
         plant=plant, robot=robot, safe_distance=max(config.barrier_safe_distance, 1e-3),
         gain=config.barrier_gain, period=0.01, filtered_obstacle_ids=obstacles.geometry_ids()))
@@ -420,11 +462,13 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(barrier.GetOutputPort("arm_torque"), control.arm_torque_offset)
     _connect_wheel_barrier(builder, barrier, control, config.barrier_on_base)
 
-    distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
-        plant=plant, scene_graph=scene_graph, robot=robot, max_distance=5.0, period=config.monitor_period))
-    builder.Connect(scene_graph.get_query_output_port(), distance.GetInputPort("geometry_query"))
 
-    # The Markov monitor: clearance, position, and a constant-velocity prediction one period ahead.
+def _add_monitor(builder, scenario: Scenario, config: SimulationConfig, *, planner_cfg, control, distance, planner,
+                 sensors):
+    """The Markov monitor on the robot's clearance, position and predicted next position (from the
+    Classification LSTM's decision with ``predictor``, else constant velocity), and its governor
+    (``monitor_acts``): (monitor, predictor or None, next-position system or None, governor or None)."""
+    goal = np.asarray(scenario.goal, float)[:2]
     monitor = builder.AddNamedSystem("markov_safety_monitor", MarkovSafetyMonitorSystem(
         params=MarkovSafetyParams(safe_distance=scenario.safe_distance, margin=max(config.markov_margin, 1e-3)),
         period=config.monitor_period, goal=goal, curve=_curve_params(planner_cfg)))
@@ -457,7 +501,11 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
         builder.Connect(next_position.GetOutputPort("predicted_position"), monitor.GetInputPort("predicted_position"))
     # After the monitor's inputs are all connected: the governor reads the same ones.
     governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
+    return monitor, predictor, next_position, governor
 
+
+def _add_loggers(builder, config: SimulationConfig, *, control, distance, monitor, governor, predictor, plant,
+                 scene_graph, robot) -> dict:
     loggers = {
         "base": LogVectorOutput(control.base_state, builder, config.log_period),
         "distance": LogVectorOutput(distance.GetOutputPort("min_signed_distance"), builder, config.monitor_period),
@@ -470,29 +518,24 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     if predictor is not None:
         loggers["predicted_class"] = LogVectorOutput(predictor.GetOutputPort("predicted_class"), builder,
                                                      config.predictor_period)
-    visualizer = None
-    if meshcat is not None:
-        # Look at the whole map from above one corner.
-        lo, hi = np.asarray(scenario.lower, float), np.asarray(scenario.upper, float)
-        centre = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.0])
-        span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
-        meshcat.SetCameraPose(camera_in_world=centre + np.array([-0.1 * span, -0.75 * span, 0.6 * span]),
-                              target_in_world=centre)
-        if config.camera_follow and not record:
-            builder.Connect(control.base_state, builder.AddNamedSystem(
-                "camera_follower", CameraFollower(meshcat=meshcat, period=config.publish_period)).get_input_port())
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat,
-            MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
-    diagram = builder.Build()
-    diagram.set_name(f"closed_loop[{scenario.name}]")
-    loop = ClosedLoop(diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, scenario=scenario,
-                      config=config, planner=planner, sensor_map=sensor_map, distance=distance, monitor=monitor,
-                      predictor=predictor, sensors=sensors, loggers=loggers, visualizer=visualizer,
-                      meshcat=meshcat, start_pose=(float(start[0]), float(start[1]), heading), governor=governor,
-                      tracker=tracker, next_position=next_position)
-    loop.record = bool(record and visualizer is not None)
-    return loop
+    return loggers
+
+
+def _add_meshcat(builder, scenario: Scenario, config: SimulationConfig, *, meshcat: Meshcat, record: bool,
+                 scene_graph, control) -> MeshcatVisualizer:
+    """The Meshcat view: the whole map from above one corner, the camera following the robot in a
+    live view (``camera_follow``; a recording keeps the overview)."""
+    lo, hi = np.asarray(scenario.lower, float), np.asarray(scenario.upper, float)
+    centre = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.0])
+    span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
+    meshcat.SetCameraPose(camera_in_world=centre + np.array([-0.1 * span, -0.75 * span, 0.6 * span]),
+                          target_in_world=centre)
+    if config.camera_follow and not record:
+        builder.Connect(control.base_state, builder.AddNamedSystem(
+            "camera_follower", CameraFollower(meshcat=meshcat, period=config.publish_period)).get_input_port())
+    return MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat,
+        MeshcatVisualizerParams(publish_period=config.publish_period, role=Role.kIllustration))
 
 
 def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", record_path=None,
@@ -590,7 +633,8 @@ def simulate(loop: ClosedLoop, *, progress: bool = True, description: str = "", 
         base_log=base_log, distance_log=distance_log, safety_class_share=safety_share,
         predictor_class_share=predictor_share, events=list(state.events), recording=recording,
         min_arm_distance=_least_distance(loop, context, "arm"),
-        min_base_distance=_least_distance(loop, context, "base"), arm_distance_log=_distance_log(loop, context, "arm"), next_position_sources=sources, **governed)
+        min_base_distance=_least_distance(loop, context, "base"), arm_distance_log=_distance_log(loop, context, "arm"),
+        next_position_sources=sources, **governed)
 
 
 def _distance_log(loop: ClosedLoop, context, part: str) -> np.ndarray:
