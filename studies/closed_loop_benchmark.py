@@ -331,6 +331,9 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=50, help="number of scenes (default 50)")
+    ap.add_argument("--start", type=int, default=0,
+                    help="first scene index (default 0): --start 25 --scenes 50 runs scenes 25-49, for a second "
+                         "process writing another --out; the scenes do not depend on it")
     ap.add_argument("--seed", type=int, default=0, help="benchmark seed: scenes and runs derive from it")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--duration", type=float, default=60.0, help="simulated-time limit per run (s)")
@@ -340,12 +343,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.scenes < 1 or args.jobs < 1 or not (math.isfinite(args.duration) and args.duration > 0):
         ap.error("--scenes and --jobs must be >= 1 and --duration a finite number > 0")
+    if not 0 <= args.start < args.scenes:
+        ap.error("--start must be >= 0 and below --scenes")
     runs_path = args.out / "runs.jsonl"
     if runs_path.exists() and not args.resume:
         ap.error(f"{runs_path} exists: pass --resume to continue it, or choose another --out")
     args.out.mkdir(parents=True, exist_ok=True)
     done = _done(runs_path)
-    todo = [(i, v) for i in range(args.scenes) for v in args.variants if (i, v) not in done]
+    todo = [(i, v) for i in range(args.start, args.scenes) for v in args.variants if (i, v) not in done]
     with runs_path.open("a", encoding="utf-8") as f, tqdm(total=len(todo), unit="run") as bar:
         if args.jobs == 1:
             outcomes = (run_one(i, v, args.seed, args.duration) for i, v in todo)
@@ -361,6 +366,7 @@ def main(argv=None) -> int:
                     f.flush()
                     bar.update()
     records = [r for r in read_records(runs_path) if r["scene"] < args.scenes and r["variant"] in args.variants]
+    # (a --start process summarises what its file holds; merge the files and --resume to summarise all)
     command = "python -m studies.closed_loop_benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
     text = summary_markdown(summary_rows(records, args.variants), command.strip())
     _write_text(args.out / "summary.md", text)

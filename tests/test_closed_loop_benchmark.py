@@ -82,3 +82,13 @@ def test_resume_runs_only_what_is_missing_and_summarises_everything(tmp_path, mo
     assert sorted(calls) == [(0, "no-barrier"), (1, "full"), (1, "no-barrier")]
     assert len(clb.read_records(tmp_path / "runs.jsonl")) == 4
     assert "| no-barrier | 2 |" in (tmp_path / "summary.md").read_text()
+
+
+def test_start_runs_the_later_scenes_only(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(clb, "run_one", lambda index, variant, seed, duration: calls.append(index)
+                        or _record(variant, index))
+    assert clb.main(["--start", "2", "--scenes", "4", "--variants", "full", "--out", str(tmp_path)]) == 0
+    assert calls == [2, 3]
+    with pytest.raises(SystemExit):
+        clb.main(["--start", "4", "--scenes", "4", "--out", str(tmp_path / "b")])
