@@ -123,6 +123,25 @@ def test_irpa_escapes_a_nested_bug_trap_its_gated_tree_stays_in():
         assert check_path(free.path, problem.validity, problem.motion).valid
 
 
+def test_irpa_escape_rounds_run_compiled_on_the_obstacle_set_and_in_python_elsewhere(monkeypatch):
+    # The 15 x 15 maze: the escape's RRT-Connect rounds in compiled code solve it; the same
+    # rounds in the Python loop (any other checker, here forced) on the nested bug trap.
+    from ptm_drake.planners import compiled
+    from ptm_drake.validation import check_path
+
+    problem = build_problem(load_scenario(str(SUITE / "maze-15x15.yaml")))
+    run = IRPA(rng=np.random.default_rng(0)).solve(problem, IterationLimit(400000))
+    assert run.success and run.extra["escape_loop"] == "compiled"
+    assert check_path(run.path, problem.validity, problem.motion).valid
+    again = IRPA(rng=np.random.default_rng(0)).solve(build_problem(load_scenario(str(SUITE / "maze-15x15.yaml"))),
+                                                      IterationLimit(400000))
+    assert np.array_equal(run.path, again.path) and run.iterations == again.iterations
+    monkeypatch.setattr(compiled, "ENABLED", False)
+    problem = build_problem(load_scenario(str(SUITE / "bugtrap-nested.yaml")))
+    run = IRPA(rng=np.random.default_rng(0)).solve(problem, IterationLimit(6000))
+    assert run.success and run.extra["escape_loop"] == "python"
+
+
 def test_irpa_escape_waits_for_a_stall():
     # On an easy map the gated tree keeps approaching the goal: the escape does not start,
     # and the run is the paper's single gated tree, seed for seed.

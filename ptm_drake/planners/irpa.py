@@ -62,6 +62,7 @@ import numpy as np
 from ptm_drake.config import ConfigError
 from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
+from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
@@ -280,7 +281,7 @@ class IRPA(Planner):
             if progress.iterations:
                 self._notify(progress, search.trees)
             if search.escaping:
-                outcome = search.escape_round()
+                outcome = search.escape_compiled(termination) if search.compiled_escape else search.escape_round()
             elif self.screener is None:
                 outcome = search.gated_iteration()
             else:
@@ -343,6 +344,7 @@ class _Search:
         self.stalled = 0
         self.escaping = False
         self.goal_tree: Tree | None = None
+        self.compiled_escape = False
         self.goal_radii: list[float] = []
         self.extend_start_next = True
 
@@ -622,6 +624,37 @@ class _Search:
         self.goal_tree = Tree(self.problem.space.dim)
         self.goal_tree.add(self.goal, -1, 0.0)
         self.goal_radii = [self.r_goal]
+        self.compiled_escape = (self.o.escape == "connect" and self.termination is not None
+                                and compiled.usable(self.planner, self.problem, self.termination) is not None)
+        self.extra["escape_loop"] = "compiled" if self.compiled_escape else "python"
+
+    def escape_compiled(self, termination) -> SearchOutcome | None:
+        """The escape's rounds as RRT-Connect iterations in compiled code, on the start tree and
+        the goal tree (steps of the range, exact motion checks; docs/irpa.md): until a path
+        joins the trees (the outcome) or ``termination`` (None). The new nodes carry no IRPA
+        records, so from here to the end the search is this loop."""
+        kernels = compiled._kernels
+        loop, cap = compiled.usable(self.planner, self.problem, termination)
+        views = {id(t): kernels.TreeView(t) for t in (self.tree, self.goal_tree)}
+        stream, chunks = kernels.SampleStream(), compiled.Chunks(cap)
+        step = self.step_max if self.adaptive else self.step_fixed
+        a, b, progress = self.tree, self.goal_tree, self.progress
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            stream.set_uniform(self.sampler._u, self.sampler._i)
+            code, done, swapped, i, j = kernels.rrt_connect_iterations(
+                loop, views[id(a)], views[id(b)], stream, step, n, not chunks.last_is_final(progress.iterations, n))
+            chunks.done(done)
+            self.sampler._i = stream.i_uniform
+            progress.iterations += done
+            self.problem.motion.motion_checks += loop.take_checks()
+            if swapped:
+                a, b = b, a
+            if code == compiled.NEED_SAMPLES:
+                self.sampler.refill_uniform()
+            elif code == compiled.SOLVED:
+                return self.finish_joined(i, j) if a is self.tree else self.finish_joined(j, i)
+        return None
 
     def escape_round(self) -> SearchOutcome | None:
         """One tree extends (the start tree with IRPA's ungated step, the goal tree
