@@ -8,7 +8,8 @@ room's walls) at one of three speeds, and, in every other scene, obstacles at
 arm height (a beam across the room to drive under, a shelf board sticking out
 from a wall) which the robot passes carrying its arm forward
 (studies/mobile_manipulation.py's pose). Each scene runs once per variant
-with the same run seed, so the variants differ only in the part they change:
+with the same run seed (and every replan bounded by ``PLAN_ITERATIONS``
+iterations), so the variants differ only in the part they change:
 
 - ``full``: every part acting: the shipped defaults (the Markov monitor's
   governor, the Classification LSTM's next position for the safety curve,
@@ -61,6 +62,10 @@ BEAM_BOTTOM = 1.5
 sensor map's cells, so the base drives under it (studies/scenarios/mobile_manipulation.yaml's doorway)."""
 BOARD_HEIGHT = (0.70, 0.78)
 """A shelf board at arm height (m): in the carrying robot's band, so the planner keeps it clear."""
+PLAN_ITERATIONS = 5000
+"""Iterations of one replan in every variant (the shipped default is 20000): a replan that cannot
+succeed (the goal or the start covered by a crossing obstacle) then costs a quarter of the wall
+clock; every variant alike."""
 KEEP_CLEAR = 1.6
 """No obstacle comes within this (m) of the start or the goal."""
 
@@ -154,12 +159,14 @@ def make_scene(spec: SceneSpec, seed: int):
 
 
 def base_config(spec: SceneSpec, duration: float):
-    """The shipped defaults; in a scene with a beam the robot carries its arm forward (the
-    mobile-manipulation study's pose), so the beam is at arm height."""
+    """The shipped defaults, replans bounded by ``PLAN_ITERATIONS``; in a scene with a beam the
+    robot carries its arm forward (the mobile-manipulation study's pose), so the beam is at arm
+    height."""
     from ptm_drake.systems.closed_loop import SimulationConfig
     from studies.mobile_manipulation import CARRY_POSE
 
-    return SimulationConfig(duration=duration, arm_pose=CARRY_POSE if spec.beam else None)
+    base = SimulationConfig(duration=duration, arm_pose=CARRY_POSE if spec.beam else None)
+    return dataclasses.replace(base, planner=dataclasses.replace(base.planner, max_iterations=PLAN_ITERATIONS))
 
 
 def _variant_full(cfg):
