@@ -241,6 +241,16 @@ def read_records(path: Path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def complete_scenes(records: list[dict], variants) -> list[dict]:
+    """The records of the scenes that every variant ran (the comparison stays paired when a
+    benchmark was stopped early)."""
+    ran: dict[int, set] = {}
+    for r in records:
+        ran.setdefault(r["scene"], set()).add(r["variant"])
+    keep = {scene for scene, done in ran.items() if set(variants) <= done}
+    return [r for r in records if r["scene"] in keep]
+
+
 def _median(values) -> float:
     v = [x for x in values if x is not None and math.isfinite(x)]
     return float(np.median(v)) if v else math.nan
@@ -268,9 +278,10 @@ def summary_rows(records: list[dict], variants) -> list[dict]:
     return rows
 
 
-def summary_markdown(rows: list[dict], command: str) -> str:
+def summary_markdown(rows: list[dict], command: str, scenes: int | None = None) -> str:
     lines = [
         "# Closed-loop benchmark", "", f"`{command}`", "",
+        *([f"{scenes} scenes that every variant ran.", ""] if scenes is not None else []),
         "Success: reached the goal without a collision (Drake signed distance >= 0 throughout). "
         "Medians over the runs; time to goal over the runs that reached it.", "",
         "| variant | runs | success | collisions | collisions, crossings >= 0.6 m/s | least signed distance (m) "
@@ -372,10 +383,12 @@ def main(argv=None) -> int:
                     f.write(json.dumps(future.result()) + "\n")
                     f.flush()
                     bar.update()
-    records = [r for r in read_records(runs_path) if r["scene"] < args.scenes and r["variant"] in args.variants]
+    records = complete_scenes([r for r in read_records(runs_path)
+                               if r["scene"] < args.scenes and r["variant"] in args.variants], args.variants)
     # (a --start process summarises what its file holds; merge the files and --resume to summarise all)
     command = "python -m studies.closed_loop_benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
-    text = summary_markdown(summary_rows(records, args.variants), command.strip())
+    scenes = len({r["scene"] for r in records})
+    text = summary_markdown(summary_rows(records, args.variants), command.strip(), scenes)
     _write_text(args.out / "summary.md", text)
     plot_summary(records, args.variants, args.out / "summary.png")
     print(text)

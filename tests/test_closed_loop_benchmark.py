@@ -92,3 +92,10 @@ def test_start_runs_the_later_scenes_only(tmp_path, monkeypatch):
     assert calls == [2, 3]
     with pytest.raises(SystemExit):
         clb.main(["--start", "4", "--scenes", "4", "--out", str(tmp_path / "b")])
+
+
+def test_the_summary_keeps_only_scenes_every_variant_ran():
+    records = [_record("full", 0), _record("reactive", 0), _record("full", 1)]
+    kept = clb.complete_scenes(records, ["full", "reactive"])
+    assert [(r["scene"], r["variant"]) for r in kept] == [(0, "full"), (0, "reactive")]
+    assert "1 scenes that every variant ran." in clb.summary_markdown(clb.summary_rows(kept, ["full"]), "x", 1)
