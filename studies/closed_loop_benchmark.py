@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from studies.closed_loop_common import _atomic_write
+
 OUT = Path(__file__).resolve().parents[1] / "results" / "closed_loop_benchmark"
 
 ROOM = (16.0, 10.0, 3.0)
@@ -334,16 +336,6 @@ def plot_summary(records: list[dict], variants, out_png: Path) -> None:
         plt.close(fig)
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def main(argv=None) -> int:
     from tqdm import tqdm
 
@@ -389,7 +381,7 @@ def main(argv=None) -> int:
     command = "python -m studies.closed_loop_benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
     scenes = len({r["scene"] for r in records})
     text = summary_markdown(summary_rows(records, args.variants), command.strip(), scenes)
-    _write_text(args.out / "summary.md", text)
+    _atomic_write(args.out / "summary.md", text)
     plot_summary(records, args.variants, args.out / "summary.png")
     print(text)
     return 0

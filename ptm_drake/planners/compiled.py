@@ -112,3 +112,25 @@ class Chunks:
     def last_is_final(self, iterations: int, n: int) -> bool:
         """Whether the call of ``n`` iterations ends at the iteration cap."""
         return self.cap is not None and iterations + n >= self.cap
+
+
+def feed(stream, sampler, *, coins: bool = False) -> None:
+    """Hand the sampler's pre-drawn batches (and its goal-bias coins) to a compiled call."""
+    stream.set_uniform(sampler._u, sampler._i)
+    if coins:
+        stream.set_coins(sampler._coins, sampler._j)
+
+
+def settle(code: int, done: int, stream, sampler, loop, problem, progress, *, coins: bool = False) -> bool:
+    """After a compiled call of ``done`` iterations: the draws it used, the iterations and the
+    motion checks it made are counted, an exhausted batch is refilled; True when it solved."""
+    sampler._i = stream.i_uniform
+    if coins:
+        sampler._j = stream.i_coin
+    progress.iterations += done
+    problem.motion.motion_checks += loop.take_checks()
+    if code == NEED_SAMPLES:
+        sampler.refill_uniform()
+    elif code == NEED_COINS:
+        sampler.refill_coins()
+    return code == SOLVED

@@ -641,18 +641,14 @@ class _Search:
         a, b, progress = self.tree, self.goal_tree, self.progress
         while not termination(progress):
             n = chunks.next(progress.iterations)
-            stream.set_uniform(self.sampler._u, self.sampler._i)
+            compiled.feed(stream, self.sampler)
             code, done, swapped, i, j = kernels.rrt_connect_iterations(
                 loop, views[id(a)], views[id(b)], stream, step, n, not chunks.last_is_final(progress.iterations, n))
             chunks.done(done)
-            self.sampler._i = stream.i_uniform
-            progress.iterations += done
-            self.problem.motion.motion_checks += loop.take_checks()
+            solved = compiled.settle(code, done, stream, self.sampler, loop, self.problem, progress)
             if swapped:
                 a, b = b, a
-            if code == compiled.NEED_SAMPLES:
-                self.sampler.refill_uniform()
-            elif code == compiled.SOLVED:
+            if solved:
                 return self.finish_joined(i, j) if a is self.tree else self.finish_joined(j, i)
         return None
 

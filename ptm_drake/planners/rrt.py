@@ -96,19 +96,11 @@ class RRT(Planner):
         chunks = compiled.Chunks(cap)
         while not termination(progress):
             n = chunks.next(progress.iterations)
-            stream.set_uniform(sampler._u, sampler._i)
-            stream.set_coins(sampler._coins, sampler._j)
+            compiled.feed(stream, sampler, coins=True)
             code, done, i_end = kernels.rrt_iterations(loop, view, stream, problem.goal, self.options.goal_bias,
                                                        problem.goal_tolerance, step, n)
             chunks.done(done)
-            sampler._i, sampler._j = stream.i_uniform, stream.i_coin
-            progress.iterations += done
-            problem.motion.motion_checks += loop.take_checks()
-            if code == compiled.NEED_SAMPLES:
-                sampler.refill_uniform()
-            elif code == compiled.NEED_COINS:
-                sampler.refill_coins()
-            elif code == compiled.SOLVED:
+            if compiled.settle(code, done, stream, sampler, loop, problem, progress, coins=True):
                 progress.solved = True
                 path = tree.path_to(i_end)
                 self._finish(path)

@@ -81,20 +81,16 @@ class RRTConnect(Planner):
         a, b = t_start, t_goal
         while not termination(progress):
             n = chunks.next(progress.iterations)
-            stream.set_uniform(sampler._u, sampler._i)
+            compiled.feed(stream, sampler)
             # At an iteration limit the Python loop's last CONNECT hears the limit before it steps.
             last_connects = not chunks.last_is_final(progress.iterations, n)
             code, done, swapped, i, j = kernels.rrt_connect_iterations(
                 loop, views[id(a)], views[id(b)], stream, step, n, last_connects)
             chunks.done(done)
-            sampler._i = stream.i_uniform
-            progress.iterations += done
-            problem.motion.motion_checks += loop.take_checks()
+            solved = compiled.settle(code, done, stream, sampler, loop, problem, progress)
             if swapped:
                 a, b = b, a
-            if code == compiled.NEED_SAMPLES:
-                sampler.refill_uniform()
-            elif code == compiled.SOLVED:
+            if solved:
                 progress.solved = True
                 return SearchOutcome(Status.EXACT_SOLUTION, self._join(a, i, b, j, t_start),
                                      [t_start, t_goal], progress.elapsed)

@@ -142,20 +142,12 @@ class RRTStar(Planner):
                 n = min(n, solved_at + o.refine_iterations - progress.iterations)
                 if n <= 0:
                     break
-            stream.set_uniform(sampler._u, sampler._i)
-            stream.set_coins(sampler._coins, sampler._j)
+            compiled.feed(stream, sampler, coins=True)
             code, done, i_goal = kernels.rrt_star_iterations(loop, view, children, stream, problem.goal, o.goal_bias,
                                                              step, gamma, radius_cap, 1.0 / problem.space.dim,
                                                              self._rewire_eps, n)
             chunks.done(done)
-            sampler._i, sampler._j = stream.i_uniform, stream.i_coin
-            progress.iterations += done
-            problem.motion.motion_checks += loop.take_checks()
-            if code == compiled.NEED_SAMPLES:
-                sampler.refill_uniform()
-            elif code == compiled.NEED_COINS:
-                sampler.refill_coins()
-            elif code == compiled.SOLVED:
+            if compiled.settle(code, done, stream, sampler, loop, problem, progress, coins=True):
                 goal_nodes.append(i_goal)
                 if solved_at is None:
                     solved_at, first_solution_s = progress.iterations, progress.elapsed
