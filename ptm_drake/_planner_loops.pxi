@@ -873,28 +873,22 @@ def within_any(const double[:, :] positions, const double[:] radii, const double
     return False
 
 
-def irpa_move(const double[:, :] nodes, Py_ssize_t i_near, const double[:] x_rand, const double[:] goal,
-              double radius, double goal_dist_near, bint adaptive, double gain, double step_min,
-              double step_max, double step_fixed):
-    """IRPA's move from node i_near towards x_rand (irpa._Search._adaptive_move_numpy, the
-    reference): (x_new, length), or None when x_rand is the node itself."""
+cdef bint irpa_step(const double* x_near, const double* x_rand, const double* goal, double radius,
+                    double goal_dist_near, bint adaptive, double gain, double step_min, double step_max,
+                    double step_fixed, int d, double* x_new, double* length) noexcept:
+    """IRPA's move from x_near towards x_rand (irpa._Search._adaptive_move_numpy, the
+    reference) into x_new and length; False when x_rand is x_near itself."""
     cdef double direction[MAXD]
-    cdef double unit[MAXD]
-    cdef double to_goal[MAXD]
-    cdef int i, d = nodes.shape[1]
+    cdef int i
     cdef double dist, cos_goal = 0.0, step, s = 0.0
-    if d > MAXD or x_rand.shape[0] != d or goal.shape[0] != d:
-        raise ValueError("irpa_move: shapes")
     for i in range(d):
-        direction[i] = x_rand[i] - nodes[i_near, i]
+        direction[i] = x_rand[i] - x_near[i]
     dist = sqrt(dot_in_order(direction, d))
     if dist == 0.0:
-        return None
+        return False
     if adaptive and goal_dist_near > 0:
         for i in range(d):
-            unit[i] = direction[i] / dist
-            to_goal[i] = goal[i] - nodes[i_near, i]
-            s += unit[i] * to_goal[i]
+            s += (direction[i] / dist) * (goal[i] - x_near[i])
         cos_goal = s / goal_dist_near
     if adaptive:  # clip(R + k_t step_min cos, step_min, step_max), as Python's min(max(...))
         step = radius + gain * step_min * cos_goal
@@ -902,12 +896,334 @@ def irpa_move(const double[:, :] nodes, Py_ssize_t i_near, const double[:] x_ran
         step = step_max if step_max < step else step
     else:
         step = step_fixed
-    out = np.empty(d)
-    cdef double[::1] x_new = out
     if dist <= step:
         for i in range(d):
             x_new[i] = x_rand[i]
-        return out, dist
+        length[0] = dist
+        return True
     for i in range(d):
-        x_new[i] = nodes[i_near, i] + direction[i] * (step / dist)
-    return out, step
+        x_new[i] = x_near[i] + direction[i] * (step / dist)
+    length[0] = step
+    return True
+
+
+def irpa_move(const double[:, :] nodes, Py_ssize_t i_near, const double[:] x_rand, const double[:] goal,
+              double radius, double goal_dist_near, bint adaptive, double gain, double step_min,
+              double step_max, double step_fixed):
+    """IRPA's move from node i_near towards x_rand (irpa._Search._adaptive_move_numpy, the
+    reference): (x_new, length), or None when x_rand is the node itself."""
+    cdef double near[MAXD]
+    cdef double rand[MAXD]
+    cdef double to[MAXD]
+    cdef double length
+    cdef int i, d = nodes.shape[1]
+    if d > MAXD or x_rand.shape[0] != d or goal.shape[0] != d:
+        raise ValueError("irpa_move: shapes")
+    for i in range(d):
+        near[i], rand[i], to[i] = nodes[i_near, i], x_rand[i], goal[i]
+    out = np.empty(d)
+    cdef double[::1] x_new = out
+    if not irpa_step(near, rand, to, radius, goal_dist_near, adaptive, gain, step_min, step_max, step_fixed, d,
+                     &x_new[0], &length):
+        return None
+    return out, length
+
+
+# --------------------------------------------------------------------------
+# IRPA's gated iteration: irpa._Search.gated_iteration (propose, gate, decide, commit,
+# the goal tests, the stall count) line by line, for problems whose motion validator is an
+# ObstacleMotionValidator and whose clearance oracle (if IRPA asks one) an
+# ObstacleValidityChecker on compiled kernels, with the "length" potential, without a
+# recorder or a screener. The per-node records live in the search's irpa._NodeRecords
+# (numpy arrays the Python loop uses too); the search's counters and stall state are
+# copied in and out of a GatedIrpa between calls (irpa._Search.gated_compiled).
+
+cdef enum:
+    LOOP_STALLED = 4        # the gated search stalled: the escape starts (irpa._Search._count_stall)
+
+
+cdef struct Candidate:
+    Py_ssize_t i_near
+    double x_new[MAXD]
+    double length, radius_near, goal_distance, potential, radius_new
+    bint in_dead_zone, known_invalid
+
+
+cdef class GatedIrpa:
+    """The constants of one IRPA search, its counters and stall state (public: the search
+    copies them in and out), and the steps of a gated iteration."""
+
+    cdef int d
+    cdef double goal[MAXD]
+    cdef double lower[MAXD]
+    cdef double upper[MAXD]
+    cdef object goal_list
+    cdef double goal_bias, gain, step_min, step_max, step_fixed, barrier_r2, band, weight
+    cdef double goal_tolerance, connect_radius, r_goal
+    cdef bint adaptive, gating, certify, barrier_marks, prune, goal_connect, escape_on
+    cdef int64_t max_rejections, dead_end_failures, stall_iterations
+    cdef Kernels oracle         # the clearance oracle's kernels, or None (IRPA asks no clearance)
+    cdef Gather g_oracle
+    cdef const double[:, ::1] sensor_positions
+    cdef const double[::1] sensor_radii
+    cdef int64_t[::1] sensor_axes
+    # The search's records (irpa._NodeRecords), reloaded when it grows.
+    cdef object records
+    cdef double[::1] radii, goal_dist, phi, dead_pen
+    cdef int64_t[::1] failures
+    cdef unsigned char[::1] in_dead_zone
+    cdef public int64_t rejections, stalled, n_dead, gated_rejections, barrier_rejections
+    cdef public int64_t certified_motions, pruned_nodes, clearance_queries
+    cdef public bint approached
+    cdef public double closest, best_goal_dist
+
+    def __init__(self, goal, lower, upper, Kernels oracle, sensor_positions, sensor_radii, sensor_axes, *,
+                 double goal_bias, bint adaptive, double gain, double step_min, double step_max,
+                 double step_fixed, bint gating, int64_t max_rejections, bint barrier_marks, double barrier_r2,
+                 double band, double weight, bint certify, bint prune, int64_t dead_end_failures,
+                 double goal_tolerance, bint goal_connect, double connect_radius, double r_goal,
+                 bint escape_on, int64_t stall_iterations):
+        """``sensor_positions`` (S, d') and ``sensor_radii`` (S,) of the sensors (S <= 256:
+        SensorField.covered's one-point test), ``sensor_axes`` the state coordinates they see."""
+        cdef int i
+        self.d = len(goal)
+        if self.d > MAXD or oracle is not None and oracle.s.dim != self.d:
+            raise ValueError("GatedIrpa: dimensions")
+        for i in range(self.d):
+            self.goal[i], self.lower[i], self.upper[i] = goal[i], lower[i], upper[i]
+        self.goal_list = [float(v) for v in goal]
+        self.oracle = oracle
+        self.sensor_positions = np.ascontiguousarray(sensor_positions, dtype=np.float64)
+        self.sensor_radii = np.ascontiguousarray(sensor_radii, dtype=np.float64)
+        self.sensor_axes = np.ascontiguousarray(sensor_axes, dtype=np.int64)
+        self.goal_bias, self.adaptive, self.gain = goal_bias, adaptive, gain
+        self.step_min, self.step_max, self.step_fixed = step_min, step_max, step_fixed
+        self.gating, self.max_rejections = gating, max_rejections
+        self.barrier_marks, self.barrier_r2 = barrier_marks, barrier_r2
+        self.band, self.weight, self.certify = band, weight, certify
+        self.prune, self.dead_end_failures = prune, dead_end_failures
+        self.goal_tolerance, self.goal_connect, self.connect_radius, self.r_goal = \
+            goal_tolerance, goal_connect, connect_radius, r_goal
+        self.escape_on, self.stall_iterations = escape_on, stall_iterations
+
+    def iterations(self, MotionLoop motion, TreeView tree, records, SampleStream samples, Py_ssize_t iterations):
+        """At most ``iterations`` gated iterations on the start tree (``tree``, whose records
+        are ``records``). Returns (code, iterations done, the solution's last node or -1,
+        whether the goal joins the path after it)."""
+        cdef double x_rand[MAXD]
+        cdef Candidate c
+        cdef Py_ssize_t done = 0, i_last = -1
+        cdef int code = LOOP_BUDGET
+        cdef bint with_goal = False
+        self.load(records)
+        motion.enter()
+        if self.oracle is not None:
+            try:
+                self.oracle.acquire(&self.g_oracle)
+            except BaseException:
+                motion.leave()
+                raise
+        try:
+            while done < iterations:
+                code = self.draw(samples, x_rand)
+                if code != LOOP_BUDGET:
+                    break
+                done += 1
+                if self.propose(tree, x_rand, &c) and self.decide(motion, tree, &c, &i_last, &with_goal):
+                    code = LOOP_SOLVED
+                if self.count_stall() and code == LOOP_BUDGET:
+                    code = LOOP_STALLED
+                if code != LOOP_BUDGET:
+                    break
+        finally:
+            if self.oracle is not None:
+                self.oracle.release(&self.g_oracle)
+            motion.leave()
+        return code, done, i_last, with_goal
+
+    cdef int draw(self, SampleStream samples, double* x_rand) noexcept:
+        """x_rand: the goal with probability goal_bias, else the next uniform sample; or the
+        batch that must be refilled first (nothing drawn then)."""
+        cdef int i
+        cdef const double* sample
+        if self.goal_bias > 0.0:
+            if not samples.has_coin():
+                return LOOP_NEED_COINS
+            if samples.coins[samples.i_coin] < self.goal_bias:
+                samples.i_coin += 1
+                for i in range(self.d):
+                    x_rand[i] = self.goal[i]
+                return LOOP_BUDGET
+        if not samples.has_uniform():
+            return LOOP_NEED_SAMPLES
+        if self.goal_bias > 0.0:
+            samples.i_coin += 1
+        sample = &samples.uniform[samples.i_uniform, 0]
+        samples.i_uniform += 1
+        for i in range(self.d):
+            x_rand[i] = sample[i]
+        return LOOP_BUDGET
+
+    cdef bint propose(self, TreeView tree, const double* x_rand, Candidate* c) except -1:
+        """_Search.propose: pick x_near, take the adaptive step and gate; False: no candidate."""
+        cdef Py_ssize_t i_near = self.nearest(tree, x_rand)
+        cdef int i
+        cdef bint gate_open = self.rejections >= self.max_rejections
+        if not irpa_step(tree.node(i_near), x_rand, self.goal, self.radii[i_near], self.goal_dist[i_near],
+                         self.adaptive, self.gain, self.step_min, self.step_max, self.step_fixed, self.d,
+                         c.x_new, &c.length):
+            return False
+        c.i_near = i_near
+        c.radius_near = self.radii[i_near]
+        c.goal_distance = _math.dist([c.x_new[i] for i in range(self.d)], self.goal_list)
+        # Phi >= goal distance, so this cheap test rejects most bad moves early.
+        if self.gating and not gate_open and c.goal_distance >= self.phi[i_near]:
+            return self.gated()
+        if self.barrier_marks and tree.size > 1 and self.min_sq_distance(tree, c.x_new) < self.barrier_r2:
+            self.barrier_rejections += 1
+            return False
+        self.probe(c.x_new, c.goal_distance, &c.radius_new, &c.potential)
+        if self.gating and not gate_open and c.potential >= self.phi[i_near]:
+            return self.gated()
+        c.in_dead_zone = self.prune and not self.covered(c.x_new)
+        c.known_invalid = self.oracle is not None and c.radius_new <= 0.0
+        return True
+
+    cdef bint gated(self) noexcept:
+        self.rejections += 1
+        self.gated_rejections += 1
+        return False
+
+    cdef bint decide(self, MotionLoop motion, TreeView tree, Candidate* c, Py_ssize_t* i_last,
+                     bint* with_goal) except -1:
+        """_Search.decide: the motion decision, then commit and the goal tests; True: solved."""
+        cdef Py_ssize_t i_new
+        if c.known_invalid or not self.motion_free(motion, tree.node(c.i_near), c.x_new, c.length, c.radius_near,
+                                                   c.radius_new):
+            self.failed(c.i_near)
+            return False
+        self.rejections = 0
+        i_new = self.commit(tree, c)
+        return self.goal_tests(motion, tree, i_new, c.goal_distance, c.radius_new, i_last, with_goal)
+
+    cdef void failed(self, Py_ssize_t i_near) noexcept:
+        """A failed expansion of i_near; a dead-zone node that failed often enough is pruned."""
+        self.failures[i_near] += 1
+        if (self.prune and self.in_dead_zone[i_near] and self.failures[i_near] >= self.dead_end_failures
+                and i_near != 0):
+            if self.dead_pen[i_near] == 0.0:
+                self.pruned_nodes += 1
+                self.n_dead += 1
+            self.dead_pen[i_near] = INFINITY
+
+    cdef Py_ssize_t commit(self, TreeView tree, const Candidate* c) except -1:
+        cdef Py_ssize_t i_new = tree.add(c.x_new, c.i_near, tree.costs[c.i_near] + c.length)
+        self.add_record(i_new, c.radius_new, c.goal_distance, c.potential, c.in_dead_zone)
+        if c.goal_distance < self.closest:
+            self.closest = c.goal_distance
+            self.approached = True
+        return i_new
+
+    cdef bint goal_tests(self, MotionLoop motion, TreeView tree, Py_ssize_t i_new, double d_goal, double r_new,
+                         Py_ssize_t* i_last, bint* with_goal) noexcept:
+        """_Search._goal_tests: in the goal region, or a valid straight line to the goal."""
+        cdef bint joined = False
+        if d_goal <= self.goal_tolerance:
+            i_last[0], with_goal[0] = i_new, False
+            return True
+        if self.goal_connect and d_goal < self.best_goal_dist:
+            self.best_goal_dist = d_goal
+            joined = self.motion_free(motion, tree.node(i_new), self.goal, d_goal, r_new, self.r_goal)
+        elif d_goal <= self.connect_radius:
+            joined = motion.free(tree.node(i_new), self.goal)
+        if joined:
+            i_last[0], with_goal[0] = i_new, True
+        return joined
+
+    cdef bint count_stall(self) noexcept:
+        """_Search._count_stall; True when the escape must start."""
+        if self.approached:
+            self.approached = False
+            self.stalled = 0
+            return False
+        self.stalled += 1
+        return self.escape_on and self.stalled >= self.stall_iterations
+
+    # -- the small queries ---------------------------------------------------------------
+
+    cdef Py_ssize_t nearest(self, TreeView tree, const double* x) noexcept:
+        """_Search._nearest: the nearest node not pruned (the first least of the squared
+        distances plus the penalties), all nodes when every one is pruned."""
+        cdef Py_ssize_t i, best_i = 0
+        cdef double s, best = INFINITY
+        if not (self.prune and self.n_dead):
+            return tree.nearest(x)
+        for i in range(tree.size):
+            s = tree_sq_distance(tree.node(i), x, self.d) + self.dead_pen[i]
+            if s < best:
+                best = s
+                best_i = i
+        return best_i if best != INFINITY else tree.nearest(x)
+
+    cdef double min_sq_distance(self, TreeView tree, const double* x) noexcept:
+        cdef Py_ssize_t i
+        cdef double best = INFINITY
+        for i in range(tree.size):
+            best = min(best, tree_sq_distance(tree.node(i), x, self.d))
+        return best
+
+    cdef void probe(self, const double* x, double goal_distance, double* radius, double* potential) noexcept:
+        """_Search._probe with the "length" potential: one clearance_and_inhibition query."""
+        cdef double inh
+        if self.oracle is None:
+            radius[0], potential[0] = 0.0, goal_distance
+            return
+        self.clearance_queries += 1
+        inh = inhibition(&self.oracle.s, &self.g_oracle, x, self.band, radius)
+        potential[0] = goal_distance + self.weight * inh
+
+    cdef bint covered(self, const double* x) noexcept:
+        """SensorField.covered for one point (within_any on the sensors' axes)."""
+        cdef double diff[MAXD]
+        cdef Py_ssize_t j
+        cdef int i
+        cdef int dp = self.sensor_positions.shape[1]
+        for j in range(self.sensor_positions.shape[0]):
+            for i in range(dp):
+                diff[i] = x[self.sensor_axes[i]] - self.sensor_positions[j, i]
+            if dot_in_order(diff, dp) <= self.sensor_radii[j] * self.sensor_radii[j]:
+                return True
+        return False
+
+    cdef bint motion_free(self, MotionLoop motion, const double* a, const double* b, double length,
+                          double radius_a, double radius_b) noexcept:
+        """_Search._motion_free: certified by the two safety circles, or checked."""
+        cdef int i
+        cdef bint inside = True
+        if self.certify and length < radius_a + radius_b:
+            for i in range(self.d):
+                inside = inside and self.lower[i] <= b[i] <= self.upper[i]
+            if inside:
+                self.certified_motions += 1
+                return True
+        return motion.free(a, b)
+
+    # -- the records ----------------------------------------------------------------------
+
+    cdef void load(self, records) except *:
+        self.records = records
+        self.radii, self.goal_dist, self.phi = records.radii, records.goal_dist, records.phi
+        self.dead_pen, self.failures, self.in_dead_zone = records.dead_pen, records.failures, records.in_dead_zone
+
+    cdef int add_record(self, Py_ssize_t i, double radius, double goal_distance, double potential,
+                        bint in_dead_zone) except -1:
+        """_NodeRecords.append, in place (the records grow as the Python ones would)."""
+        if i != self.records.size:
+            raise RuntimeError("GatedIrpa: the records are out of step with the tree")
+        if i == self.radii.shape[0]:
+            self.records.grow()
+            self.load(self.records)
+        self.radii[i], self.goal_dist[i], self.phi[i] = radius, goal_distance, potential
+        self.in_dead_zone[i] = in_dead_zone
+        self.records.size = i + 1
+        return 0

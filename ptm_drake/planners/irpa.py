@@ -66,8 +66,9 @@ from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
 from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
+from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
-from ptm_drake.space import ClearanceOracle
+from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
 
 __all__ = ["IRPA", "IRPAOptions"]
 
@@ -228,6 +229,38 @@ class _Candidate:
     iteration: int
 
 
+class _NodeRecords:
+    """IRPA's records of the start tree's nodes, in numpy arrays grown by doubling: the
+    Python loop and the compiled one (``GatedIrpa`` in _planner_loops.pxi) read and write
+    the same arrays. Entry k belongs to start-tree node k."""
+
+    FIELDS = (("radii", np.float64), ("goal_dist", np.float64), ("phi", np.float64),
+              ("failures", np.int64), ("dead_pen", np.float64), ("in_dead_zone", np.uint8))
+    """radii: the safety radius R (0 when no clearance is known); goal_dist: |x - goal|;
+    phi: the gating potential; failures: failed expansions from the node; dead_pen: +inf
+    once the node is pruned; in_dead_zone: no sensor sees it."""
+
+    def __init__(self, capacity: int = 1024):
+        self.size = 0
+        for name, dtype in self.FIELDS:
+            setattr(self, name, np.zeros(capacity, dtype=dtype))
+
+    def grow(self) -> None:
+        """Double the capacity (the compiled loop calls it when the arrays are full)."""
+        for name, dtype in self.FIELDS:
+            old = getattr(self, name)
+            setattr(self, name, np.concatenate([old, np.zeros(len(old), dtype=dtype)]))
+
+    def append(self, radius: float, goal_distance: float, potential: float, in_dead_zone: bool) -> None:
+        """The next node's records (no failures, not pruned)."""
+        k = self.size
+        if k == len(self.radii):
+            self.grow()
+        self.radii[k], self.goal_dist[k], self.phi[k], self.in_dead_zone[k] = \
+            radius, goal_distance, potential, in_dead_zone
+        self.size = k + 1
+
+
 class IRPA(Planner):
     name = "irpa"
 
@@ -283,7 +316,7 @@ class IRPA(Planner):
             if search.escaping:
                 outcome = search.escape_compiled(termination) if search.compiled_escape else search.escape_round()
             elif self.screener is None:
-                outcome = search.gated_iteration()
+                outcome = search.gated_compiled(termination) if search.compiled_gated else search.gated_iteration()
             else:
                 outcome = search.screened_batch(termination)
         return outcome if outcome is not None else search.timeout()
@@ -336,10 +369,10 @@ class _Search:
         self.screen_rejections = 0
         self.n_dead = 0
         self._init_start_tree()
-        self.best_goal_dist = self.goal_dist[0]
+        self.best_goal_dist = float(self.rec.goal_dist[0])
         self.r_goal = self._probe(self.goal, 0.0)[0]
         # The escape (docs/irpa.md): a goal-rooted tree, created when the gated search stalls.
-        self.closest = self.goal_dist[0]  # the tree's closest approach to the goal
+        self.closest = float(self.rec.goal_dist[0])  # the tree's closest approach to the goal
         self.approached = False  # a new closest approach in this iteration
         self.stalled = 0
         self.escaping = False
@@ -347,23 +380,22 @@ class _Search:
         self.compiled_escape = False
         self.goal_radii: list[float] = []
         self.extend_start_next = True
+        self.compiled_gated = self._compiled_gated()
+        self.extra["gated_loop"] = "compiled" if self.compiled_gated else "python"
 
     def _init_start_tree(self) -> None:
         start, o = self.problem.start, self.o
         self.tree = Tree(self.problem.space.dim)
         self.tree.add(start, -1, 0.0)
-        self.goal_dist = [float(np.linalg.norm(self.goal - start))]
-        r_start, phi_start, c_start = self._probe(start, self.goal_dist[0])
-        self.radii = [r_start]  # per node: clearance R of the safety circle
-        self.phi = [phi_start]
-        self.failures = [0]
-        self.dead_pen = np.zeros(1024)  # +inf once a node is pruned
-        self.in_dead_zone = [self._dead_zone(start)]
+        goal_distance = float(np.linalg.norm(self.goal - start))
+        r_start, phi_start, c_start = self._probe(start, goal_distance)
+        self.rec = _NodeRecords()
+        self.rec.append(r_start, goal_distance, phi_start, self._dead_zone(start))
         if self.track:
             self.recorder.begin(self.problem)
         self.node_features = []
         if self.need_seq:
-            self.node_features = [self._features(start, start, self.radii[0], c_start, self.in_dead_zone[0])]
+            self.node_features = [self._features(start, start, self.rec.radii[0], c_start, self.rec.in_dead_zone[0])]
 
     @property
     def trees(self) -> list[Tree]:
@@ -437,6 +469,90 @@ class _Search:
         self._count_stall()
         return outcome
 
+    def _compiled_gated(self):
+        """(GatedIrpa, MotionLoop, iteration cap) when the gated iteration may run in compiled
+        code, else None: a problem the compiled loops take (compiled.usable), IRPA's clearance
+        oracle (if it asks one) an ObstacleValidityChecker on compiled kernels, the "length"
+        potential, no recorder or screener, and when dead zones are used at most
+        sensors._BRUTE_FORCE sensors (SensorField.covered's one-point test)."""
+        dim = self.problem.space.dim
+        if self.termination is None or self.need_seq or not self.length_potential:
+            return None
+        found = compiled.usable(self.planner, self.problem, self.termination)
+        oracle = self._oracle_kernels()
+        if found is None or oracle is False:
+            return None
+        positions, radii, axes = np.zeros((0, dim)), np.zeros(0), np.arange(dim)
+        if self.prune:
+            sensors = self.sensors
+            positions, radii = sensors.positions, sensors.radii
+            axes = np.arange(dim) if sensors.axes is None else np.array(sensors.axes)
+            if len(sensors) > _SENSORS_ONE_BY_ONE or len(axes) != positions.shape[1] or not np.all(axes < dim):
+                return None
+        o = self.o
+        gated = compiled._kernels.GatedIrpa(
+            self.goal, self.lower, self.upper, oracle, positions, radii, axes, goal_bias=o.goal_bias,
+            adaptive=self.adaptive, gain=o.equilibrium_gain, step_min=self.step_min, step_max=self.step_max,
+            step_fixed=self.step_fixed, gating=self.gating, max_rejections=o.max_rejections,
+            barrier_marks=o.barrier_marks, barrier_r2=self.barrier_r2, band=o.inhibition_band,
+            weight=o.inhibition_weight, certify=self.certify, prune=self.prune,
+            dead_end_failures=o.dead_end_failures, goal_tolerance=self.problem.goal_tolerance,
+            goal_connect=o.goal_connect, connect_radius=self.connect_radius, r_goal=self.r_goal,
+            escape_on=o.escape == "connect", stall_iterations=o.stall_iterations)
+        return (gated, *found)
+
+    def _oracle_kernels(self):
+        """The clearance oracle's compiled kernels; None without an oracle, False when they
+        are not the ObstacleValidityChecker's own (another oracle, no kernels)."""
+        if self.oracle is None:
+            return None
+        if type(self.oracle) is not ObstacleValidityChecker:
+            return False
+        kernels = self.oracle.obstacles._kernels
+        return kernels if kernels is not None and kernels.dim == self.problem.space.dim else False
+
+    def gated_compiled(self, termination) -> SearchOutcome | None:
+        """Gated iterations in compiled code (GatedIrpa in _planner_loops.pxi: the steps of
+        gated_iteration, the same samples, floats and counts) until a solution (the outcome),
+        the stall that starts the escape, or ``termination`` (None)."""
+        gated, loop, cap = self.compiled_gated
+        kernels, progress = compiled._kernels, self.progress
+        view, stream, chunks = kernels.TreeView(self.tree), kernels.SampleStream(), compiled.Chunks(cap)
+        while not termination(progress):
+            n = chunks.next(progress.iterations)
+            compiled.feed(stream, self.sampler, coins=True)
+            self._state_to(gated)
+            code, done, i_last, with_goal = gated.iterations(loop, view, self.rec, stream, n)
+            chunks.done(done)
+            self._state_from(gated)
+            solved = compiled.settle(code, done, stream, self.sampler, loop, self.problem, progress, coins=True)
+            outcome = self.finish_at(i_last, with_goal=with_goal) if solved else None
+            # The stall is counted after the goal tests, as in gated_iteration.
+            if self.o.escape == "connect" and self.stalled >= self.o.stall_iterations:
+                self.start_escape()
+            if solved or self.escaping:
+                return outcome
+        return None
+
+    _LOOP_STATE = ("rejections", "stalled", "n_dead", "approached", "closest", "best_goal_dist")
+    _LOOP_COUNTS = ("gated_rejections", "barrier_rejections", "certified_motions", "pruned_nodes")
+    """What the compiled gated loop reads and updates: the search's attributes and counters."""
+
+    def _state_to(self, gated) -> None:
+        for name in self._LOOP_STATE:
+            setattr(gated, name, getattr(self, name))
+        for name in self._LOOP_COUNTS:
+            setattr(gated, name, self.extra[name])
+        gated.clearance_queries = 0
+
+    def _state_from(self, gated) -> None:
+        for name in self._LOOP_STATE:
+            setattr(self, name, getattr(gated, name))
+        for name in self._LOOP_COUNTS:
+            self.extra[name] = getattr(gated, name)
+        if self.oracle is not None:
+            self.oracle.clearance_queries += gated.clearance_queries
+
     def screened_batch(self, termination) -> SearchOutcome | None:
         """Learned screening: propose a batch against the current tree, ask the
         Classification LSTM once, then decide the survivors in order."""
@@ -490,17 +606,17 @@ class _Search:
         if move is None:
             return None
         x_new, length = move
-        radius = self.radii[i_near]  # R: the real-time safety radius (0 when unknown)
+        radius = self.rec.radii[i_near]  # R: the real-time safety radius (0 when unknown)
         d_goal = math.dist(x_new.tolist(), self.goal_list)  # the same floats, without numpy scalars
         gate_open = gate_open or self.rejections >= o.max_rejections
         # Phi >= goal distance, so this cheap test rejects most bad moves early.
-        if self.gating and not gate_open and self.length_potential and d_goal >= self.phi[i_near]:
+        if self.gating and not gate_open and self.length_potential and d_goal >= self.rec.phi[i_near]:
             return self._gated()
         if o.barrier_marks and tree.size > 1 and tree.min_sq_distance(x_new) < self.barrier_r2:
             self.extra["barrier_rejections"] += 1
             return None
         r_new, phi_new, c_new = self._probe(x_new, d_goal)
-        if self.gating and not gate_open and phi_new >= self.phi[i_near]:
+        if self.gating and not gate_open and phi_new >= self.rec.phi[i_near]:
             return self._gated()
         new_in_dead_zone = self._dead_zone(x_new)
         # x_new inside an extended area is known invalid: no decision to learn or screen.
@@ -518,8 +634,8 @@ class _Search:
         that node). Compiled when the kernels are built; the numpy reference otherwise."""
         if _irpa_move is not None:
             o = self.o
-            return _irpa_move(self.tree._nodes, i_near, x_rand, self.goal, self.radii[i_near],
-                              self.goal_dist[i_near], self.adaptive, o.equilibrium_gain, self.step_min,
+            return _irpa_move(self.tree._nodes, i_near, x_rand, self.goal, self.rec.radii[i_near],
+                              self.rec.goal_dist[i_near], self.adaptive, o.equilibrium_gain, self.step_min,
                               self.step_max, self.step_fixed)
         return self._adaptive_move_numpy(i_near, x_rand)
 
@@ -530,9 +646,9 @@ class _Search:
         if dist == 0.0:
             return None
         cos_goal = 0.0
-        if self.adaptive and self.goal_dist[i_near] > 0:
-            cos_goal = float((direction / dist) @ (self.goal - x_near)) / self.goal_dist[i_near]
-        step = self._adaptive_step(self.radii[i_near], cos_goal)
+        if self.adaptive and self.rec.goal_dist[i_near] > 0:
+            cos_goal = float((direction / dist) @ (self.goal - x_near)) / self.rec.goal_dist[i_near]
+        step = self._adaptive_step(self.rec.radii[i_near], cos_goal)
         if dist <= step:
             return x_rand.copy(), dist
         return x_near + (x_rand - x_near) * (step / dist), step  # as base.steer
@@ -542,7 +658,7 @@ class _Search:
             return self.tree.nearest(x)
         d2 = self.tree.sq_distances(x)
         if self.prune and self.n_dead:
-            d2 = d2 + self.dead_pen[: self.tree.size]
+            d2 = d2 + self.rec.dead_pen[: self.tree.size]
         i_near = int(np.argmin(d2))
         if d2[i_near] == np.inf:  # every node pruned: fall back to all of them
             i_near = int(np.argmin(self.tree.sq_distances(x)))
@@ -571,13 +687,13 @@ class _Search:
         i_near = cand.i_near
         if self.track and not cand.known_invalid:
             self.recorder.candidate(cand.sequence, i_near, -1, cand.iteration)
-        self.failures[i_near] += 1
-        if (self.prune and self.in_dead_zone[i_near] and self.failures[i_near] >= self.o.dead_end_failures
+        self.rec.failures[i_near] += 1
+        if (self.prune and self.rec.in_dead_zone[i_near] and self.rec.failures[i_near] >= self.o.dead_end_failures
                 and i_near != 0):
-            if self.dead_pen[i_near] == 0.0:
+            if self.rec.dead_pen[i_near] == 0.0:
                 self.extra["pruned_nodes"] += 1
                 self.n_dead += 1
-            self.dead_pen[i_near] = np.inf
+            self.rec.dead_pen[i_near] = np.inf
 
     def commit(self, cand: _Candidate) -> int:
         """Add the candidate to the start tree with its records."""
@@ -592,13 +708,7 @@ class _Search:
     def _add_start_node(self, x, parent, length, radius, goal_distance, potential, in_dead_zone, features) -> int:
         tree = self.tree
         i_new = tree.add(x, parent, tree.costs[parent] + length)
-        self.radii.append(radius)
-        self.goal_dist.append(goal_distance)
-        self.phi.append(potential)
-        self.failures.append(0)
-        if i_new >= len(self.dead_pen):
-            self.dead_pen = np.concatenate([self.dead_pen, np.zeros(len(self.dead_pen))])
-        self.in_dead_zone.append(in_dead_zone)
+        self.rec.append(radius, goal_distance, potential, in_dead_zone)
         if self.need_seq:
             self.node_features.append(features)
         return i_new
@@ -722,10 +832,10 @@ class _Search:
             r_next, phi_next, c_next = self._probe(x_next, d_goal)
             if length == 0.0 or (self.oracle is not None and r_next <= 0.0):
                 return None
-            if not self._motion_free(x, x_next, length, self.radii[i], r_next):
+            if not self._motion_free(x, x_next, length, self.rec.radii[i], r_next):
                 return None
             dead = self._dead_zone(x_next)
-            features = self._features(x, x_next, self.radii[i], c_next, dead) if self.need_seq else None
+            features = self._features(x, x_next, self.rec.radii[i], c_next, dead) if self.need_seq else None
             i = self._add_start_node(x_next, i, length, r_next, d_goal, phi_next, dead, features)
         return i
 
