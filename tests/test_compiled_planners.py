@@ -154,3 +154,129 @@ def test_a_seed_gives_the_python_loops_run_on_the_map_in_millimetres(name, monke
             python = _run(name, scenario, seed, termination, False, monkeypatch)
             fast = _run(name, scenario, seed, termination, True, monkeypatch)
             assert fast == python, f"{name} seed {seed} {termination}"
+
+
+# IRPA's gated iteration (irpa._Search.gated_compiled). Its escape runs compiled whenever the
+# gated loop does and is not a port of the Python escape rounds (docs/irpa.md), so full runs
+# compare the gated loop alone, both with the compiled escape; runs that never escape
+# compare compiled.ENABLED on and off.
+
+IRPA_SWITCHES = [{}, {"adaptive_step": False}, {"gating": False}, {"certify": False}, {"barrier_marks": False},
+                 {"goal_connect": False}, {"use_sensors": False}, {"backtracking": False},
+                 {"dead_zone_simplification": False}, {"escape": "off"},
+                 {"adaptive_step": False, "gating": False, "barrier_marks": False, "goal_connect": False,
+                  "certify": False, "use_sensors": False, "backtracking": False, "dead_zone_simplification": False,
+                  "escape": "off"}]
+
+
+def _irpa_run(problem, seed, termination, options, gated_compiled, monkeypatch):
+    from ptm_drake.planners import irpa
+
+    monkeypatch.setattr(irpa._Search, "_compiled_gated",
+                        _COMPILED_GATED if gated_compiled else (lambda self: None))
+    r = irpa.IRPA(rng=np.random.default_rng(seed), options=irpa.IRPAOptions(**options)).solve(problem, termination)
+    extra = {k: v for k, v in r.extra.items() if not k.endswith("_s") and k not in ("gated_loop", "escape_loop")}
+    return (r.status, r.iterations, r.expanded_nodes, r.collision_checks, r.clearance_queries, r.path.tolist(),
+            r.raw_path.tolist() if r.raw_path is not None else None, r.tree_nodes.tolist(),
+            r.tree_parents.tolist(), extra), r.extra["gated_loop"]
+
+
+def _compare_gated_loops(problem_of, seeds, options, terminations, monkeypatch):
+    for seed in seeds:
+        for termination in terminations(seed):
+            python, loop = _irpa_run(problem_of(), seed, termination, options, False, monkeypatch)
+            fast, fast_loop = _irpa_run(problem_of(), seed, termination, options, True, monkeypatch)
+            assert (loop, fast_loop) == ("python", "compiled")
+            assert fast == python, f"seed {seed} {termination} {options}"
+
+
+from ptm_drake.planners.irpa import _Search as _IRPASearch  # noqa: E402
+
+_COMPILED_GATED = _IRPASearch._compiled_gated
+
+
+def _first_and_limited(seed):
+    return (TimeLimit(20.0) | ExactSolution(), IterationLimit(20 + 37 * seed))
+
+
+@pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])
+@pytest.mark.parametrize("options", IRPA_SWITCHES, ids=lambda o: ",".join(o) or "default")
+def test_irpas_compiled_gated_loop_gives_the_python_loops_run(scene, options, monkeypatch):
+    scenario = load_scenario(scene)
+    _compare_gated_loops(lambda: build_problem(scenario), range(8), options, _first_and_limited, monkeypatch)
+
+
+HARD = ["bugtrap-cup", "bugtrap-nested", "maze-8x8", "narrow-gap-0.6", "clutter-100", "window-3d-double",
+        "clutter-3d-350"]
+
+
+@pytest.mark.parametrize("scene", HARD)
+def test_irpas_compiled_gated_loop_gives_the_python_loops_run_on_hard_scenes(scene, monkeypatch):
+    from pathlib import Path
+
+    import ptm_drake
+
+    scenario = load_scenario(str(Path(ptm_drake.__file__).parent / "bench" / "suite" / f"{scene}.yaml"))
+    _compare_gated_loops(lambda: build_problem(scenario), range(3), {}, _first_and_limited, monkeypatch)
+
+
+@pytest.mark.parametrize("scene", ["paper-2d", "paper-3d"])
+def test_irpa_without_an_escape_gives_the_python_loops_run(scene, monkeypatch):
+    # Runs that never escape: everything compiled against everything in Python.
+    scenario = load_scenario(scene)
+    for options, terminations in (({"escape": "off"}, _first_and_limited),
+                                  ({}, lambda seed: (IterationLimit(5 + 9 * seed),))):
+        for seed in range(10):
+            for termination in terminations(seed):
+                runs = []
+                for enabled in (False, True):
+                    monkeypatch.setattr(compiled, "ENABLED", enabled)
+                    runs.append(_irpa_run(build_problem(scenario), seed, termination, options, True, monkeypatch))
+                assert [loop for _, loop in runs] == ["python", "compiled"]
+                assert runs[1][0] == runs[0][0], f"seed {seed} {termination} {options}"
+
+
+def test_irpas_compiled_dead_zones_follow_the_sensor_field(monkeypatch):
+    # Sensors seeing two of three coordinates (axes), and a field with no sensor (all dead zone).
+    from ptm_drake.sensors import SensorField
+
+    scenario = load_scenario("paper-3d")
+    rng = np.random.default_rng(3)
+    probe = build_problem(scenario)
+    lower, upper = probe.space.lower[:2], probe.space.upper[:2]
+    fields = [SensorField(rng.uniform(lower, upper, (9, 2)), rng.uniform(2.0, 6.0, 9), axes=(0, 2)),
+              SensorField(np.zeros((0, 3)), np.zeros(0))]
+    for field in fields:
+        def problem_of():
+            problem = build_problem(scenario)
+            problem.sensors = field
+            return problem
+        _compare_gated_loops(problem_of, range(5), {}, _first_and_limited, monkeypatch)
+
+
+def test_irpa_keeps_the_python_gated_loop_where_the_compiled_one_does_not_apply(monkeypatch):
+    from ptm_drake.planners import irpa
+    from ptm_drake.sensors import SensorField
+
+    scenario = load_scenario("paper-2d")
+
+    def loop_of(problem, **options):
+        r = irpa.IRPA(rng=np.random.default_rng(0), options=irpa.IRPAOptions(**options)).solve(
+            problem, IterationLimit(30))
+        return r.extra["gated_loop"]
+
+    assert loop_of(build_problem(scenario)) == "compiled"
+    assert loop_of(build_problem(scenario), potential="ratio") == "python"
+    many = build_problem(scenario)
+    many.sensors = SensorField(np.random.default_rng(0).uniform(0, 30, (300, 2)), np.full(300, 1.0))
+    assert loop_of(many) == "python"  # k-d trees answer SensorField.covered
+    assert loop_of(many, dead_zone_simplification=False) == "compiled"  # no dead zones asked
+    other_oracle = build_problem(scenario)
+
+    class Validity(type(other_oracle.validity)):
+        pass
+
+    other_oracle.validity = Validity(other_oracle.validity.space, other_oracle.validity.obstacles)
+    assert loop_of(other_oracle) == "python"
+    monkeypatch.setattr(compiled, "ENABLED", False)
+    assert loop_of(build_problem(scenario)) == "python"
