@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import typing
@@ -103,11 +104,19 @@ def _is_real(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+@functools.cache
+def _type_hints(cls) -> dict:
+    """typing.get_type_hints of an options class, once per class: it evaluates every string
+    annotation (``from __future__ import annotations``), ~0.3 ms, and IRPA resolves its
+    options (a new instance, checked) in every solve."""
+    return typing.get_type_hints(cls)
+
+
 def check_options(options, **rules: str) -> None:
     """Range checks of an options dataclass, for its ``__post_init__``: ``field=rule`` with a
     rule of ``_RULES`` (length, nonnegative, finite, fraction, count, count0, flag). A field
     annotated ``... | None`` may also be None. Raises ValueError naming the class and field."""
-    hints = typing.get_type_hints(type(options))
+    hints = _type_hints(type(options))
     for name, rule in rules.items():
         value = getattr(options, name)
         optional = type(None) in typing.get_args(hints[name])
