@@ -1,17 +1,23 @@
 """When a planner may run its search in compiled code, and the driver of those loops.
 
 The compiled loops (``ptm_drake/_planner_loops.pxi``, part of the geometry kernels'
-extension) are ports of RRT's and RRT-Connect's Python loops for problems whose motion
-validator is an :class:`~ptm_drake.space.ObstacleMotionValidator` on compiled kernels (the
-toy 2D/3D worlds): nearest neighbour, steer and the segment test run without the
-interpreter. Any other validator (Drake's collision checker, a discrete validator, a
+extension) are ports of the planners' Python loops (RRT, RRT-Connect, RRT*, DW-RRT,
+BP-RRT*, IRPA's gated iteration and its escape) for problems whose motion validator is an
+:class:`~ptm_drake.space.ObstacleMotionValidator` on compiled kernels (the toy 2D/3D
+worlds): nearest neighbour, steer and the segment test run without the interpreter. IRPA's
+gated loop (``GatedIrpa``) also asks its clearance oracle's kernels (an
+ObstacleValidityChecker's) and the sensors' coverage in compiled code, and needs more
+than :func:`usable` (``irpa._Search._compiled_gated``: no recorder or screener, the
+"length" potential, at most 256 sensors when dead zones are used). Any other validator (Drake's collision checker, a discrete validator, a
 subclass) keeps the Python loop, and so does a run with an observer (it wants every
 iteration) or with a termination condition this module does not know how to bound.
 
 Python keeps what decides a run: it asks the termination condition between calls of a
 few hundred microseconds to a few milliseconds (:class:`Chunks`), refills the planner's
 sample batches when a loop asks (so the random stream is the Python loop's), and adds
-the loops' motion checks to the validator's counter.
+the loops' motion checks to the validator's counter (:func:`feed`, :func:`settle`; IRPA
+adds its clearance queries to the oracle's). A seed gives the Python loop's nodes, path
+and counts (tests/test_compiled_planners.py).
 """
 
 from __future__ import annotations
@@ -22,16 +28,17 @@ from ptm_drake import geometry
 from ptm_drake.problem import AnyOf, ExactSolution, IterationLimit, TimeLimit
 from ptm_drake.space import ObstacleMotionValidator
 
-__all__ = ["ENABLED", "loops_loaded", "Chunks", "motion_loop", "iteration_cap", "usable", "NEED_SAMPLES", "NEED_COINS", "SOLVED"]
+__all__ = ["ENABLED", "loops_loaded", "Chunks", "motion_loop", "iteration_cap", "usable", "NEED_SAMPLES", "NEED_COINS", "SOLVED", "STALLED"]
 
 ENABLED = True
 """Switch for tests and measurements: False runs every planner on its Python loop."""
 
-SOLVED, NEED_SAMPLES, NEED_COINS = 1, 2, 3
-"""The loops' return codes (LOOP_* in _planner_loops.pxi); 0 is "iterations done"."""
+SOLVED, NEED_SAMPLES, NEED_COINS, STALLED = 1, 2, 3, 4
+"""The loops' return codes (LOOP_* in _planner_loops.pxi); 0 is "iterations done", STALLED
+IRPA's gated loop's "the escape starts"."""
 
 _kernels = geometry._geometry_kernels
-if _kernels is not None and not hasattr(_kernels, "bp_rrt_star_iterations"):
+if _kernels is not None and not hasattr(_kernels, "GatedIrpa"):
     _kernels = None  # a build from before the planner loops: the Python loops run (PTM_DRAKE_REQUIRE_KERNELS fails)
 
 
