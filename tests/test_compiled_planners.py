@@ -236,6 +236,15 @@ def test_irpa_without_an_escape_gives_the_python_loops_run(scene, monkeypatch):
                 assert runs[1][0] == runs[0][0], f"seed {seed} {termination} {options}"
 
 
+def test_irpas_records_grow_the_same_way_in_both_loops(monkeypatch):
+    # Records of 3 entries: both loops double them many times during a search.
+    from ptm_drake.planners import irpa
+
+    monkeypatch.setattr(irpa._NodeRecords, "CAPACITY", 3)
+    scenario = load_scenario("paper-2d")
+    _compare_gated_loops(lambda: build_problem(scenario), range(4), {}, _first_and_limited, monkeypatch)
+
+
 def test_irpas_compiled_dead_zones_follow_the_sensor_field(monkeypatch):
     # Sensors seeing two of three coordinates (axes), and a field with no sensor (all dead zone).
     from ptm_drake.sensors import SensorField

@@ -240,10 +240,13 @@ class _NodeRecords:
     phi: the gating potential; failures: failed expansions from the node; dead_pen: +inf
     once the node is pruned; in_dead_zone: no sensor sees it."""
 
-    def __init__(self, capacity: int = 1024):
+    CAPACITY = 1024
+    """Entries of a new record set (doubled when full)."""
+
+    def __init__(self):
         self.size = 0
         for name, dtype in self.FIELDS:
-            setattr(self, name, np.zeros(capacity, dtype=dtype))
+            setattr(self, name, np.zeros(self.CAPACITY, dtype=dtype))
 
     def grow(self) -> None:
         """Double the capacity (the compiled loop calls it when the arrays are full)."""
