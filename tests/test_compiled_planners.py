@@ -87,6 +87,9 @@ def test_the_compiled_nearest_node_gives_irpas_runs(scene, monkeypatch):
     # compiled code against numpy's argmin and min of Tree.sq_distances.
     from ptm_drake.planners import base
 
+    from ptm_drake.planners import irpa
+
+    monkeypatch.setattr(irpa._Search, "_compiled_gated", lambda self: None)  # the Python loop asks Tree
     scenario = load_scenario(scene)
     kernels = base._kernels
     for seed in range(5):
@@ -131,6 +134,7 @@ def test_one_point_coverage_is_the_batch_answer():
 def test_irpas_compiled_move_gives_the_numpy_moves_runs(options, monkeypatch):
     from ptm_drake.planners import irpa
 
+    monkeypatch.setattr(irpa._Search, "_compiled_gated", lambda self: None)  # the Python loop asks _irpa_move
     scenario = load_scenario("paper-2d")
     compiled_move = irpa._irpa_move
     assert compiled_move is not None
