@@ -490,7 +490,7 @@ class _Search:
             sensors = self.sensors
             positions, radii = sensors.positions, sensors.radii
             axes = np.arange(dim) if sensors.axes is None else np.array(sensors.axes)
-            if len(sensors) > _SENSORS_ONE_BY_ONE or len(axes) != positions.shape[1] or not np.all(axes < dim):
+            if len(sensors) > _SENSORS_ONE_BY_ONE or len(axes) != positions.shape[1] or not np.all((axes >= 0) & (axes < dim)):
                 return None
         o = self.o
         gated = compiled._kernels.GatedIrpa(
