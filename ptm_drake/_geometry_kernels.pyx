@@ -823,3 +823,4 @@ cdef class Kernels:
             batch_distances(&self.s, points, o)
         return out
 include "_planner_loops.pxi"
+include "_postprocess_loops.pxi"

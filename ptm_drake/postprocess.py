@@ -17,6 +17,12 @@ paper's iteration error Path_er and its 0.01 threshold). Given a path whose
 segments the motion validator accepts, it returns one too: a round whose
 result holds a segment the validator rejects is dropped, and refinement
 stops with the previous round's path.
+
+With an :class:`~ptm_drake.space.ObstacleMotionValidator` on compiled kernels (the toy
+worlds) a round runs in compiled code (``refine_densify`` and ``refine_links`` of
+``ptm_drake/_postprocess_loops.pxi``): the same path with fewer segment tests (see
+:func:`refine`). Any other validator (Drake's collision checker, a subclass) runs the
+numpy route below, which is the reference.
 """
 
 from __future__ import annotations
@@ -26,8 +32,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.problem import path_length
-from ptm_drake.space import MotionValidator
+from ptm_drake.space import MotionValidator, ObstacleMotionValidator
 from ptm_drake.validation import segments_valid
 
 __all__ = ["densify", "backtrack_marked", "simplify_dead_zones", "shortcut", "refine"]
@@ -46,6 +53,29 @@ expensive validator. On the robot (paper-2d, base joints, seeds 0-2) the rounds 
 shortened the paths by 0.002-0.25 % each (55.097 -> 55.098, 56.734 -> 56.753, 55.073 ->
 55.111) and cost 10-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
 4697 -> 2716)."""
+
+
+CORNER_FRACTIONS = (0.5, 0.25, 0.125, 0.0625, 0.03125)
+"""The fractions of its edges at which :func:`cut_corners` tries to cut a corner, largest first."""
+
+COMPILED = True
+"""Switch for tests and measurements: False refines on the numpy route whatever the validator."""
+
+
+def _compiled_loop(motion: MotionValidator):
+    """A MotionLoop for ``motion`` when a round may run compiled, else None: exactly an
+    ObstacleMotionValidator on compiled kernels of its dimension (as the planners' compiled
+    loops decide, ptm_drake.planners.compiled.motion_loop)."""
+    from ptm_drake.planners import compiled
+
+    if not (COMPILED and compiled.ENABLED) or type(motion) is not ObstacleMotionValidator:
+        return None
+    if not hasattr(_geometry_kernels, "refine_links"):
+        return None  # a build from before the compiled post-processing
+    kernels = motion.obstacles._kernels
+    if kernels is None or kernels.dim != motion.space.dim:
+        return None
+    return _geometry_kernels.MotionLoop(kernels, motion.space.lower, motion.space.upper)
 
 
 def densify(path: np.ndarray, spacing: float) -> np.ndarray:
@@ -120,7 +150,7 @@ def _dead_zone_indices(path: np.ndarray, dead: np.ndarray, motion: MotionValidat
 
 
 def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
-                fractions: tuple[float, ...] = (0.5, 0.25, 0.125, 0.0625, 0.03125)) -> np.ndarray:
+                fractions: tuple[float, ...] = CORNER_FRACTIONS) -> np.ndarray:
     """Replace each marked interior corner V by two points on its edges.
 
     V's neighbours U and W give u = V + f (U - V) and w = V + f (W - V); the
@@ -199,6 +229,12 @@ def refine(
     fraction of its length; None: ``EXPENSIVE_MIN_GAIN`` for a validator that declares
     itself ``expensive`` (a round costs it thousands of sampled configurations), else 0
     (``tolerance`` alone decides).
+
+    On the compiled route (an ObstacleMotionValidator on compiled kernels) a round gives
+    the numpy route's path with fewer segment tests, each counted in ``motion_checks``: the
+    farthest valid link is searched farthest first and the search ends at the first valid
+    one (the numpy route asks all of them in one batch), and the round's final check skips
+    the segments the round itself has just found valid and ends at the first rejected one.
     """
     if min_gain is None:
         min_gain = EXPENSIVE_MIN_GAIN if getattr(motion, "expensive", False) else 0.0
@@ -206,10 +242,21 @@ def refine(
     lengths = [path_length(path)]
     if not (backtracking or dead_zone_simplification) or len(path) < 3:
         return path, lengths
+    loop = _compiled_loop(motion)
     for _ in range(max_rounds):
         if should_stop is not None and should_stop():
             break
         spacing = max(float(backtrack_step), lengths[-1] / max(int(max_points), 1))
+        if loop is not None:
+            new = _compiled_round(loop, path, spacing, covered, motion, backtracking, dead_zone_simplification,
+                                  collinear_eps)
+            if new is None:
+                break
+            lengths.append(path_length(new))
+            path = new
+            if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
+                break
+            continue
         dense, vertex_idx = _densify_with_vertices(path, spacing)
         seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
         if backtracking:
@@ -230,6 +277,18 @@ def refine(
         if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
             break
     return path, lengths
+
+
+def _compiled_round(loop, path, spacing, covered, motion, backtracking, dead_zone_simplification, eps):
+    """One round of :func:`refine` in compiled code: its path, or None when the round is dropped."""
+    dense, vertex_idx = _geometry_kernels.refine_densify(np.ascontiguousarray(path, dtype=float), spacing)
+    seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
+    seen = np.ascontiguousarray(seen, dtype=bool).view(np.uint8)
+    try:
+        return _geometry_kernels.refine_links(loop, dense, seen, vertex_idx, backtracking, dead_zone_simplification,
+                                              float(eps), np.asarray(CORNER_FRACTIONS, dtype=float))
+    finally:
+        motion.motion_checks += loop.take_checks()
 
 
 def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
