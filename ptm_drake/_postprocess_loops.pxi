@@ -289,7 +289,7 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         raise ValueError("greedy_cover: free_cells size")
     for k in range(n_spans):
         n_disc += 2 * span_widths[k] + 1
-    uncovered_arr = np.array(free_cells, dtype=np.uint8)
+    uncovered_arr = np.empty(N, dtype=np.uint8)
     score_arr = np.full(N, unavailable, dtype=np.int64)
     prefix_arr = np.zeros((n_rows, row_len + 1), dtype=np.int64)
     row_max_arr = np.empty(n_rows, dtype=np.int64)
@@ -297,6 +297,8 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     cdef int64_t[::1] score = score_arr
     cdef int64_t[:, ::1] prefix = prefix_arr  # row prefix sums of the free cells, then difference rows
     cdef int64_t[::1] row_max = row_max_arr
+    for c in range(N):
+        uncovered[c] = free_cells[c]
     for r in range(n_rows):
         for x in range(row_len):
             prefix[r, x + 1] = prefix[r, x] + free_cells[r * row_len + x]
@@ -372,7 +374,7 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
                     running += prefix[rq, xq]
                     prefix[rq, xq] = 0
                     if xq < row_len:
-                        score[rq * row_len + xq] -= running
+                        score[rq * row_len + xq] += running  # running: minus the newly covered cells
                 row_max[rq] = unavailable
                 for xq in range(row_len):
                     if score[rq * row_len + xq] > row_max[rq]:

@@ -30,6 +30,10 @@ from ptm_drake.space import StateValidityChecker
 
 _within_any = getattr(_geometry_kernels, "within_any", None)
 """The compiled one-point coverage test (None without the kernels, or with a stale build)."""
+_greedy_cover = getattr(_geometry_kernels, "greedy_cover", None)
+"""The compiled greedy deployment loop (None without the kernels, or with a stale build)."""
+COMPILED_DEPLOYMENT = True
+"""Switch for tests and measurements: False deploys on the numpy route (FFT convolutions)."""
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
            "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
@@ -348,6 +352,13 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
     free = np.zeros(padded, dtype=bool)
     free[inner] = free0
+    spans = _disc_spans(kern, half, padded) if COMPILED_DEPLOYMENT and _greedy_cover is not None else None
+    if spans is not None:
+        chosen = _greedy_cover(free.ravel().view(np.uint8), padded, tuple(int(k) for k in half), *spans,
+                               count, should_stop)
+        if chosen is None:
+            return None
+        return _field(chosen, padded, half, grid, dim, radius)
     uncovered = free.ravel().copy()
     left = int(uncovered.sum())
     # score[c] = the uncovered free cells inside the disc around cell c while c is free and
@@ -403,11 +414,33 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
         # Every changed score lies within twice the kernel's half width of the sensor.
         rows = tuple(slice(max(int(k - 2 * r), 0), int(k + 2 * r + 1)) for k, r in zip(centre[:-1], half[:-1]))
         row_max[rows] = score_grid[rows].max(axis=-1)
+    return _field(chosen, padded, half, grid, dim, radius)
+
+
+def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:
+    """The sensors on the ``chosen`` cells (flat indices into the padded grid)."""
     cells = np.stack(np.unravel_index(np.asarray(chosen, dtype=np.int64), padded), axis=1) - half
     if dim == 1:
         cells = cells[:, 1:]
-    centers = grid.lower + (cells + 0.5) * h
+    centers = grid.lower + (cells + 0.5) * float(grid.resolution)
     return SensorField(centers.reshape(-1, dim), np.full(len(chosen), float(radius)))
+
+
+def _disc_spans(kern: np.ndarray, half: np.ndarray, padded: tuple[int, ...]):
+    """(row offsets, half widths) of the disc's rows for the compiled loop (``greedy_cover``):
+    the disc holds row ``r + offset`` from column ``x - width`` to ``x + width``. None when
+    the grid has more than 3 axes (the compiled loop takes 2 or 3)."""
+    if kern.ndim > 3:
+        return None
+    lead = kern.reshape(-1, kern.shape[-1]) > 0
+    row_strides = np.array([int(np.prod(padded[a + 1:-1])) for a in range(kern.ndim - 1)], dtype=np.int64)
+    lead_idx = np.stack(np.unravel_index(np.arange(lead.shape[0]), kern.shape[:-1]), axis=1) - half[:-1]
+    rows = np.nonzero(lead.any(axis=1))[0]
+    widths = np.abs(np.arange(kern.shape[-1]) - half[-1])
+    w = np.array([int(widths[lead[r]].max()) for r in rows], dtype=np.int64)
+    # A disc row is one centred run of cells (the disc is convex and symmetric).
+    assert all(lead[r].sum() == 2 * wr + 1 for r, wr in zip(rows, w))
+    return np.ascontiguousarray(lead_idx[rows] @ row_strides, dtype=np.int64), w
 
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
