@@ -268,6 +268,26 @@ def refine_links(MotionLoop loop, const double[:, ::1] dense, const unsigned cha
     return out_arr[:m]
 
 
+def covered_points(const double[:, :] positions, const double[:] radii, const double[:, :] points):
+    """SensorField.covered for many points: out[k] when some |points[k] - p_j|^2 <= r_j^2
+    (within_any's order of operations, which is numpy's)."""
+    cdef double diff[MAXD]
+    cdef int i, d = positions.shape[1]
+    cdef Py_ssize_t j, k, n = points.shape[0]
+    if d > MAXD or points.shape[1] != d or radii.shape[0] != positions.shape[0]:
+        raise ValueError("covered_points: shapes")
+    out_arr = np.zeros(n, dtype=np.uint8)
+    cdef unsigned char[::1] out = out_arr
+    for k in range(n):
+        for j in range(positions.shape[0]):
+            for i in range(d):
+                diff[i] = points[k, i] - positions[j, i]
+            if dot_in_order(diff, d) <= radii[j] * radii[j]:
+                out[k] = True
+                break
+    return out_arr.view(np.bool_)
+
+
 def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, const int64_t[::1] span_rows,
                  const int64_t[::1] span_widths, Py_ssize_t count, should_stop=None):
     """sensors.deploy_greedy's choice of cells, as flat indices into the padded grid

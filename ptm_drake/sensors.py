@@ -30,10 +30,13 @@ from ptm_drake.space import StateValidityChecker
 
 _within_any = getattr(_geometry_kernels, "within_any", None)
 """The compiled one-point coverage test (None without the kernels, or with a stale build)."""
+_covered_points = getattr(_geometry_kernels, "covered_points", None)
+"""The compiled coverage test of many points (None without the kernels, or with a stale build)."""
 _greedy_cover = getattr(_geometry_kernels, "greedy_cover", None)
 """The compiled greedy deployment loop (None without the kernels, or with a stale build)."""
 COMPILED_DEPLOYMENT = True
-"""Switch for tests and measurements: False deploys on the numpy route (FFT convolutions)."""
+"""Switch for tests and measurements: False deploys on the numpy route (FFT convolutions) and
+answers coverage of many points with numpy."""
 
 __all__ = ["SensorField", "OccupancyGrid", "occupancy_grid", "deploy_greedy", "rasterize_obstacles",
            "disc_cells", "sensed_map_update", "UNKNOWN", "FREE", "OCCUPIED", "GridBudgetError",
@@ -240,6 +243,11 @@ class SensorField:
             try:
                 return np.array([_within_any(self.positions, self.radii, p[0])])
             except (TypeError, ValueError):  # not float64 arrays of the kernels' dimensions
+                pass
+        elif _covered_points is not None and COMPILED_DEPLOYMENT:  # a resampled path: no (N, S, d) temporaries
+            try:
+                return _covered_points(self.positions, self.radii, p)
+            except (TypeError, ValueError):
                 pass
         out = np.empty(p.shape[0], dtype=bool)
         rows = max(1, _PAIRS // len(self))

@@ -290,18 +290,20 @@ class IRPA(Planner):
             return None
         if problem.sensors is not None:
             return problem.sensors
-        o = self.options.resolve(problem.space)
+        o = self.options
         if problem.space.dim > 3:
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
+        # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
+        # option: about a millisecond in the timed solve).
+        radius = resolve_length(o.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
         try:
             grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
-                                  o.auto_sensor_resolution, radius=o.auto_sensor_radius, should_stop=should_stop)
+                                  o.auto_sensor_resolution, radius=radius, should_stop=should_stop)
         except GridBudgetError as exc:
             # A ConfigError (a ValueError): the command line reports it as the user's error.
             raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
-        sensors = None if grid is None else deploy_greedy(grid, o.auto_sensor_count, o.auto_sensor_radius,
-                                                          should_stop=should_stop)
+        sensors = None if grid is None else deploy_greedy(grid, o.auto_sensor_count, radius, should_stop=should_stop)
         return False if sensors is None else sensors
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
