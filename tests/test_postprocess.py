@@ -174,3 +174,96 @@ def test_an_expensive_validator_stops_refining_when_a_round_gains_little(seed):
     assert lengths == lengths_all[: len(lengths)]  # the same rounds, fewer of them
     gains = -np.diff(lengths) / np.asarray(lengths[:-1])
     assert np.all(gains[:-1] >= EXPENSIVE_MIN_GAIN)
+
+
+def _random_world(rng, dim):
+    space = RealVectorSpace(np.zeros(dim), np.full(dim, 20.0))
+    spheres = [Sphere(tuple(rng.uniform(3, 17, dim)), float(rng.uniform(0.5, 2.0))) for _ in range(5)]
+    boxes = []
+    for _ in range(6):
+        lo = rng.uniform(2, 16, dim)
+        boxes.append(Box(tuple(lo), tuple(lo + rng.uniform(0.3, 4.0, dim))))
+    return space, ObstacleSet(dim, spheres, boxes, safe_distance=float(rng.uniform(0, 0.5)))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_rounds_give_the_numpy_routes_paths_with_fewer_checks(monkeypatch, dim, seed):
+    from ptm_drake import postprocess
+    from ptm_drake.geometry import compiled_kernels_loaded as kernels_loaded
+    from ptm_drake.planners import make_planner
+    from ptm_drake.problem import Problem, TimeLimit
+    from ptm_drake.sensors import SensorField
+    from ptm_drake.space import ObstacleValidityChecker
+
+    if not kernels_loaded():
+        pytest.skip("the compiled kernels are not built")
+    rng = np.random.default_rng(400 + seed)
+    space, obstacles = _random_world(rng, dim)
+    start, goal = np.full(dim, 0.5), np.full(dim, 19.5)
+    problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                      start, goal, 0.1)
+    result = make_planner("rrt", rng=rng).solve(problem, TimeLimit(5.0))
+    assert result.success
+    sensors = SensorField(rng.uniform(0, 20, (6, dim)), rng.uniform(2, 6, 6))
+    flags = [(True, True), (True, False), (False, True)][seed % 3]
+    runs = []
+    for compiled in (False, True):
+        monkeypatch.setattr(postprocess, "COMPILED", compiled)
+        motion = ObstacleMotionValidator(space, obstacles)
+        assert (postprocess._compiled_loop(motion) is not None) == compiled
+        path, lengths = refine(result.path, motion, covered=sensors.covered, backtracking=flags[0],
+                               dead_zone_simplification=flags[1], backtrack_step=0.3 + 0.1 * (seed % 2))
+        runs.append((path, lengths, motion.motion_checks))
+    (numpy_path, numpy_lengths, numpy_checks), (path, lengths, checks) = runs
+    np.testing.assert_array_equal(path, numpy_path)
+    assert lengths == numpy_lengths
+    assert 0 < checks <= numpy_checks
+    assert _valid(path, obstacles)
+
+
+def test_only_an_obstacle_motion_validator_on_compiled_kernels_refines_compiled(wall_world):
+    from ptm_drake import postprocess
+    from ptm_drake.geometry import compiled_kernels_loaded as kernels_loaded
+
+    motion, obstacles = wall_world
+    assert (postprocess._compiled_loop(motion) is not None) == kernels_loaded()
+    assert postprocess._compiled_loop(_Expensive(motion.space, obstacles)) is None  # a subclass: numpy route
+    assert postprocess._compiled_loop(_ReverseRejecting(motion.space, obstacles)) is None
+
+
+class _ReverseRejecting(ObstacleMotionValidator):
+    """Rejects every segment whose end has the smaller x: a validator the compiled route
+    must never stand in for (its answers are not the segment test's)."""
+
+    def _check_motions(self, a, b):
+        return super()._check_motions(a, b) & (b[:, 0] >= a[:, 0])
+
+
+@pytest.mark.parametrize("scenario", ["paper-2d", "paper-3d"])
+def test_irpa_returns_the_numpy_routes_path_on_the_paper_maps(monkeypatch, scenario):
+    from pathlib import Path
+
+    from ptm_drake import postprocess, sensors
+    from ptm_drake.geometry import compiled_kernels_loaded as kernels_loaded
+    from ptm_drake.planners import make_planner
+    from ptm_drake.problem import TimeLimit
+    from ptm_drake.scenario import build_problem, load_scenario
+
+    if not kernels_loaded():
+        pytest.skip("the compiled kernels are not built")
+    scen = load_scenario(Path(postprocess.__file__).parent / "scenarios" / f"{scenario}.yaml")
+    for seed in range(6):
+        runs = []
+        for compiled in (False, True):
+            monkeypatch.setattr(postprocess, "COMPILED", compiled)
+            monkeypatch.setattr(sensors, "COMPILED_DEPLOYMENT", compiled)
+            result = make_planner("irpa", rng=np.random.default_rng(seed)).solve(build_problem(scen), TimeLimit(10.0))
+            assert result.success
+            runs.append(result)
+        numpy_route, dut = runs
+        np.testing.assert_array_equal(dut.path, numpy_route.path)
+        np.testing.assert_array_equal(dut.raw_path, numpy_route.raw_path)
+        assert dut.extra["refine_lengths"] == numpy_route.extra["refine_lengths"]
+        assert dut.iterations == numpy_route.iterations
+        assert dut.collision_checks <= numpy_route.collision_checks

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ptm_drake.geometry import Box, ObstacleSet, Sphere
+from ptm_drake.geometry import Box, ObstacleSet, Sphere, compiled_kernels_loaded
 from ptm_drake.sensors import OccupancyGrid, SensorField, deploy_greedy, occupancy_grid
 from ptm_drake.space import ObstacleValidityChecker, RealVectorSpace
 
@@ -345,3 +345,84 @@ def test_a_large_sensor_field_builds_its_index_with_the_problem_not_in_the_first
                             "SensorField(np.zeros((3, 2)), np.ones(3)).covered([[0.0, 0.0]])\n"
                             "print('scipy.spatial' in sys.modules)"], check=True, capture_output=True, text=True)
     assert small.stdout.strip() == "False"
+
+
+# --------------------------------------------------------------------------
+# The compiled routes (greedy_cover, covered_points) against the numpy ones.
+
+needs_kernels = pytest.mark.skipif(not compiled_kernels_loaded(), reason="the compiled kernels are not built")
+
+
+def _both_routes(run):
+    """(run() on the numpy route, run() on the compiled one)."""
+    import ptm_drake.sensors as sensors_module
+
+    out = []
+    for compiled in (False, True):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(sensors_module, "COMPILED_DEPLOYMENT", compiled)
+            out.append(run())
+    return out
+
+
+@needs_kernels
+@settings(max_examples=80, deadline=None)
+@given(
+    shape=st.lists(st.integers(1, 14), min_size=1, max_size=3),
+    density=st.floats(0.0, 1.0),
+    seed=st.integers(0, 2**32 - 1),
+    resolution=st.sampled_from([0.5, 1.0, 1.7]),
+    radius=st.floats(0.0, 7.0, allow_subnormal=False),
+    count=st.integers(0, 40),
+)
+def test_compiled_deployment_places_the_numpy_routes_sensors(shape, density, seed, resolution, radius, count):
+    free = np.random.default_rng(seed).random(shape) < density
+    grid = OccupancyGrid(np.full(len(shape), -1.5), resolution, tuple(shape), free)
+
+    numpy_route, dut = _both_routes(lambda: deploy_greedy(grid, count, radius))
+
+    np.testing.assert_array_equal(dut.positions, numpy_route.positions)
+    np.testing.assert_array_equal(dut.radii, numpy_route.radii)
+
+
+@needs_kernels
+def test_compiled_deployment_places_the_numpy_routes_sensors_on_the_paper_maps():
+    from pathlib import Path
+
+    import ptm_drake
+    from ptm_drake.scenario import build_problem, load_scenario
+
+    for name in ("paper-2d", "paper-3d"):
+        problem = build_problem(load_scenario(Path(ptm_drake.__file__).parent / "scenarios" / f"{name}.yaml"))
+        grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper, radius=5.0)
+        numpy_route, dut = _both_routes(lambda: deploy_greedy(grid, 12, 5.0))
+        np.testing.assert_array_equal(dut.positions, numpy_route.positions)
+        assert len(dut) == 12
+
+
+@needs_kernels
+def test_compiled_deployment_stops_when_told():
+    grid = OccupancyGrid(np.zeros(2), 1.0, (20, 20), np.ones((20, 20), dtype=bool))
+    asked = []
+
+    def stop_after_three():
+        asked.append(1)
+        return len(asked) > 3
+
+    assert deploy_greedy(grid, 10, 2.0, should_stop=stop_after_three) is None
+    assert len(asked) == 4
+
+
+@needs_kernels
+@settings(max_examples=60, deadline=None)
+@given(dim=st.integers(1, 3), sensors=st.integers(1, 12), points=st.integers(2, 50), seed=st.integers(0, 2**32 - 1))
+def test_compiled_coverage_of_many_points_is_the_numpy_routes(dim, sensors, points, seed):
+    rng = np.random.default_rng(seed)
+    field = SensorField(rng.uniform(0, 10, (sensors, dim)), rng.uniform(0, 4, sensors))
+    # Points on the discs' borders too: the comparison must round as numpy's does.
+    p = np.vstack([rng.uniform(-1, 11, (points, dim)), field.positions + field.radii[:, None] * np.eye(dim)[0]])
+
+    numpy_route, dut = _both_routes(lambda: field.covered(p))
+
+    assert dut.dtype == bool
+    np.testing.assert_array_equal(dut, numpy_route)
