@@ -441,14 +441,15 @@ def _disc_spans(kern: np.ndarray, half: np.ndarray, padded: tuple[int, ...]):
     if kern.ndim > 3:
         return None
     lead = kern.reshape(-1, kern.shape[-1]) > 0
-    row_strides = np.array([int(np.prod(padded[a + 1:-1])) for a in range(kern.ndim - 1)], dtype=np.int64)
-    lead_idx = np.stack(np.unravel_index(np.arange(lead.shape[0]), kern.shape[:-1]), axis=1) - half[:-1]
     rows = np.nonzero(lead.any(axis=1))[0]
-    widths = np.abs(np.arange(kern.shape[-1]) - half[-1])
-    w = np.array([int(widths[lead[r]].max()) for r in rows], dtype=np.int64)
+    widths = (lead[rows].sum(axis=1) - 1) // 2
     # A disc row is one centred run of cells (the disc is convex and symmetric).
-    assert all(lead[r].sum() == 2 * wr + 1 for r, wr in zip(rows, w))
-    return np.ascontiguousarray(lead_idx[rows] @ row_strides, dtype=np.int64), w
+    run = np.abs(np.arange(kern.shape[-1]) - half[-1])[None, :] <= widths[:, None]
+    if not np.array_equal(run, lead[rows]):
+        raise AssertionError("a disc row is not a centred run of cells")
+    row_strides = np.array([int(np.prod(padded[a + 1:-1])) for a in range(kern.ndim - 1)], dtype=np.int64)
+    offsets = (np.stack(np.unravel_index(rows, kern.shape[:-1]), axis=1) - half[:-1]) @ row_strides
+    return np.ascontiguousarray(offsets, dtype=np.int64), np.ascontiguousarray(widths, dtype=np.int64)
 
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
