@@ -323,14 +323,26 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         for x in range(row_len):
             prefix[r, x + 1] = prefix[r, x] + free_cells[r * row_len + x]
         left += prefix[r, row_len]
-    # The gain of a free cell: the free cells in the disc around it.
+    # The gain of a free cell: the free cells in the disc around it, summed span by span over
+    # whole rows (contiguous reads) for the cells of the unpadded grid.
+    gain_arr = np.zeros(N, dtype=np.int64)
+    cdef int64_t[::1] gains = gain_arr
+    cdef Py_ssize_t n0 = <Py_ssize_t>padded[0] - 2 * h0, n1 = p1 - 2 * h1, lo_x = hl, hi_x = row_len - hl
+    cdef int64_t w_k
+    cdef int64_t* out_row
+    cdef const int64_t* span_row
+    for k in range(n_spans):
+        w_k = span_widths[k]
+        for i0 in range(h0, h0 + n0):
+            for i1 in range(h1, h1 + n1):
+                r = i0 * p1 + i1
+                out_row = &gains[r * row_len]
+                span_row = &prefix[r + span_rows[k], 0]
+                for x in range(lo_x, hi_x):
+                    out_row[x] += span_row[x + w_k + 1] - span_row[x - w_k]
     for c in range(N):
         if free_cells[c]:
-            r, x = c // row_len, c % row_len
-            gain = 0
-            for k in range(n_spans):
-                gain += prefix[r + span_rows[k], x + span_widths[k] + 1] - prefix[r + span_rows[k], x - span_widths[k]]
-            score[c] = gain
+            score[c] = gains[c]
     prefix_arr[:] = 0
     for r in range(n_rows):
         row_max[r] = unavailable
