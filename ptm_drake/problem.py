@@ -169,7 +169,10 @@ def path_length(path) -> float:
     p = np.asarray(path, dtype=float)
     if p.ndim != 2 or len(p) < 2:
         return 0.0
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+    # What np.linalg.norm(np.diff(p, axis=0), axis=1).sum() computes, to the bit, without
+    # norm's argument handling (a third of its time on a short path; refine asks every round).
+    d = p[1:] - p[:-1]
+    return float(np.sqrt((d * d).sum(axis=1)).sum())
 
 
 @dataclass

@@ -267,3 +267,12 @@ def test_irpa_returns_the_numpy_routes_path_on_the_paper_maps(monkeypatch, scena
         assert dut.extra["refine_lengths"] == numpy_route.extra["refine_lengths"]
         assert dut.iterations == numpy_route.iterations
         assert dut.collision_checks <= numpy_route.collision_checks
+
+
+def test_path_length_is_the_sum_of_numpys_segment_norms_to_the_bit():
+    rng = np.random.default_rng(7)
+    for n in range(2, 300, 7):
+        for dim in (1, 2, 3, 6):
+            path = rng.normal(size=(n, dim)) * rng.uniform(1e-3, 1e3)
+            assert path_length(path) == float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    assert path_length(np.zeros((1, 2))) == 0.0
