@@ -295,7 +295,7 @@ class IRPA(Planner):
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
         # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
-        # option: about a millisecond in the timed solve).
+        # option: ~0.17 ms in the timed solve).
         radius = resolve_length(o.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
         try:
             grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
