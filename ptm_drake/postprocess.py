@@ -65,10 +65,10 @@ COMPILED = True
 def _compiled_loop(motion: MotionValidator):
     """A MotionLoop for ``motion`` when a round may run compiled, else None: exactly an
     ObstacleMotionValidator on compiled kernels of its dimension (as the planners' compiled
-    loops decide, ptm_drake.planners.compiled.motion_loop)."""
-    from ptm_drake.planners import compiled
-
-    if not (COMPILED and compiled.ENABLED) or type(motion) is not ObstacleMotionValidator:
+    loops decide, ptm_drake.planners.compiled.motion_loop). ``COMPILED`` alone switches it:
+    ``compiled.ENABLED`` switches the search loops, whose runs with and without it are
+    compared check for check after the same post-processing."""
+    if not COMPILED or type(motion) is not ObstacleMotionValidator:
         return None
     if not hasattr(_geometry_kernels, "refine_links"):
         return None  # a build from before the compiled post-processing
