@@ -268,24 +268,39 @@ def refine_links(MotionLoop loop, const double[:, ::1] dense, const unsigned cha
     return out_arr[:m]
 
 
-def covered_points(const double[:, :] positions, const double[:] radii, const double[:, :] points):
+def covered_points(positions, radii, points):
     """SensorField.covered for many points: out[k] when some |points[k] - p_j|^2 <= r_j^2
     (within_any's order of operations, which is numpy's)."""
-    cdef double diff[MAXD]
-    cdef int i, d = positions.shape[1]
-    cdef Py_ssize_t j, k, n = points.shape[0]
-    if d > MAXD or points.shape[1] != d or radii.shape[0] != positions.shape[0]:
+    cdef const double[:, ::1] pos = np.ascontiguousarray(positions, dtype=np.float64)
+    cdef const double[::1] rad = np.ascontiguousarray(radii, dtype=np.float64)
+    cdef const double[:, ::1] pts = np.ascontiguousarray(points, dtype=np.float64)
+    cdef int i, d = pos.shape[1]
+    cdef Py_ssize_t j, k, n = pts.shape[0], m = pos.shape[0]
+    cdef double s, t
+    cdef const double* x
+    cdef const double* c
+    if d > MAXD or pts.shape[1] != d or rad.shape[0] != m:
         raise ValueError("covered_points: shapes")
-    out_arr = np.zeros(n, dtype=np.uint8)
-    cdef unsigned char[::1] out = out_arr
+    r2_arr = np.empty(m)
+    cdef double[::1] r2 = r2_arr
+    for j in range(m):
+        r2[j] = rad[j] * rad[j]
+    out_arr = np.zeros(n, dtype=np.bool_)
+    cdef unsigned char[::1] out = out_arr.view(np.uint8)
+    if m == 0:
+        return out_arr
     for k in range(n):
-        for j in range(positions.shape[0]):
+        x = &pts[k, 0]
+        for j in range(m):
+            c = &pos[j, 0]
+            s = 0.0
             for i in range(d):
-                diff[i] = points[k, i] - positions[j, i]
-            if dot_in_order(diff, d) <= radii[j] * radii[j]:
+                t = x[i] - c[i]
+                s += t * t
+            if s <= r2[j]:
                 out[k] = True
                 break
-    return out_arr.view(np.bool_)
+    return out_arr
 
 
 def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, const int64_t[::1] span_rows,
