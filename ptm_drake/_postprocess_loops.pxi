@@ -316,7 +316,7 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     cdef Py_ssize_t row_len = padded[nd - 1], n_rows = 1, N, r, x, c, k, t, q, rq, xq, best_row, lo, hi
     cdef Py_ssize_t p1 = padded[1] if nd == 3 else 1, h0 = half[0], h1 = half[1] if nd == 3 else 0
     cdef Py_ssize_t hl = half[nd - 1], n_spans = span_rows.shape[0], n_disc = 0, i0, i1, r0, r1, a0, b0, a1, b1
-    cdef int64_t unavailable = -(<int64_t>1 << 60), running, left = 0, gain
+    cdef int64_t unavailable = -(<int64_t>1 << 60), running, left = 0
     for k in range(nd - 1):
         n_rows *= <Py_ssize_t>padded[k]
     N = n_rows * row_len
