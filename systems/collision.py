@@ -410,19 +410,41 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         # Least distances without per-pair bookkeeping: with a rigid robot its self pairs are
         # filtered out, else every reported pair counts (the "self" column is a column too).
         self._distance = checker if self.self_collision else _environment_only(checker)
+        self.distance_listener = None
+        """Called as ``(state, d)`` with the least padded robot-environment distance d (m) of
+        every :meth:`clearance_and_inhibition` query of a rigid robot: the motion validator's
+        clearance balls reuse them (:func:`robot_validators`)."""
 
     def _clearance_and_inhibition(self, states, band):
         """IRPA's query, the same values as from :meth:`obstacle_clearances`, without sorting
         pairs into obstacles when none is within the inhibition band (pairs are then just
-        distances: converting their body indices costs more than the distance query)."""
+        distances: converting their body indices costs more than the distance query).
+
+        With the arm planned the folded arm's own links are centimetres apart, so some pair is
+        nearly always within the band: the query asks first for the pairs within it (padded
+        distance below ``motion_margin + lipschitz * band``), a few instead of every pair within
+        ``influence_distance``. When one is reported, the least distance is among them and so
+        is every obstacle that inhibits (the others' clearances are >= band: no inhibition), the
+        same two values; when none is, the full query follows."""
         q = self.subspace.full(states)
         clearance = np.empty(len(q))
         inhibition = np.zeros(len(q))
         cap = self.influence_distance
         far = (cap - self.motion_margin) / self.lipschitz >= band
+        near = self.motion_margin + self.lipschitz * band  # padded distance below which a pair inhibits
+        near_first = self.self_collision and far and near > 0.0
         for n in range(len(q)):
+            if near_first:
+                rc = self._distance.CalcRobotClearance(q[n], near)
+                if rc.size() and float(np.min(rc.distances())) < near:
+                    full = self._columns(rc)
+                    clearance[n] = full.min()
+                    inhibition[n] = np.maximum(band - full, 0.0).sum()
+                    continue
             rc = self._distance.CalcRobotClearance(q[n], cap)
             least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
+            if self.distance_listener is not None:
+                self.distance_listener(states[n], least)
             c = (least - self.motion_margin) / self.lipschitz
             if far and c >= band:
                 clearance[n] = c
@@ -544,6 +566,10 @@ class DrakeMotionValidator(MotionValidator):
     three sample checks)."""
     _FILL_GAPS = 4
     """An uncovered stretch of at most this many gaps is sampled instead of bisected further."""
+    _BALL_MEMORY = 256
+    """Measured distances kept as balls that bound the distance near them (:meth:`_distance_at`)."""
+    _REUSE_FRACTION = 0.5
+    """A remembered ball's bound is used at x when it keeps at least this fraction of its distance."""
 
     def __init__(
         self,
@@ -586,7 +612,13 @@ class DrakeMotionValidator(MotionValidator):
         self.samples_checked = 0
         self._cache: dict[bytes, bool] = {}
         self._config_free: dict[bytes, bool] = {}  # raised-padding verdicts of segment ends
-        self._config_distance: dict[bytes, float] = {}  # least distances of segment ends
+        self._config_distance: dict[bytes, float] = {}  # least distances (m), measured here or shared
+        # The last measured distances as balls (centre, distance): a lower bound anywhere near them.
+        self._ball_centres = np.zeros((self._BALL_MEMORY, space.dim))
+        self._ball_distances = np.zeros(self._BALL_MEMORY)
+        self._ball_next = 0
+        self._ball_used = 0
+        self.clearances_reused = 0
         # The last accepted segments, a ring buffer: start points, directions, |direction|^2.
         self._registry_size = int(registry_size)
         self._accepted_a = np.zeros((self._registry_size, space.dim))
@@ -692,6 +724,10 @@ class DrakeMotionValidator(MotionValidator):
         n = max(1, math.ceil(span / gap))
         order = _bisection_order(n)
         coarse = order if n + 1 <= self._BALLS_FROM or self._balls == 0 else order[: self._COARSE_SAMPLES]
+        # Two balls already known at the ends (IRPA's probes measure every node) that cover
+        # the segment between them certify it without a query.
+        if self._balls and self._known_balls_cover(a, b, span):
+            return True
         # Both ends first (order[:2]), asked per configuration: a farthest-first search asks
         # many links from one origin, a path's segments share their ends.
         if not (self._free_at(a) and self._free_at(b)):
@@ -718,15 +754,58 @@ class DrakeMotionValidator(MotionValidator):
         return ok
 
     def _distance_at(self, x) -> float:
-        """:meth:`_least_distance` at one configuration (planning coordinates), remembered."""
+        """A lower bound (m) on :meth:`_least_distance` at one configuration (planning
+        coordinates): the distance measured there, remembered; else the bound a remembered
+        ball gives, d(p) - D(x - p) (no robot point at x is farther than D(x - p) from where
+        it is at p, docs/drake.md), when it keeps at least ``_REUSE_FRACTION`` of d(p);
+        else measured now."""
         key = x.tobytes()
         dist = self._config_distance.get(key)
-        if dist is None:
-            if len(self._config_distance) >= self._CACHE_LIMIT:
-                self._config_distance.clear()
-            self.clearances_checked += 1
-            dist = self._config_distance[key] = self._least_distance(self.subspace.full(x)[0])
+        if dist is not None:
+            return dist
+        bound, source = self._ball_bound(x)
+        if bound > 0.0 and bound >= self._REUSE_FRACTION * source:
+            self.clearances_reused += 1
+            return bound
+        self.clearances_checked += 1
+        dist = self._least_distance(self.subspace.full(x)[0])
+        self.remember_distance(x, dist)
         return dist
+
+    def remember_distance(self, x, dist: float) -> None:
+        """Keep a least distance (m, on the validity checker's padding) measured at x, here or
+        by the validity checker's clearance query (:func:`robot_validators` connects them)."""
+        key = x.tobytes()
+        if key in self._config_distance:
+            return
+        if len(self._config_distance) >= self._CACHE_LIMIT:
+            self._config_distance.clear()
+        self._config_distance[key] = dist
+        k = self._ball_next
+        self._ball_centres[k] = x
+        self._ball_distances[k] = dist
+        self._ball_next = (k + 1) % self._BALL_MEMORY
+        self._ball_used = max(self._ball_used, k + 1)
+
+    def _ball_bound(self, x) -> tuple[float, float]:
+        """(best lower bound d(p) - D(x - p) at x over the remembered balls, that ball's d(p))."""
+        used = self._ball_used
+        if not used:
+            return 0.0, 0.0
+        bound = self._ball_distances[:used] - self.displacement_bound(self._ball_centres[:used], x[None])
+        k = int(np.argmax(bound))
+        return float(bound[k]), float(self._ball_distances[k])
+
+    def _known_balls_cover(self, a, b, span) -> bool:
+        """Do the distances remembered at a and b (no query) cover a -> b with their balls?"""
+        da, db = self._config_distance.get(a.tobytes()), self._config_distance.get(b.tobytes())
+        if da is None or db is None:
+            return False
+        eps = 2.0 * self._ON_SEGMENT
+        if da - eps <= 0.0 or db - eps <= 0.0 or (da - eps) + (db - eps) <= span:
+            return False
+        self.clearances_reused += 2
+        return True
 
     def _least_distance(self, q) -> float:
         """The least padded distance (m, the validity checker's padding) between the robot and
@@ -843,6 +922,9 @@ def robot_validators(
     validity = DrakeValidityChecker(checker=checker, space=space, subspace=subspace, lipschitz=lipschitz,
                                     influence_distance=influence_distance, self_collision=self_collision,
                                     motion_margin=motion.margin, parallelize=parallelize)
+    if not self_collision:
+        # Both measure the rigid robot's robot-environment distances on the same padding.
+        validity.distance_listener = motion.remember_distance
     return validity, motion
 
 

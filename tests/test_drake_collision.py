@@ -345,3 +345,46 @@ def test_planners_solve_drake_problems(planner, which, base_problem, arm_problem
     assert np.linalg.norm(path[-1] - problem.goal) <= problem.goal_tolerance
     assert result.collision_checks > 0
     assert _dense_path_free(problem, path)
+
+
+def test_remembered_distances_are_lower_bounds(base_problem):
+    # The motion validator's clearance balls take the distance at x from a remembered ball,
+    # d(p) - D(x - p): it must never exceed the distance measured at x.
+    dut = base_problem.motion
+    rng = np.random.default_rng(21)
+    x = base_problem.space.sample_uniform(rng, 400)
+    x = x[base_problem.validity.is_valid(x)][:40]
+    for p in x:
+        dut.remember_distance(p, dut._least_distance(dut.subspace.full(p)[0]))
+    near = x + rng.normal(scale=0.3, size=x.shape) * [1.0, 1.0, 0.3]
+    near = np.clip(near, base_problem.space.lower, base_problem.space.upper)
+    reused = 0
+    for y in near:
+        bound, _ = dut._ball_bound(y)
+        measured = dut._least_distance(dut.subspace.full(y)[0])
+        assert bound <= measured + 1e-12
+        reused += bound > 0.0
+    assert reused >= 10
+
+
+def test_probed_ends_certify_a_segment_without_geometry(base_problem):
+    # IRPA's clearance probes (validity checker) hand their distances to the motion validator:
+    # a segment whose probed ends' balls cover it is accepted with no sample and no new
+    # distance query, and every such segment is free at dense points.
+    validity, motion = base_problem.validity, base_problem.motion
+    rng = np.random.default_rng(23)
+    a = base_problem.space.sample_uniform(rng, 400)
+    a = a[validity.is_valid(a)]
+    a = a[validity.clearance(a) > 0.3][:20]
+    assert len(a) >= 10
+    u = rng.normal(size=a.shape)
+    b = np.clip(a + 0.4 * u / np.linalg.norm(u, axis=1, keepdims=True), base_problem.space.lower,
+                base_problem.space.upper)
+    validity.clearance_and_inhibition(np.vstack([a, b]), 1.0)
+    samples, clearances = motion.samples_checked, motion.clearances_checked
+    accepted = motion.check_motions(a, b)
+    assert accepted.sum() >= 10
+    assert motion.clearances_reused >= 2 * accepted.sum()
+    assert (motion.samples_checked, motion.clearances_checked) == (samples, clearances)
+    for p, q in zip(a[accepted], b[accepted]):
+        assert _dense_path_free(base_problem, np.stack([p, q]), spacing=0.005)
