@@ -67,15 +67,22 @@ def length_unit(extent: float) -> float:
 
 
 class RealVectorSpace:
-    """An axis-aligned box of R^d with the Euclidean metric."""
+    """An axis-aligned box of R^d with the Euclidean metric.
 
-    def __init__(self, lower, upper):
+    ``unit``, if given, is the space's length unit (:attr:`length_unit`) instead of the one its
+    extent gives: for coordinates whose physical scale is known, such as a robot's metres and
+    radians (docs/drake.md, "Lengths on the robot")."""
+
+    def __init__(self, lower, upper, *, unit: float | None = None):
         self.lower = np.asarray(lower, dtype=float).copy()
         self.upper = np.asarray(upper, dtype=float).copy()
         if self.lower.shape != self.upper.shape or self.lower.ndim != 1:
             raise ValueError("lower and upper must be 1-D arrays of the same length")
         if np.any(self.lower > self.upper):
             raise ValueError(f"lower {self.lower} exceeds upper {self.upper}")
+        if unit is not None and not (math.isfinite(unit) and unit > 0):
+            raise ValueError(f"unit must be a finite number > 0, got {unit!r}")
+        self.unit = None if unit is None else float(unit)
 
     @property
     def dim(self) -> int:
@@ -88,8 +95,9 @@ class RealVectorSpace:
 
     @property
     def length_unit(self) -> float:
-        """:func:`length_unit` of the extent: 1 on the paper map, scaling with the space."""
-        return length_unit(self.extent)
+        """``unit`` when given, else :func:`length_unit` of the extent: 1 on the paper map,
+        scaling with the space."""
+        return self.unit if self.unit is not None else length_unit(self.extent)
 
     def sample_uniform(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(self.lower, self.upper, size=(n, self.dim))

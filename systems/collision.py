@@ -109,12 +109,19 @@ __all__ = [
     "DrakeMotionValidator",
     "make_drake_problem",
     "robot_validators",
+    "ROBOT_LENGTH_UNIT",
 ]
 
 SCENE_URL = "package://ptm_drake_models/scene_paper2d.urdf"
 SCENE_ROOT = "map"
 """The scene's root link, welded to the world."""
 PAPER_2D = "paper-2d"
+ROBOT_LENGTH_UNIT = 1.0
+"""The length unit of every robot planning space: its coordinates are metres (x, y) and radians
+(theta, the arm's joints), and the robot's size, padding and edge step are in metres whatever the
+map's size; a map's extent says nothing about them (a joint space's is sqrt(sum of joint ranges^2)).
+The planners' scene-relative lengths (IRPA's step_min, ...; docs/irpa.md) are then the paper map's
+values in metres and radians (docs/drake.md, "Lengths on the robot")."""
 
 Joints = Literal["base", "arm", "all"]
 
@@ -632,15 +639,25 @@ class DrakeMotionValidator(MotionValidator):
         # Clearance balls measure robot-environment pairs and, when the planned joints move robot
         # bodies relative to each other, robot-robot pairs; on the validity checker's padding.
         self._distance = checker if self_collision else _environment_only(checker)
+        # displacement_bound's two terms as one row product and one slice (no fancy indexing).
+        self._rotation_weights = np.zeros(space.dim)
+        self._rotation_weights[self._rotation] = self._lever
+        t = self._translation
+        contiguous = t.size and np.array_equal(t, np.arange(t[0], t[0] + t.size))
+        self._translation_slice = slice(int(t[0]), int(t[0]) + t.size) if contiguous else t
         # Robot displacement per unit of planning-space distance (Cauchy-Schwarz, for the on-segment test).
         self._unit_bound = float(np.linalg.norm(self._lever)) + (1.0 if self._translation.size else 0.0)
 
     def displacement_bound(self, a, b) -> np.ndarray:
         """(N,) upper bound on how far any robot point moves along each segment (m)."""
-        d = np.abs(np.atleast_2d(b) - np.atleast_2d(a))
-        out = d[:, self._rotation] @ self._lever
+        return self._displacement(np.abs(np.atleast_2d(b) - np.atleast_2d(a)))
+
+    def _displacement(self, w) -> np.ndarray:
+        """displacement_bound for absolute coordinate differences w (N, dim)."""
+        out = w @ self._rotation_weights
         if self._translation.size:
-            out = out + np.linalg.norm(d[:, self._translation], axis=1)
+            t = w[:, self._translation_slice]
+            out += np.sqrt(np.einsum("ij,ij->i", t, t))
         return out
 
     def _check_motions(self, a, b):
@@ -792,8 +809,8 @@ class DrakeMotionValidator(MotionValidator):
         used = self._ball_used
         if not used:
             return 0.0, 0.0
-        bound = self._ball_distances[:used] - self.displacement_bound(self._ball_centres[:used], x[None])
-        k = int(np.argmax(bound))
+        bound = self._ball_distances[:used] - self._displacement(np.abs(self._ball_centres[:used] - x))
+        k = int(bound.argmax())
         return float(bound[k]), float(self._ball_distances[k])
 
     def _known_balls_cover(self, a, b, span) -> bool:
@@ -1001,7 +1018,7 @@ def make_drake_problem(
         base_hi = np.array([xy[0, 1], xy[1, 1], math.pi])
         lower = {"base": base_lo, "arm": arm_lo, "all": np.concatenate([base_lo, arm_lo])}[joints]
         upper = {"base": base_hi, "arm": arm_hi, "all": np.concatenate([base_hi, arm_hi])}[joints]
-    space = RealVectorSpace(lower, upper)
+    space = RealVectorSpace(lower, upper, unit=ROBOT_LENGTH_UNIT)
     if np.any(nominal[arm_idx] < arm_lo) or np.any(nominal[arm_idx] > arm_hi):
         raise ValueError(f"arm_configuration {nominal[arm_idx]} is outside the joint limits")
 

@@ -670,7 +670,7 @@ def make_scenario_drake_problem(
     from ptm_drake.problem import Problem
     from ptm_drake.scenario import load_scenario
     from ptm_drake.space import RealVectorSpace
-    from ptm_drake.systems.collision import JointSubspace, make_collision_checker, robot_validators
+    from ptm_drake.systems.collision import ROBOT_LENGTH_UNIT, JointSubspace, make_collision_checker, robot_validators
     from ptm_drake.systems.robot import (
         ARM_JOINTS,
         FOLDED_ARM,
@@ -712,7 +712,7 @@ def make_scenario_drake_problem(
                 np.r_[start_pose, arm_q], np.r_[goal_pose, arm_q]),
     }[joints]
     subspace = JointSubspace(indices=indices, nominal=nominal, names=names)
-    space = RealVectorSpace(lower, upper)
+    space = RealVectorSpace(lower, upper, unit=ROBOT_LENGTH_UNIT)  # metres and radians
 
     checker = make_collision_checker(diagram=diagram, robot=robot, edge_step_size=edge_step_size, padding=padding)
     validity, motion = robot_validators(checker=checker, space=space, subspace=subspace, joints=joints,

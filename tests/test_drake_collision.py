@@ -388,3 +388,18 @@ def test_probed_ends_certify_a_segment_without_geometry(base_problem):
     assert (motion.samples_checked, motion.clearances_checked) == (samples, clearances)
     for p, q in zip(a[accepted], b[accepted]):
         assert _dense_path_free(base_problem, np.stack([p, q]), spacing=0.005)
+
+
+@pytest.mark.parametrize("joints", ["base", "arm", "all"])
+def test_robot_spaces_measure_lengths_in_metres_and_radians(joints):
+    # The robot's lengths are physical (docs/drake.md, "Lengths on the robot"): IRPA's shortest
+    # step is the paper map's 0.5 (m or rad) on every robot problem, whatever the space's extent.
+    from ptm_drake.planners.irpa import IRPAOptions
+    from ptm_drake.systems.scene import make_scenario_drake_problem
+
+    start = {"base": [3.0, 8.0, 0.0], "arm": list(FOLDED_ARM), "all": [3.0, 8.0, 0.0, *FOLDED_ARM]}[joints]
+    goal = {"arm": list(FOLDED_ARM)}.get(joints)
+    for problem in (make_scenario_drake_problem("paper-3d", joints=joints, goal=goal),
+                    make_drake_problem(joints=joints, start=start, goal=start)):
+        assert problem.space.length_unit == 1.0
+        assert IRPAOptions().resolve(problem.space).step_min == 0.5

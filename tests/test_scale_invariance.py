@@ -122,3 +122,14 @@ def test_irpa_deploys_its_own_sensors_alike_on_the_millimetre_map():
         a, b = _run("irpa", seed, base), _run("irpa", seed, dut)
         assert a.extra["sensors"] == b.extra["sensors"] == IRPAOptions().auto_sensor_count
         _assert_same_plan(a, b, 1000.0)
+
+
+def test_an_explicit_unit_replaces_the_extent_rule():
+    from ptm_drake.space import RealVectorSpace
+
+    space = RealVectorSpace([0.0, 0.0], [510.0, 310.0], unit=1.0)
+    assert space.length_unit == 1.0
+    assert RealVectorSpace([0.0, 0.0], [510.0, 310.0]).length_unit == pytest.approx(10.0)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="unit"):
+            RealVectorSpace([0.0], [1.0], unit=bad)
