@@ -575,6 +575,11 @@ class DrakeMotionValidator(MotionValidator):
     """An uncovered stretch of at most this many gaps is sampled instead of bisected further."""
     _BALL_MEMORY = 256
     """Measured distances kept as balls that bound the distance near them (:meth:`_distance_at`)."""
+    _HITS = 16
+    """Colliding samples remembered: a segment passing near one checks that place first."""
+    _HINTS = 4
+    _HINT_RADIUS = 0.5
+    """How near (m of robot motion) a remembered colliding sample must be to a segment."""
     _REUSE_FRACTION = 0.5
     """A remembered ball's bound is used at x when it keeps at least this fraction of its distance."""
 
@@ -626,6 +631,9 @@ class DrakeMotionValidator(MotionValidator):
         self._ball_next = 0
         self._ball_used = 0
         self.clearances_reused = 0
+        self._hits = np.zeros((self._HITS, space.dim))  # the last colliding samples, a ring buffer
+        self._hit_next = 0
+        self._hits_used = 0
         # The last accepted segments, a ring buffer: start points, directions, |direction|^2.
         self._registry_size = int(registry_size)
         self._accepted_a = np.zeros((self._registry_size, space.dim))
@@ -749,16 +757,48 @@ class DrakeMotionValidator(MotionValidator):
         # many links from one origin, a path's segments share their ends.
         if not (self._free_at(a) and self._free_at(b)):
             return False
+        # Then the samples nearest to where recent segments collided: the links of a
+        # farthest-first search fan out from one origin and mostly hit the same obstacle.
+        hints = self._hint_samples(a, d, n)
+        if hints.size and not self._all_free(a + (hints / n)[:, None] * d):
+            return False
         first, chunk = 2, 4
         while first < coarse.size:
             t = coarse[first: first + chunk] / n
-            if not all(self._free(a + t[:, None] * d)):
+            if not self._all_free(a + t[:, None] * d):
                 return False
             first += chunk
             chunk = min(2 * chunk, 1024)
         if coarse.size == order.size:
             return True
         return self._cover_with_balls(a, b, span, gap)
+
+    def _all_free(self, states) -> bool:
+        """Are all these samples free (raised padding)? The first colliding one is remembered."""
+        free = self._free(states)
+        if all(free):
+            return True
+        self._remember_hit(states[free.index(False)])
+        return False
+
+    def _remember_hit(self, x) -> None:
+        k = self._hit_next
+        self._hits[k] = x
+        self._hit_next = (k + 1) % self._HITS
+        self._hits_used = max(self._hits_used, k + 1)
+
+    def _hint_samples(self, a, d, n) -> np.ndarray:
+        """Interior sample indices (of 0..n) nearest to the remembered colliding samples that lie
+        within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``."""
+        used = self._hits_used
+        if not used or n < 2:
+            return np.zeros(0, dtype=np.int64)
+        h = self._hits[:used]
+        dd = float(d @ d)
+        t = np.clip((h - a) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(used)
+        near = self._displacement(np.abs(a + t[:, None] * d - h)) < self._HINT_RADIUS
+        k = np.unique(np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64))
+        return k[: self._HINTS]
 
     def _free_at(self, x) -> bool:
         """The raised-padding check of one configuration, remembered."""
@@ -768,6 +808,8 @@ class DrakeMotionValidator(MotionValidator):
             if len(self._config_free) >= self._CACHE_LIMIT:
                 self._config_free.clear()
             ok = self._config_free[key] = bool(self._free(x[None])[0])
+            if not ok:
+                self._remember_hit(x)
         return ok
 
     def _distance_at(self, x) -> float:
@@ -869,7 +911,7 @@ class DrakeMotionValidator(MotionValidator):
             k = max(1, math.ceil((u1 - u0) * span / gap))
             t.append(u0 + (u1 - u0) * np.arange(k + 1) / k)
         t = np.concatenate(t)
-        return all(self._free(a + t[:, None] * d))
+        return self._all_free(a + t[:, None] * d)
 
 
 def _environment_only(checker: CollisionChecker) -> CollisionChecker:
