@@ -417,6 +417,9 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         # Least distances without per-pair bookkeeping: with a rigid robot its self pairs are
         # filtered out, else every reported pair counts (the "self" column is a column too).
         self._distance = checker if self.self_collision else _environment_only(checker)
+        if self.self_collision:  # IRPA's query near obstacles: the two kinds of pairs apart
+            self._env_distance = _environment_only(checker)
+            self._self_distance = _robot_only(checker)
         self.distance_listener = None
         """Called as ``(state, d)`` with the least padded robot-environment distance d (m) of
         every :meth:`clearance_and_inhibition` query of a rigid robot: the motion validator's
@@ -442,11 +445,9 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         near_first = self.self_collision and far and near > 0.0
         for n in range(len(q)):
             if near_first:
-                rc = self._distance.CalcRobotClearance(q[n], near)
-                if rc.size() and float(np.min(rc.distances())) < near:
-                    full = self._columns(rc)
-                    clearance[n] = full.min()
-                    inhibition[n] = np.maximum(band - full, 0.0).sum()
+                values = self._near_values(q[n], near, band)
+                if values is not None:
+                    clearance[n], inhibition[n] = values
                     continue
             rc = self._distance.CalcRobotClearance(q[n], cap)
             least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
@@ -460,6 +461,25 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
                 clearance[n] = full.min() if full.size else np.inf
                 inhibition[n] = np.maximum(band - full, 0.0).sum()
         return clearance, inhibition
+
+    def _near_values(self, q, near, band):
+        """(clearance, inhibition) at plant configuration q from the pairs closer than ``near``
+        (padded), asked of two clones, robot-environment and robot-robot pairs apart (the
+        robot-robot distances need no sorting into obstacles); None when no pair is that close."""
+        rc_self = self._self_distance.CalcRobotClearance(q, near)
+        rc_env = self._env_distance.CalcRobotClearance(q, near)
+        d_self = float(np.min(rc_self.distances())) if rc_self.size() else math.inf
+        env = np.full(self._n_env, math.inf)
+        if rc_env.size():
+            other = np.array(list(map(int, rc_env.other_indices())), dtype=np.int64)
+            col = self._column[other]
+            keep = col >= 0
+            np.minimum.at(env, col[keep], np.asarray(rc_env.distances(), dtype=float).reshape(-1)[keep])
+        least = min(d_self, float(env.min()) if env.size else math.inf)
+        if not least < near:
+            return None
+        c = (np.append(env, d_self) - self.motion_margin) / self.lipschitz
+        return (least - self.motion_margin) / self.lipschitz, float(np.maximum(band - c, 0.0).sum())
 
     def _is_valid(self, states):
         out = self.space.contains(states)
@@ -923,6 +943,20 @@ def _environment_only(checker: CollisionChecker) -> CollisionChecker:
     for i, a in enumerate(robot):
         for b in robot[i + 1:]:
             clone.SetCollisionFilteredBetween(a, b, True)
+    return clone
+
+
+def _robot_only(checker: CollisionChecker) -> CollisionChecker:
+    """A clone of ``checker`` with every robot-environment pair filtered: its
+    ``CalcRobotClearance`` reports robot-robot pairs only."""
+    clone = checker.Clone()
+    plant = clone.plant()
+    bodies = [BodyIndex(i) for i in range(plant.num_bodies())]
+    robot = [b for b in bodies if clone.IsPartOfRobot(b)]
+    for a in robot:
+        for b in bodies:
+            if not clone.IsPartOfRobot(b):
+                clone.SetCollisionFilteredBetween(a, b, True)
     return clone
 
 
