@@ -39,6 +39,7 @@ segment the clearances certify is one the motion validator accepts).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -217,8 +218,11 @@ class JointSubspace:
 
     def full(self, states) -> np.ndarray:
         """Plant configurations (N, nq) for planning states (N, dim)."""
-        s = np.atleast_2d(np.asarray(states, dtype=float))
-        q = np.repeat(self.nominal[None], s.shape[0], axis=0)
+        s = np.asarray(states, dtype=float)
+        if s.ndim == 1:
+            s = s[None]
+        q = np.empty((s.shape[0], self.nominal.size))
+        q[:] = self.nominal
         q[:, self.indices] = s
         return q
 
@@ -520,6 +524,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         return c.min(axis=1) if c.shape[1] else np.full(c.shape[0], np.inf)
 
 
+@functools.lru_cache(maxsize=4096)
 def _bisection_order(n: int) -> np.ndarray:
     """Sample indices 0..n, both ends first, then coarse-to-fine (0, n, n/2, n/4, 3n/4, ...).
 
@@ -527,7 +532,9 @@ def _bisection_order(n: int) -> np.ndarray:
     rejections need few checks (OMPL's DiscreteMotionValidator does the same)."""
     inner = np.arange(1, n, dtype=np.int64)
     lowbit = inner & -inner
-    return np.concatenate([[0, n], inner[np.argsort(-lowbit, kind="stable")]]).astype(np.int64)
+    order = np.concatenate([[0, n], inner[np.argsort(-lowbit, kind="stable")]]).astype(np.int64)
+    order.flags.writeable = False  # shared by every segment of n gaps (cached)
+    return order
 
 
 class DrakeMotionValidator(MotionValidator):
@@ -675,6 +682,7 @@ class DrakeMotionValidator(MotionValidator):
         self._translation_slice = slice(int(t[0]), int(t[0]) + t.size) if contiguous else t
         # Robot displacement per unit of planning-space distance (Cauchy-Schwarz, for the on-segment test).
         self._unit_bound = float(np.linalg.norm(self._lever)) + (1.0 if self._translation.size else 0.0)
+        self._bounds = (space.lower.tolist(), space.upper.tolist())
 
     def displacement_bound(self, a, b) -> np.ndarray:
         """(N,) upper bound on how far any robot point moves along each segment (m)."""
@@ -690,38 +698,45 @@ class DrakeMotionValidator(MotionValidator):
 
     def _check_motions(self, a, b):
         out = self.space.contains(a) & self.space.contains(b)
-        todo = []
         for i in np.nonzero(out)[0]:
-            ka, kb = a[i].tobytes(), b[i].tobytes()
-            key = ka + kb if ka <= kb else kb + ka
-            hit = self._cache.get(key)
-            if hit is None:
-                todo.append((i, key))
-            else:
-                out[i] = hit
-        if todo:
-            free = np.zeros(len(todo), dtype=bool)
-            for k, (i, _) in enumerate(todo):
-                # Known without geometry: a piece of a segment already accepted (see the class
-                # docstring). Such pieces are not registered themselves (no drift of pieces of pieces).
-                if self._on_accepted_segment(a[i], b[i]):
-                    free[k] = True
-                    self.pieces_accepted += 1
-                elif self._check_segment(a[i], b[i]):
-                    free[k] = True
-                    self._register(a[i], b[i])
-            out[[i for i, _ in todo]] = free
-            if len(self._cache) + len(todo) > self._CACHE_LIMIT:
-                self._cache.clear()
-            for (_, key), ok in zip(todo, free.tolist()):
-                self._cache[key] = ok
+            out[i] = self._decide(a[i], b[i])
         return out
+
+    def _check_motion(self, a, b):
+        """One segment (the planners' inner loop): the bounds compared on floats."""
+        x, y = a[0], b[0]
+        lower, upper = self._bounds
+        for lo, hi, p, q in zip(lower, upper, x.tolist(), y.tolist()):
+            if not (lo <= p <= hi and lo <= q <= hi):
+                return False
+        return self._decide(x, y)
+
+    def _decide(self, x, y) -> bool:
+        """The verdict on x -> y (both inside the bounds): cached per segment, either direction."""
+        kx, ky = x.tobytes(), y.tobytes()
+        key = kx + ky if kx <= ky else ky + kx
+        ok = self._cache.get(key)
+        if ok is not None:
+            return ok
+        # Known without geometry: a piece of a segment already accepted (see the class
+        # docstring). Such pieces are not registered themselves (no drift of pieces of pieces).
+        if self._on_accepted_segment(x, y):
+            ok = True
+            self.pieces_accepted += 1
+        else:
+            ok = self._check_segment(x, y)
+            if ok:
+                self._register(x, y)
+        if len(self._cache) >= self._CACHE_LIMIT:
+            self._cache.clear()
+        self._cache[key] = ok
+        return ok
 
     def _register(self, a, b) -> None:
         k = self._accepted_next
         self._accepted_a[k] = a
         self._accepted_u[k] = b - a
-        self._accepted_uu[k] = float((b - a) @ (b - a))
+        self._accepted_uu[k] = max(float((b - a) @ (b - a)), 1e-300)  # a divisor
         self._accepted_next = (k + 1) % self._registry_size
         self._accepted_used = max(self._accepted_used, k + 1)
 
@@ -735,7 +750,7 @@ class DrakeMotionValidator(MotionValidator):
         ok = None
         for p in (c, d):
             w = p - a
-            t = np.clip(np.einsum("kd,kd->k", w, u) / np.maximum(uu, 1e-300), 0.0, 1.0)
+            t = np.minimum(np.maximum(np.einsum("kd,kd->k", w, u) / uu, 0.0), 1.0)
             off = w - t[:, None] * u
             near = np.einsum("kd,kd->k", off, off) <= tol2
             ok = near if ok is None else ok & near
