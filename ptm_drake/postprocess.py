@@ -47,12 +47,12 @@ backtrack_step`` of path the spacing grows (a map written in millimetres would o
 resample a 60 m path into 300,000 points every round)."""
 
 
-EXPENSIVE_MIN_GAIN = 0.005
+EXPENSIVE_MIN_GAIN = 0.02
 """Least relative gain of a refinement round that makes another round worth it with an
-expensive validator. On the robot (paper-2d, base joints, seeds 0-2) the rounds it drops
-shortened the paths by 0.002-0.25 % each (55.097 -> 55.098, 56.734 -> 56.753, 55.073 ->
-55.111) and cost 10-42 % of the solve's sampled configurations (2641 -> 2365, 3583 -> 2316,
-4697 -> 2716)."""
+expensive validator. On the robot (IRPA, seeds 0-7, CPU medians) a threshold of 0.02 instead
+of 0.005 keeps about two rounds instead of three: paper-2d base 248 -> 203 ms per solve (path
+55.42 -> 55.50), paper-3d base 159 -> 165 ms (noise; 27.50 -> 27.54), all joints 187 -> 127 ms
+(14.24 -> 14.32); one round only would give 146 ms and 56.55 on paper-2d (docs/drake.md)."""
 
 
 CORNER_FRACTIONS = (0.5, 0.25, 0.125, 0.0625, 0.03125)
