@@ -795,11 +795,15 @@ class DrakeMotionValidator(MotionValidator):
         # Then the samples nearest to where recent segments collided: the links of a
         # farthest-first search fan out from one origin and mostly hit the same obstacle.
         hints = self._hint_samples(a, d, n)
-        if hints.size and not self._all_free(a + (hints / n)[:, None] * d):
-            return False
-        first, chunk = 2, 4
-        while first < coarse.size:
-            t = coarse[first: first + chunk] / n
+        if hints.size:
+            if not self._all_free(a + (hints / n)[:, None] * d):
+                return False
+            rest = coarse[2:][~np.isin(coarse[2:], hints)]  # the hints are checked already
+        else:
+            rest = coarse[2:]
+        first, chunk = 0, 4
+        while first < rest.size:
+            t = rest[first: first + chunk] / n
             if not self._all_free(a + t[:, None] * d):
                 return False
             first += chunk
