@@ -784,9 +784,10 @@ class DrakeMotionValidator(MotionValidator):
         n = max(1, math.ceil(span / gap))
         order = _bisection_order(n)
         coarse = order if n + 1 <= self._BALLS_FROM or self._balls == 0 else order[: self._COARSE_SAMPLES]
-        # Two balls already known at the ends (IRPA's probes measure every node) that cover
-        # the segment between them certify it without a query.
-        if self._balls and self._known_balls_cover(a, b, span):
+        # Balls already known at the ends (IRPA's probes measure every node): when they cover
+        # the segment between them it needs no query, else a short one is sampled between them.
+        known = self._known_end_balls(a, b, span) if self._balls else None
+        if known is not None and known[0] >= known[1]:
             return True
         # Both ends first (order[:2]), asked per configuration: a farthest-first search asks
         # many links from one origin, a path's segments share their ends.
@@ -798,6 +799,9 @@ class DrakeMotionValidator(MotionValidator):
         if hints.size:
             if not self._all_free(a + (hints / n)[:, None] * d):
                 return False
+        if known is not None and coarse.size == order.size:
+            return self._sample_stretch(a, d, span, *known)
+        if hints.size:
             rest = coarse[2:][~np.isin(coarse[2:], hints)]  # the hints are checked already
         else:
             rest = coarse[2:]
@@ -894,15 +898,28 @@ class DrakeMotionValidator(MotionValidator):
         k = int(bound.argmax())
         return float(bound[k]), float(self._ball_distances[k])
 
-    def _known_balls_cover(self, a, b, span) -> bool:
-        """Do the distances remembered at a and b (no query) cover a -> b with their balls?"""
+    def _known_end_balls(self, a, b, span) -> tuple[float, float] | None:
+        """(u0, u1): the stretch of a -> b, in t, that the balls of the distances remembered at a
+        and b (no query) leave uncovered (u0 >= u1: none); None unless both are remembered and
+        certify something."""
         da, db = self._config_distance.get(a.tobytes()), self._config_distance.get(b.tobytes())
-        if da is None or db is None:
-            return False
         eps = 2.0 * self._ON_SEGMENT
-        if da - eps <= 0.0 or db - eps <= 0.0 or (da - eps) + (db - eps) <= span:
-            return False
+        if da is None or db is None or da <= eps or db <= eps:
+            return None
         self.clearances_reused += 2
+        return (da - eps) / span, 1.0 - (db - eps) / span
+
+    def _sample_stretch(self, a, d, span, u0, u1) -> bool:
+        """Samples a gap apart on [u0, u1] of a -> a + d (both ends included), coarse to fine,
+        in batches of 4, 8, ...: the stretch between two end balls."""
+        k = max(1, math.ceil((u1 - u0) * span / self._gap))
+        t = u0 + (u1 - u0) * _bisection_order(k) / k
+        first, chunk = 0, 4
+        while first < t.size:
+            if not self._all_free(a + t[first: first + chunk, None] * d):
+                return False
+            first += chunk
+            chunk = min(2 * chunk, 1024)
         return True
 
     def _least_distance(self, q) -> float:
