@@ -403,3 +403,28 @@ def test_robot_spaces_measure_lengths_in_metres_and_radians(joints):
                     make_drake_problem(joints=joints, start=start, goal=start)):
         assert problem.space.length_unit == 1.0
         assert IRPAOptions().resolve(problem.space).step_min == 0.5
+
+
+def test_probed_ends_leave_only_the_middle_to_sample():
+    # A short segment longer than its probed ends' two balls samples only the stretch between
+    # them: every accepted one is free at dense points, the verdicts are those of a validator
+    # that does not know the ends' distances, and it samples fewer configurations.
+    def problem():
+        return make_drake_problem(joints="base", start=[3.0, 8.0, 0.0], goal=[11.0, 16.0, 1.0])
+
+    probed, plain = problem(), problem()
+    rng = np.random.default_rng(29)
+    a = probed.space.sample_uniform(rng, 600)
+    a = a[probed.validity.is_valid(a)]
+    a = a[probed.validity.clearance(a) < 0.8][:80]  # near obstacles: some segments collide
+    u = rng.normal(size=a.shape)
+    b = np.clip(a + 1.5 * u / np.linalg.norm(u, axis=1, keepdims=True), probed.space.lower, probed.space.upper)
+    keep = probed.validity.is_valid(b)
+    a, b = a[keep], b[keep]
+    probed.validity.clearance_and_inhibition(np.vstack([a, b]), 1.0)
+    accepted = probed.motion.check_motions(a, b)
+    assert plain.motion.check_motions(a, b).tolist() == accepted.tolist()
+    assert 10 <= accepted.sum() < len(a)
+    assert probed.motion.samples_checked < plain.motion.samples_checked
+    for p, q in zip(a[accepted], b[accepted]):
+        assert _dense_path_free(probed, np.stack([p, q]), spacing=0.005)
