@@ -409,6 +409,29 @@ cdef bint segment_free(const Scene* s, Gather* g, const double* a, const double*
     return True
 
 
+cdef bint point_free(const Scene* s, Gather* g, const double* p) noexcept nogil:
+    """Every obstacle's distance to p exceeds d_safe: clearance(p) > 0 with the same distances
+    (point_dist), but only the obstacles whose inflated box holds p are measured, and the
+    first one within d_safe ends the test (nearest() must find the minimum)."""
+    cdef int j, q
+    cdef double zero[MAXD]
+    for j in range(s.dim):
+        zero[j] = 0.0
+    if s.ncells:
+        begin(s, g, 1)
+        take_segment(s, g, p, zero, 0.0, 1.0, 0.0, 0, 0)
+        if not g.aborted:
+            for q in range(g.count):
+                j = g.ids[q]
+                if boxes_overlap(s, j, p, p) and point_dist(s, j, p) <= s.safe:
+                    return False
+            return True
+    for j in range(s.m):
+        if boxes_overlap(s, j, p, p) and point_dist(s, j, p) <= s.safe:
+            return False
+    return True
+
+
 cdef double segment_min(const Scene* s, Gather* g, const double* a, const double* b) noexcept nogil:
     """Exact min over obstacles of the segment's distance (INFINITY with none).
 
@@ -482,6 +505,14 @@ cdef void batch_segments_free(const Scene* s, Gather* g, const double[:, :] a, c
         row(a, r, pa, s.dim)
         row(b, r, pb, s.dim)
         out[r] = segment_free(s, g, pa, pb)
+
+
+cdef void batch_points_free(const Scene* s, Gather* g, const double[:, :] p, unsigned char* out) noexcept nogil:
+    cdef double pp[MAXD]
+    cdef Py_ssize_t r
+    for r in range(p.shape[0]):
+        row(p, r, pp, s.dim)
+        out[r] = point_free(s, g, pp)
 
 
 cdef void batch_segment_clearance(const Scene* s, Gather* g, const double[:, :] a, const double[:, :] b,
@@ -750,6 +781,25 @@ cdef class Kernels:
                     batch_segments_free(&self.s, &g, a, b, <unsigned char*>o.buf)
             else:
                 batch_segments_free(&self.s, &g, a, b, <unsigned char*>o.buf)
+        finally:
+            self.release(&g)
+            PyBuffer_Release(&o)
+        return out
+
+    def points_free(self, const double[:, :] points):
+        """clearance(points) > 0, (N,): the same comparisons, without the exact minimum."""
+        cdef Gather g
+        self.check(points)
+        out = np.empty(points.shape[0], dtype=np.bool_)
+        cdef Py_buffer o  # raw bytes: a typed memoryview does not take numpy's bool format
+        PyObject_GetBuffer(out, &o, PyBUF_WRITABLE)
+        self.acquire(&g)
+        try:
+            if self.heavy(points.shape[0]):
+                with nogil:
+                    batch_points_free(&self.s, &g, points, <unsigned char*>o.buf)
+            else:
+                batch_points_free(&self.s, &g, points, <unsigned char*>o.buf)
         finally:
             self.release(&g)
             PyBuffer_Release(&o)

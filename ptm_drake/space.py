@@ -237,7 +237,7 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
         return cls(RealVectorSpace(env.lower, env.upper), env.obstacles_at(time))
 
     def _is_valid(self, states):
-        return self.space.contains(states) & (self.obstacles.clearance(states) > 0.0)
+        return self.space.contains(states) & self.obstacles.points_free(states)
 
     def _clearance(self, states):
         return self.obstacles.clearance(states)

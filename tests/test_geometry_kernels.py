@@ -152,6 +152,28 @@ def test_point_kernels_agree_with_numpy(index, dim, n_spheres, n_boxes, safe):
 
 
 @needs_kernels
+@pytest.mark.parametrize("dim, n_spheres, n_boxes, safe", SCENES)
+def test_points_free_is_exactly_positive_clearance(index, dim, n_spheres, n_boxes, safe):
+    # The occupancy grid's test: the same comparisons as clearance > 0, boundaries included
+    # (points on a box face or at a sphere's inflated radius, where clearance is 0 or a
+    # rounding error of it), inside and outside the bucket grid.
+    rng = np.random.default_rng([dim, n_spheres, n_boxes, int(10 * safe), 2])
+    for _ in range(4):
+        dut = random_set(rng, dim, n_spheres, n_boxes, safe)
+        a, b = random_segments(rng, dut, 1000)
+        dirs = rng.normal(size=(len(dut.radii), dim))
+        dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+        on_spheres = dut.centers + dirs * (dut.radii + safe)[:, None]
+        on_boxes = np.concatenate([dut.lowers - safe, dut.uppers + safe, dut.lowers, dut.uppers])
+        points = np.concatenate([a, b, on_spheres, on_boxes, rng.uniform(-30, 30, (200, dim))])
+
+        free = dut.points_free(points)
+
+        np.testing.assert_array_equal(free, dut.clearance(points) > 0.0)
+        assert free.any() and not free.all()
+
+
+@needs_kernels
 @pytest.mark.parametrize("dim", [2, 3])
 def test_empty_sets(index, dim):
     dut = ObstacleSet(dim, safe_distance=0.5)
@@ -161,6 +183,7 @@ def test_empty_sets(index, dim):
     np.testing.assert_array_equal(dut.segments_free(a, b), [True] * 3)
     np.testing.assert_array_equal(dut.segment_clearance(a, b), [np.inf] * 3)
     np.testing.assert_array_equal(dut.clearance(a), [np.inf] * 3)
+    np.testing.assert_array_equal(dut.points_free(a), [True] * 3)
     assert dut.distances(a).shape == (3, 0)
     clearance, inhibition = dut.clearance_and_inhibition(a, 1.0)
     np.testing.assert_array_equal(clearance, [np.inf] * 3)
