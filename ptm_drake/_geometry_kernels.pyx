@@ -515,6 +515,66 @@ cdef void batch_points_free(const Scene* s, Gather* g, const double[:, :] p, uns
         out[r] = point_free(s, g, pp)
 
 
+cdef int64_t first_at_least(const double* x, int64_t n, double v) noexcept nogil:
+    """The first index k of the increasing x[0..n) with x[k] >= v (n when there is none)."""
+    cdef int64_t lo = 0, hi = n, mid
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x[mid] >= v:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+cdef void lattice_free(const Scene* s, const double* coords, const int64_t* n, unsigned char* out) noexcept nogil:
+    """out[cell] = 0 for the lattice points (coordinates increasing along each axis, all axes
+    concatenated in coords, last axis fastest in out) within d_safe of an obstacle. Obstacle
+    by obstacle, over the points inside its inflated box only: the same point_dist <= d_safe
+    as point_free, each point measured only against the obstacles whose box holds it."""
+    cdef int64_t lo[MAXD]
+    cdef int64_t hi[MAXD]
+    cdef int64_t idx[MAXD]
+    cdef int64_t stride[MAXD]
+    cdef const double* axis[MAXD]
+    cdef double p[MAXD]
+    cdef int64_t cell, off = 0
+    cdef int i, j, d = s.dim
+    cdef bint empty
+    for i in range(d):
+        axis[i] = coords + off
+        off += n[i]
+    stride[d - 1] = 1
+    for i in range(d - 2, -1, -1):
+        stride[i] = stride[i + 1] * n[i + 1]
+    for j in range(s.m):
+        empty = False
+        for i in range(d):
+            lo[i] = first_at_least(axis[i], n[i], s.olo[j * d + i])
+            hi[i] = first_at_least(axis[i], n[i], s.ohi[j * d + i])
+            if hi[i] < n[i] and axis[i][hi[i]] <= s.ohi[j * d + i]:
+                hi[i] += 1  # coordinates equal to the box's upper face are inside it
+            hi[i] -= 1
+            if lo[i] > hi[i]:
+                empty = True
+            idx[i] = lo[i]
+        while not empty:
+            cell = 0
+            for i in range(d):
+                p[i] = axis[i][idx[i]]
+                cell += idx[i] * stride[i]
+            if out[cell] and point_dist(s, j, p) <= s.safe:
+                out[cell] = 0
+            i = d - 1
+            while i >= 0:
+                idx[i] += 1
+                if idx[i] <= hi[i]:
+                    break
+                idx[i] = lo[i]
+                i -= 1
+            empty = i < 0
+
+
 cdef void batch_segment_clearance(const Scene* s, Gather* g, const double[:, :] a, const double[:, :] b,
                                   double[::1] out) noexcept nogil:
     cdef double pa[MAXD]
@@ -802,6 +862,32 @@ cdef class Kernels:
                 batch_points_free(&self.s, &g, points, <unsigned char*>o.buf)
         finally:
             self.release(&g)
+            PyBuffer_Release(&o)
+        return out
+
+    def lattice_free(self, axes):
+        """points_free of every point of the lattice whose coordinates on axis i are axes[i]
+        (increasing): a bool array of shape (len(axes[0]), ...), each obstacle tested on the
+        lattice points inside its inflated box only."""
+        cdef int i, d = self.s.dim
+        if len(axes) != d:
+            raise ValueError(f"expected {d} axes, got {len(axes)}")
+        arrays = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in axes]
+        for a in arrays:
+            if a.size and not np.all(np.diff(a) > 0):
+                raise ValueError("lattice_free: the coordinates of each axis must increase")
+        shape = tuple(a.size for a in arrays)
+        out = np.ones(shape, dtype=np.bool_)
+        if out.size == 0 or self.s.m == 0:
+            return out
+        cdef double[::1] coords = np.concatenate(arrays)
+        cdef int64_t[::1] counts = np.asarray(shape, dtype=np.int64)
+        cdef Py_buffer o
+        PyObject_GetBuffer(out, &o, PyBUF_WRITABLE)
+        try:
+            with nogil:
+                lattice_free(&self.s, &coords[0], &counts[0], <unsigned char*>o.buf)
+        finally:
             PyBuffer_Release(&o)
         return out
 

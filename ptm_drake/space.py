@@ -242,6 +242,18 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
     def _clearance(self, states):
         return self.obstacles.clearance(states)
 
+    def lattice_valid(self, axes) -> np.ndarray:
+        """is_valid of every point of the lattice with coordinates ``axes[i]`` (increasing) on
+        axis i, shape (len(axes[0]), ...), counted as that many state checks: the same answers
+        as is_valid of the points, from one pass over each obstacle's neighbourhood."""
+        axes = [np.asarray(a, dtype=float).reshape(-1) for a in axes]
+        inside = [(a >= lo) & (a <= hi) for a, lo, hi in zip(axes, self.space.lower, self.space.upper)]
+        self.state_checks += int(np.prod([a.size for a in axes]))
+        free = _ask(self, self.obstacles.lattice_free, axes)
+        for i, ok in enumerate(inside):
+            free &= ok.reshape((-1,) + (1,) * (len(axes) - 1 - i))
+        return free
+
     def _obstacle_clearances(self, states):
         return self.obstacles.distances(states) - self.obstacles.safe_distance
 

@@ -174,6 +174,27 @@ def test_points_free_is_exactly_positive_clearance(index, dim, n_spheres, n_boxe
 
 
 @needs_kernels
+@pytest.mark.parametrize("dim, n_spheres, n_boxes, safe", SCENES)
+def test_lattice_free_is_points_free_on_every_lattice_point(index, dim, n_spheres, n_boxes, safe):
+    # Lattices on the boxes' 0.1 grid (points on faces and corners), uneven ones, one
+    # reaching past every obstacle, one point wide on an axis.
+    rng = np.random.default_rng([dim, n_spheres, n_boxes, int(10 * safe), 3])
+    dut = random_set(rng, dim, n_spheres, n_boxes, safe)
+    lattices = [[np.round(np.arange(-11, 11, 0.1), 1)] * dim,
+                [np.sort(rng.uniform(-15, 15, int(rng.integers(5, 60)))) for _ in range(dim)],
+                [np.array([0.3])] + [np.linspace(-12, 12, 41)] * (dim - 1)]
+    for axes in lattices:
+        mesh = np.meshgrid(*axes, indexing="ij")
+        points = np.stack([m.ravel() for m in mesh], axis=1)
+
+        free = dut.lattice_free(axes)
+
+        assert free.shape == tuple(len(a) for a in axes)
+        np.testing.assert_array_equal(free.ravel(), dut.points_free(points))
+    assert not dut.lattice_free(lattices[0]).all()
+
+
+@needs_kernels
 @pytest.mark.parametrize("dim", [2, 3])
 def test_empty_sets(index, dim):
     dut = ObstacleSet(dim, safe_distance=0.5)
@@ -184,6 +205,7 @@ def test_empty_sets(index, dim):
     np.testing.assert_array_equal(dut.segment_clearance(a, b), [np.inf] * 3)
     np.testing.assert_array_equal(dut.clearance(a), [np.inf] * 3)
     np.testing.assert_array_equal(dut.points_free(a), [True] * 3)
+    assert dut.lattice_free([np.arange(3.0)] * dim).all()
     assert dut.distances(a).shape == (3, 0)
     clearance, inhibition = dut.clearance_and_inhibition(a, 1.0)
     np.testing.assert_array_equal(clearance, [np.inf] * 3)

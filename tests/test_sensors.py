@@ -121,6 +121,27 @@ def test_occupancy_grid_in_3d():
     assert not dut.free[0, 0, 0] and dut.free[3, 3, 1]
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_occupancy_grid_is_the_validity_of_every_centre(dim):
+    # The grid comes from the checker's lattice query (one pass per obstacle); it must be
+    # is_valid of each centre, counted as one state check per cell, with centres on the
+    # obstacles' borders and a partial last cell whose centres lie outside the bounds.
+    rng = np.random.default_rng(dim)
+    lower, upper = np.zeros(dim), np.array([10.5, 8.0, 6.0][:dim])
+    spheres = [Sphere(tuple(c), float(r)) for c, r in zip(rng.uniform(0, 10, (15, dim)), rng.uniform(0.2, 2, 15))]
+    boxes = [Box(tuple(lo), tuple(lo + 1.5)) for lo in np.round(rng.uniform(0, 9, (10, dim)))]
+    validity = _checker(lower, upper, spheres, boxes, safe=0.5)
+    for resolution in (1.0, 0.25, 0.7):
+        before = validity.state_checks
+
+        dut = occupancy_grid(validity, lower, upper, resolution)
+
+        assert validity.state_checks - before == dut.free.size
+        reference = validity.is_valid(dut.centers()).reshape(dut.shape)
+        np.testing.assert_array_equal(dut.free, reference)
+        assert dut.free.any() and not dut.free.all()
+
+
 # --------------------------------------------------------------------------
 # Greedy deployment.
 
