@@ -346,12 +346,14 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     cdef int64_t w_k
     cdef int64_t* out_row
     cdef const int64_t* span_row
-    for k in range(n_spans):
-        w_k = span_widths[k]
-        for i0 in range(h0, h0 + n0):
-            for i1 in range(h1, h1 + n1):
-                r = i0 * p1 + i1
-                out_row = &gains[r * row_len]
+    # Row by row, every span into the same output row (it stays in the L1 cache; spans
+    # outermost streamed the whole gain array once per span: 2.0 -> ms on a 45^3 padded grid).
+    for i0 in range(h0, h0 + n0):
+        for i1 in range(h1, h1 + n1):
+            r = i0 * p1 + i1
+            out_row = &gains[r * row_len]
+            for k in range(n_spans):
+                w_k = span_widths[k]
                 span_row = &prefix[r + span_rows[k], 0]
                 for x in range(lo_x, hi_x):
                     out_row[x] += span_row[x + w_k + 1] - span_row[x - w_k]
