@@ -247,6 +247,10 @@ class ObstacleValidityChecker(StateValidityChecker, ClearanceOracle):
         axis i, shape (len(axes[0]), ...), counted as that many state checks: the same answers
         as is_valid of the points, from one pass over each obstacle's neighbourhood."""
         axes = [np.asarray(a, dtype=float).reshape(-1) for a in axes]
+        if type(self)._is_valid is not ObstacleValidityChecker._is_valid:
+            # A subclass answers its own way (a counting or a stricter checker): its _is_valid.
+            mesh = np.meshgrid(*axes, indexing="ij")
+            return self.is_valid(np.stack([m.ravel() for m in mesh], axis=1)).reshape(tuple(a.size for a in axes))
         inside = [(a >= lo) & (a <= hi) for a, lo, hi in zip(axes, self.space.lower, self.space.upper)]
         self.state_checks += int(np.prod([a.size for a in axes]))
         free = _ask(self, self.obstacles.lattice_free, axes)
