@@ -10,6 +10,7 @@ from ptm_drake.planners import ExtendedRRT, IRPA, IRPAOptions, RRTStar, make_pla
 from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario
 from ptm_drake.space import TimeIndexedValidityChecker
+from ptm_drake.validation import segments_valid
 
 SUITE = Path(__file__).resolve().parents[1] / "ptm_drake" / "bench" / "suite"
 
@@ -70,11 +71,31 @@ def test_irpa_without_sensors_returns_the_tree_path():
 def test_irpa_sensor_strategies_shorten_the_tree_path():
     result, _ = _irpa()
     lengths = result.extra["refine_lengths"]
+    dead_zone_lengths = result.extra["dead_zone_backtracking_lengths"]
     assert lengths[0] == pytest.approx(path_length(result.raw_path))
-    assert result.path_length == pytest.approx(lengths[-1])
+    # Dead-zone backtracking starts from the sensor strategies' path and ends with the result.
+    assert dead_zone_lengths[0] == lengths[-1]
+    assert result.path_length == pytest.approx(dead_zone_lengths[-1])
     assert result.path_length < 0.95 * path_length(result.raw_path)
-    # The iteration stops on the paper's 0.01 threshold (or the round cap).
-    assert abs(lengths[-1] - lengths[-2]) < 0.01 or len(lengths) == IRPAOptions().max_refine_rounds + 1
+    # Both iterations stop on the paper's 0.01 threshold (or the round cap).
+    for rounds in (lengths, dead_zone_lengths):
+        assert abs(rounds[-1] - rounds[-2]) < 0.01 or len(rounds) == IRPAOptions().max_refine_rounds + 1
+
+
+def test_irpa_dead_zone_backtracking_shortens_where_no_sensor_sees_the_path():
+    # bugtrap-u-wall: 12 sensors leave stretches of the path round the wall unseen; their
+    # detours stay without it (seeds 0-5: 1.056x -> 1.013x the shortest path, medians of 10).
+    scene = str(Path(__file__).resolve().parents[1] / "ptm_drake" / "bench" / "suite" / "bugtrap-u-wall.yaml")
+    shorter = 0
+    for seed in range(6):
+        with_it, problem = _irpa(seed=seed, scenario=scene)
+        without = _irpa(IRPAOptions(dead_zone_backtracking=False), seed=seed, scenario=scene)[0]
+        assert "dead_zone_backtracking_lengths" not in without.extra
+        assert np.array_equal(without.raw_path, with_it.raw_path)  # the same search
+        assert with_it.path_length <= without.path_length + 1e-9
+        assert segments_valid(with_it.path, problem.motion).all()
+        shorter += with_it.path_length < 0.99 * without.path_length
+    assert shorter >= 3
 
 
 def test_irpa_components_are_measurably_switched():

@@ -137,6 +137,12 @@ class IRPAOptions:
     """Stop refining when the length changes less than this. None: 0.01 u (the paper's 0.01
     on its map)."""
     max_refine_rounds: int = 30
+    dead_zone_backtracking: bool = True
+    """After the sensor strategies converge, backtracking from the dead-zone waypoints too
+    (each one no sensor sees is marked), the same rounds to the same ``refine_tolerance``:
+    the sensors see part of a large map only, and dead-zone simplification keeps a dead
+    stretch whose direct link is blocked as it is, detours included (docs/irpa.md, "Dead-zone
+    backtracking"). Needs ``backtracking``."""
     screening: str = ""
     """Learned screening with a Classification LSTM: "" (off), "pretrained" (the
     model shipped in the package) or the path of a saved model. Candidates the
@@ -168,7 +174,7 @@ class IRPAOptions:
                                  f"got {getattr(self, name)!r}")
         if self.step_min is not None and self.step_max is not None and self.step_min > self.step_max:
             raise ValueError(f"IRPAOptions.step_min ({self.step_min!r}) must be at most step_max ({self.step_max!r})")
-        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
     def resolve(self, space) -> "IRPAOptions":
         """These options with every length that is None made concrete for ``space``: the
@@ -868,17 +874,26 @@ class _Search:
         progress.solved = True
         path = raw
         if sensors is not None and (o.backtracking or o.dead_zone_simplification):
-            path, lengths = refine(
-                raw, self.motion, covered=sensors.covered, backtracking=o.backtracking,
-                dead_zone_simplification=o.dead_zone_simplification,
-                backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
-                max_rounds=o.max_refine_rounds, collinear_eps=1e-9 * self.problem.space.length_unit,
-                should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
-            )
-            self.extra["refine_lengths"] = lengths
+            path, self.extra["refine_lengths"] = self._refine(
+                raw, sensors.covered, backtracking=o.backtracking, dead_zone_simplification=o.dead_zone_simplification)
+            if o.dead_zone_backtracking and o.backtracking:
+                # The dead-zone waypoints marked: backtracking from them as from the covered ones.
+                path, self.extra["dead_zone_backtracking_lengths"] = self._refine(
+                    path, lambda points: ~sensors.covered(points), backtracking=True, dead_zone_simplification=False)
         self.extra["sensors"] = 0 if sensors is None else len(sensors)
         return SearchOutcome(Status.EXACT_SOLUTION, path, self.trees, search_time, raw_path=raw, extra=self.extra,
                              certified_motions=self.extra["certified_motions"])
+
+    def _refine(self, path, covered, *, backtracking: bool, dead_zone_simplification: bool):
+        """postprocess.refine with IRPA's lengths and the time budget: (path, lengths per round)."""
+        o, progress = self.o, self.progress
+        return refine(
+            path, self.motion, covered=covered, backtracking=backtracking,
+            dead_zone_simplification=dead_zone_simplification, backtrack_step=o.backtrack_step,
+            tolerance=o.refine_tolerance, max_rounds=o.max_refine_rounds,
+            collinear_eps=1e-9 * self.problem.space.length_unit,
+            should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
+        )
 
     def timeout(self) -> SearchOutcome:
         if self.track:
