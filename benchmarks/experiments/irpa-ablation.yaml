@@ -17,11 +17,12 @@ planners:
   - {name: irpa, label: no-use_sensors, options: {use_sensors: false}}
   - {name: irpa, label: no-backtracking, options: {backtracking: false}}
   - {name: irpa, label: no-dead_zone_simplification, options: {dead_zone_simplification: false}}
+  - {name: irpa, label: no-dead_zone_backtracking, options: {dead_zone_backtracking: false}}
   - {name: irpa, label: no-escape, options: {escape: "off"}}
   - name: irpa
     label: all-off
     options: {adaptive_step: false, gating: false, barrier_marks: false, goal_connect: false, certify: false,
               use_sensors: false, backtracking: false, dead_zone_simplification: false,
-              escape: "off"}
+              dead_zone_backtracking: false, escape: "off"}
   - {name: goal_bias_rrt, label: goal_bias_rrt-0.1, options: {goal_bias: 0.1}}
   - {name: irpa, label: screening-pretrained, options: {screening: pretrained}}

@@ -34,6 +34,9 @@ Each component can be switched off in :class:`IRPAOptions` for ablation:
   waypoint is marked and there are no dead zones, so the two sensor
   strategies below have nothing to act on.
 * ``backtracking`` - path-marking backtracking (Theorem 2, Fig. 8).
+* ``dead_zone_backtracking`` - once the sensor strategies converge, the same
+  backtracking rounds from the dead-zone waypoints too (the sensors see part of
+  a large map only; docs/irpa.md).
 * ``dead_zone_simplification`` - dead-zone path simplification (Table 2),
   and pruning of tree nodes in dead zones that failed to expand
   ``dead_end_failures`` times (closed dead zones) from later nearest-node
