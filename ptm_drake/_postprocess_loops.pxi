@@ -347,7 +347,7 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     cdef int64_t* out_row
     cdef const int64_t* span_row
     # Row by row, every span into the same output row (it stays in the L1 cache; spans
-    # outermost streamed the whole gain array once per span: 2.0 -> ms on a 45^3 padded grid).
+    # outermost streamed the whole gain array once per span: 1.99 -> 1.82 ms on a 45^3 padded grid).
     for i0 in range(h0, h0 + n0):
         for i1 in range(h1, h1 + n1):
             r = i0 * p1 + i1
