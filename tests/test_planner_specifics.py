@@ -228,3 +228,19 @@ def test_irpa_short_steps_near_obstacles_do_not_stall():
                                backtrack_step=0.2)
         result = planner.solve(problem, IterationLimit(5000))
         assert result.success, (k, result.status, result.extra)
+
+
+def test_irpa_options_resolve_follows_each_space_extent():
+    # resolve is cached by the space's extent: two spaces, the paper map and it in
+    # millimetres, in turns, each get their own lengths; explicit values stay as given.
+    from ptm_drake.space import RealVectorSpace
+
+    metres, millimetres = RealVectorSpace([0, 0], [51, 31]), RealVectorSpace([0, 0], [51000, 31000])
+    options = IRPAOptions(backtrack_step=0.3)
+    for _ in range(2):
+        in_metres, in_millimetres = options.resolve(metres), options.resolve(millimetres)
+        assert in_metres.step_min == 0.5 and in_millimetres.step_min == pytest.approx(500.0)
+        assert in_metres.step_max == pytest.approx(0.2 * metres.extent)
+        assert in_millimetres.step_max == pytest.approx(0.2 * millimetres.extent)
+        assert in_metres.backtrack_step == in_millimetres.backtrack_step == 0.3
+        assert in_metres.auto_sensor_resolution is None

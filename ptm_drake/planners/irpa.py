@@ -57,7 +57,9 @@ and repeat until the path length changes by less than ``refine_tolerance``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,7 +73,7 @@ from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
-from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
+from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker, length_unit
 
 __all__ = ["IRPA", "IRPAOptions"]
 
@@ -185,9 +187,18 @@ class IRPAOptions:
         scene's unit u (``step_min``, ``barrier_radius``, ``inhibition_band``,
         ``auto_sensor_radius``, ``backtrack_step``, ``refine_tolerance``; their
         docstrings). ``auto_sensor_resolution`` stays None: the grid sizes itself."""
-        lengths = {name: resolve_length(getattr(self, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
-        return dataclasses.replace(self, step=resolve_range(self.step, space),
-                                   step_max=resolve_range(self.step_max, space), **lengths)
+        return _resolved(self, float(space.extent))
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved(options: IRPAOptions, extent: float) -> IRPAOptions:
+    """IRPAOptions.resolve for a space of this maximum extent (all it depends on). Cached: a
+    resolve re-checks every option (dataclasses.replace) and measured the extent nine times,
+    0.18 ms of paper-2d's ~1.3 ms solve; equal options (a sweep's runs) share the result."""
+    space = types.SimpleNamespace(extent=extent, length_unit=length_unit(extent))
+    lengths = {name: resolve_length(getattr(options, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
+    return dataclasses.replace(options, step=resolve_range(options.step, space),
+                               step_max=resolve_range(options.step_max, space), **lengths)
 
 
 PAPER_LENGTHS = {"step_min": 0.5, "barrier_radius": 0.25, "inhibition_band": 1.0, "auto_sensor_radius": 5.0,
