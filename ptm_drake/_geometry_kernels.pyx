@@ -409,6 +409,29 @@ cdef bint segment_free(const Scene* s, Gather* g, const double* a, const double*
     return True
 
 
+cdef bint point_free(const Scene* s, Gather* g, const double* p) noexcept nogil:
+    """Every obstacle's distance to p exceeds d_safe: clearance(p) > 0 with the same distances
+    (point_dist), but only the obstacles whose inflated box holds p are measured, and the
+    first one within d_safe ends the test (nearest() must find the minimum)."""
+    cdef int j, q
+    cdef double zero[MAXD]
+    for j in range(s.dim):
+        zero[j] = 0.0
+    if s.ncells:
+        begin(s, g, 1)
+        take_segment(s, g, p, zero, 0.0, 1.0, 0.0, 0, 0)
+        if not g.aborted:
+            for q in range(g.count):
+                j = g.ids[q]
+                if boxes_overlap(s, j, p, p) and point_dist(s, j, p) <= s.safe:
+                    return False
+            return True
+    for j in range(s.m):
+        if boxes_overlap(s, j, p, p) and point_dist(s, j, p) <= s.safe:
+            return False
+    return True
+
+
 cdef double segment_min(const Scene* s, Gather* g, const double* a, const double* b) noexcept nogil:
     """Exact min over obstacles of the segment's distance (INFINITY with none).
 
@@ -482,6 +505,74 @@ cdef void batch_segments_free(const Scene* s, Gather* g, const double[:, :] a, c
         row(a, r, pa, s.dim)
         row(b, r, pb, s.dim)
         out[r] = segment_free(s, g, pa, pb)
+
+
+cdef void batch_points_free(const Scene* s, Gather* g, const double[:, :] p, unsigned char* out) noexcept nogil:
+    cdef double pp[MAXD]
+    cdef Py_ssize_t r
+    for r in range(p.shape[0]):
+        row(p, r, pp, s.dim)
+        out[r] = point_free(s, g, pp)
+
+
+cdef int64_t first_at_least(const double* x, int64_t n, double v) noexcept nogil:
+    """The first index k of the increasing x[0..n) with x[k] >= v (n when there is none)."""
+    cdef int64_t lo = 0, hi = n, mid
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x[mid] >= v:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+cdef void lattice_free(const Scene* s, const double* coords, const int64_t* n, unsigned char* out) noexcept nogil:
+    """out[cell] = 0 for the lattice points (coordinates increasing along each axis, all axes
+    concatenated in coords, last axis fastest in out) within d_safe of an obstacle. Obstacle
+    by obstacle, over the points inside its inflated box only: the same point_dist <= d_safe
+    as point_free, each point measured only against the obstacles whose box holds it."""
+    cdef int64_t lo[MAXD]
+    cdef int64_t hi[MAXD]
+    cdef int64_t idx[MAXD]
+    cdef int64_t stride[MAXD]
+    cdef const double* axis[MAXD]
+    cdef double p[MAXD]
+    cdef int64_t cell, off = 0
+    cdef int i, j, d = s.dim
+    cdef bint empty
+    for i in range(d):
+        axis[i] = coords + off
+        off += n[i]
+    stride[d - 1] = 1
+    for i in range(d - 2, -1, -1):
+        stride[i] = stride[i + 1] * n[i + 1]
+    for j in range(s.m):
+        empty = False
+        for i in range(d):
+            lo[i] = first_at_least(axis[i], n[i], s.olo[j * d + i])
+            hi[i] = first_at_least(axis[i], n[i], s.ohi[j * d + i])
+            if hi[i] < n[i] and axis[i][hi[i]] <= s.ohi[j * d + i]:
+                hi[i] += 1  # coordinates equal to the box's upper face are inside it
+            hi[i] -= 1
+            if lo[i] > hi[i]:
+                empty = True
+            idx[i] = lo[i]
+        while not empty:
+            cell = 0
+            for i in range(d):
+                p[i] = axis[i][idx[i]]
+                cell += idx[i] * stride[i]
+            if out[cell] and point_dist(s, j, p) <= s.safe:
+                out[cell] = 0
+            i = d - 1
+            while i >= 0:
+                idx[i] += 1
+                if idx[i] <= hi[i]:
+                    break
+                idx[i] = lo[i]
+                i -= 1
+            empty = i < 0
 
 
 cdef void batch_segment_clearance(const Scene* s, Gather* g, const double[:, :] a, const double[:, :] b,
@@ -752,6 +843,51 @@ cdef class Kernels:
                 batch_segments_free(&self.s, &g, a, b, <unsigned char*>o.buf)
         finally:
             self.release(&g)
+            PyBuffer_Release(&o)
+        return out
+
+    def points_free(self, const double[:, :] points):
+        """clearance(points) > 0, (N,): the same comparisons, without the exact minimum."""
+        cdef Gather g
+        self.check(points)
+        out = np.empty(points.shape[0], dtype=np.bool_)
+        cdef Py_buffer o  # raw bytes: a typed memoryview does not take numpy's bool format
+        PyObject_GetBuffer(out, &o, PyBUF_WRITABLE)
+        self.acquire(&g)
+        try:
+            if self.heavy(points.shape[0]):
+                with nogil:
+                    batch_points_free(&self.s, &g, points, <unsigned char*>o.buf)
+            else:
+                batch_points_free(&self.s, &g, points, <unsigned char*>o.buf)
+        finally:
+            self.release(&g)
+            PyBuffer_Release(&o)
+        return out
+
+    def lattice_free(self, axes):
+        """points_free of every point of the lattice whose coordinates on axis i are axes[i]
+        (increasing): a bool array of shape (len(axes[0]), ...), each obstacle tested on the
+        lattice points inside its inflated box only."""
+        cdef int i, d = self.s.dim
+        if len(axes) != d:
+            raise ValueError(f"expected {d} axes, got {len(axes)}")
+        arrays = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in axes]
+        for a in arrays:
+            if a.size and not np.all(np.diff(a) > 0):
+                raise ValueError("lattice_free: the coordinates of each axis must increase")
+        shape = tuple(a.size for a in arrays)
+        out = np.ones(shape, dtype=np.bool_)
+        if out.size == 0 or self.s.m == 0:
+            return out
+        cdef double[::1] coords = np.concatenate(arrays)
+        cdef int64_t[::1] counts = np.asarray(shape, dtype=np.int64)
+        cdef Py_buffer o
+        PyObject_GetBuffer(out, &o, PyBUF_WRITABLE)
+        try:
+            with nogil:
+                lattice_free(&self.s, &coords[0], &counts[0], <unsigned char*>o.buf)
+        finally:
             PyBuffer_Release(&o)
         return out
 

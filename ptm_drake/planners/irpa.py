@@ -34,6 +34,9 @@ Each component can be switched off in :class:`IRPAOptions` for ablation:
   waypoint is marked and there are no dead zones, so the two sensor
   strategies below have nothing to act on.
 * ``backtracking`` - path-marking backtracking (Theorem 2, Fig. 8).
+* ``dead_zone_backtracking`` - once the sensor strategies converge, the same
+  backtracking rounds from the dead-zone waypoints too (the sensors see part of
+  a large map only; docs/irpa.md).
 * ``dead_zone_simplification`` - dead-zone path simplification (Table 2),
   and pruning of tree nodes in dead zones that failed to expand
   ``dead_end_failures`` times (closed dead zones) from later nearest-node
@@ -54,7 +57,9 @@ and repeat until the path length changes by less than ``refine_tolerance``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +73,7 @@ from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
-from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
+from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker, length_unit
 
 __all__ = ["IRPA", "IRPAOptions"]
 
@@ -137,6 +142,12 @@ class IRPAOptions:
     """Stop refining when the length changes less than this. None: 0.01 u (the paper's 0.01
     on its map)."""
     max_refine_rounds: int = 30
+    dead_zone_backtracking: bool = True
+    """After the sensor strategies converge, backtracking from the dead-zone waypoints too
+    (each one no sensor sees is marked), the same rounds to the same ``refine_tolerance``:
+    the sensors see part of a large map only, and dead-zone simplification keeps a dead
+    stretch whose direct link is blocked as it is, detours included (docs/irpa.md, "Dead-zone
+    backtracking"). Needs ``backtracking``."""
     screening: str = ""
     """Learned screening with a Classification LSTM: "" (off), "pretrained" (the
     model shipped in the package) or the path of a saved model. Candidates the
@@ -168,7 +179,7 @@ class IRPAOptions:
                                  f"got {getattr(self, name)!r}")
         if self.step_min is not None and self.step_max is not None and self.step_min > self.step_max:
             raise ValueError(f"IRPAOptions.step_min ({self.step_min!r}) must be at most step_max ({self.step_max!r})")
-        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
     def resolve(self, space) -> "IRPAOptions":
         """These options with every length that is None made concrete for ``space``: the
@@ -176,9 +187,18 @@ class IRPAOptions:
         scene's unit u (``step_min``, ``barrier_radius``, ``inhibition_band``,
         ``auto_sensor_radius``, ``backtrack_step``, ``refine_tolerance``; their
         docstrings). ``auto_sensor_resolution`` stays None: the grid sizes itself."""
-        lengths = {name: resolve_length(getattr(self, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
-        return dataclasses.replace(self, step=resolve_range(self.step, space),
-                                   step_max=resolve_range(self.step_max, space), **lengths)
+        return _resolved(self, float(space.extent))
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved(options: IRPAOptions, extent: float) -> IRPAOptions:
+    """IRPAOptions.resolve for a space of this maximum extent (all it depends on). Cached: a
+    resolve re-checks every option (dataclasses.replace) and measured the extent nine times,
+    0.18 ms of paper-2d's ~1.3 ms solve; equal options (a sweep's runs) share the result."""
+    space = types.SimpleNamespace(extent=extent, length_unit=length_unit(extent))
+    lengths = {name: resolve_length(getattr(options, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
+    return dataclasses.replace(options, step=resolve_range(options.step, space),
+                               step_max=resolve_range(options.step_max, space), **lengths)
 
 
 PAPER_LENGTHS = {"step_min": 0.5, "barrier_radius": 0.25, "inhibition_band": 1.0, "auto_sensor_radius": 5.0,
@@ -868,17 +888,26 @@ class _Search:
         progress.solved = True
         path = raw
         if sensors is not None and (o.backtracking or o.dead_zone_simplification):
-            path, lengths = refine(
-                raw, self.motion, covered=sensors.covered, backtracking=o.backtracking,
-                dead_zone_simplification=o.dead_zone_simplification,
-                backtrack_step=o.backtrack_step, tolerance=o.refine_tolerance,
-                max_rounds=o.max_refine_rounds, collinear_eps=1e-9 * self.problem.space.length_unit,
-                should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
-            )
-            self.extra["refine_lengths"] = lengths
+            path, self.extra["refine_lengths"] = self._refine(
+                raw, sensors.covered, backtracking=o.backtracking, dead_zone_simplification=o.dead_zone_simplification)
+            if o.dead_zone_backtracking and o.backtracking:
+                # The dead-zone waypoints marked: backtracking from them as from the covered ones.
+                path, self.extra["dead_zone_backtracking_lengths"] = self._refine(
+                    path, lambda points: ~sensors.covered(points), backtracking=True, dead_zone_simplification=False)
         self.extra["sensors"] = 0 if sensors is None else len(sensors)
         return SearchOutcome(Status.EXACT_SOLUTION, path, self.trees, search_time, raw_path=raw, extra=self.extra,
                              certified_motions=self.extra["certified_motions"])
+
+    def _refine(self, path, covered, *, backtracking: bool, dead_zone_simplification: bool):
+        """postprocess.refine with IRPA's lengths and the time budget: (path, lengths per round)."""
+        o, progress = self.o, self.progress
+        return refine(
+            path, self.motion, covered=covered, backtracking=backtracking,
+            dead_zone_simplification=dead_zone_simplification, backtrack_step=o.backtrack_step,
+            tolerance=o.refine_tolerance, max_rounds=o.max_refine_rounds,
+            collinear_eps=1e-9 * self.problem.space.length_unit,
+            should_stop=None if self.termination is None else (lambda: _out_of_time(self.termination, progress)),
+        )
 
     def timeout(self) -> SearchOutcome:
         if self.track:
