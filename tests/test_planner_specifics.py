@@ -230,6 +230,18 @@ def test_irpa_short_steps_near_obstacles_do_not_stall():
         assert result.success, (k, result.status, result.extra)
 
 
+def test_irpa_options_resolve_follows_a_stated_length_unit():
+    # A robot space states its unit (metres and radians): two spaces of the same extent, one
+    # with the extent's unit and one with unit 1, must not share a cached resolve.
+    from ptm_drake.space import RealVectorSpace
+
+    by_extent, stated = RealVectorSpace([0, 0], [5.1, 3.1]), RealVectorSpace([0, 0], [5.1, 3.1], unit=1.0)
+    options = IRPAOptions()
+    for _ in range(2):
+        assert options.resolve(by_extent).step_min == pytest.approx(0.5 * by_extent.length_unit)
+        assert options.resolve(stated).step_min == 0.5
+
+
 def test_irpa_options_resolve_follows_each_space_extent():
     # resolve is cached by the space's extent: two spaces, the paper map and it in
     # millimetres, in turns, each get their own lengths; explicit values stay as given.

@@ -73,7 +73,7 @@ from ptm_drake.postprocess import refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
-from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker, length_unit
+from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
 
 __all__ = ["IRPA", "IRPAOptions"]
 
@@ -187,15 +187,16 @@ class IRPAOptions:
         scene's unit u (``step_min``, ``barrier_radius``, ``inhibition_band``,
         ``auto_sensor_radius``, ``backtrack_step``, ``refine_tolerance``; their
         docstrings). ``auto_sensor_resolution`` stays None: the grid sizes itself."""
-        return _resolved(self, float(space.extent))
+        return _resolved(self, float(space.extent), float(space.length_unit))
 
 
 @functools.lru_cache(maxsize=64)
-def _resolved(options: IRPAOptions, extent: float) -> IRPAOptions:
-    """IRPAOptions.resolve for a space of this maximum extent (all it depends on). Cached: a
+def _resolved(options: IRPAOptions, extent: float, unit: float) -> IRPAOptions:
+    """IRPAOptions.resolve for a space of this maximum extent and length unit (all it depends
+    on; a robot space states its unit, ``RealVectorSpace(unit=...)``). Cached: a
     resolve re-checks every option (dataclasses.replace) and measured the extent nine times,
     0.18 ms of paper-2d's ~1.3 ms solve; equal options (a sweep's runs) share the result."""
-    space = types.SimpleNamespace(extent=extent, length_unit=length_unit(extent))
+    space = types.SimpleNamespace(extent=extent, length_unit=unit)
     lengths = {name: resolve_length(getattr(options, name), paper, space) for name, paper in PAPER_LENGTHS.items()}
     return dataclasses.replace(options, step=resolve_range(options.step, space),
                                step_max=resolve_range(options.step_max, space), **lengths)
@@ -409,7 +410,7 @@ class _Search:
         self.extra["gated_loop"] = "compiled" if self.compiled_gated else "python"
 
     def _init_start_tree(self) -> None:
-        start, o = self.problem.start, self.o
+        start = self.problem.start
         self.tree = Tree(self.problem.space.dim)
         self.tree.add(start, -1, 0.0)
         goal_distance = float(np.linalg.norm(self.goal - start))
