@@ -85,6 +85,34 @@ def trajectory_keeps(trajectory: BaseTrajectory, field_: OccupancyDistanceField,
     return bool(np.all(motion.check_motions(pts[:-1], pts[1:])))
 
 
+def corridor_open(field_: OccupancyDistanceField, start, goal, inflation: float, goal_tolerance: float,
+                  lower, upper) -> bool:
+    """Can a path from ``start`` to within ``goal_tolerance`` of ``goal`` inside [lower, upper]
+    keep more than ``inflation`` from the map's occupied cells? A necessary condition, exact on
+    the map's distance field: on a lattice of spacing h / 2 (h the map's cell size) every point
+    of such a path has a lattice point within s = h / (2 sqrt 2) whose distance exceeds
+    ``inflation - s`` (the distance is 1-Lipschitz), and consecutive ones are 8-neighbours;
+    so when no 8-connected chain of such lattice points joins the start's to one within
+    ``goal_tolerance + s`` of the goal, no such path exists. (A "True" is no promise of a path.)"""
+    from scipy.ndimage import label
+
+    step = 0.5 * field_.resolution
+    slack = step / math.sqrt(2.0)
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    axes = [np.arange(lo, hi + 1e-9, step) for lo, hi in zip(lower, upper)]
+    if any(len(a) < 2 for a in axes):
+        return True
+    xx, yy = np.meshgrid(*axes, indexing="ij")
+    free = (field_.distance(np.column_stack([xx.ravel(), yy.ravel()]), cap=inflation + field_.resolution)
+            > inflation - slack).reshape(xx.shape)
+    labels, _ = label(free, structure=np.ones((3, 3), dtype=bool))
+    i0 = tuple(int(np.clip(round((c - lo) / step), 0, len(a) - 1)) for c, lo, a in zip(start, lower, axes))
+    if labels[i0] == 0:
+        return False
+    near_goal = np.hypot(xx - goal[0], yy - goal[1]) <= goal_tolerance + slack
+    return bool(np.any(labels[near_goal] == labels[i0]))
+
+
 @dataclass(frozen=True)
 class IrpaPlannerConfig:
     period: float = 0.2
@@ -455,13 +483,26 @@ class IrpaPlannerSystem(LeafSystem):
             return "restore_inflation"  # the robot got clear: plan again with the full margin
         return None
 
+    def _plan_inflation(self, here: float, field_, start, goal, lower, upper) -> float | None:
+        """The inflation of a plan from a robot ``here`` from the nearest obstacle: the largest of
+        inflation + plan_margin, + plan_margin / 2 and the bare inflation (or, closer than that, the
+        current distance) whose free space can join start and goal (:func:`corridor_open`); None when
+        none can (no plan exists: the planner is not run)."""
+        cfg = self._config
+        full = cfg.inflation
+        candidates = [c for c in (full + cfg.plan_margin, full + 0.5 * cfg.plan_margin, full) if here > c + 1e-3]
+        if not candidates:
+            candidates = [max(cfg.min_inflation, here - 0.02)]
+        tolerance = min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05)
+        for inflation in dict.fromkeys(candidates):
+            if corridor_open(field_, start, goal, inflation, tolerance, lower, upper):
+                return inflation
+        return None
+
     def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str,
               goal, limits: DdrLimits | None = None, options=None) -> PlannerState:
         cfg = self._config
         here = float(field_.distance(pose[None, :2])[0])
-        inflation = cfg.inflation + cfg.plan_margin
-        if here <= inflation + 1e-3:
-            inflation = max(cfg.min_inflation, here - 0.02)
         hold = (float(pose[0]), float(pose[1]), float(pose[2]))
         # The whole footprint stays inside the map: its centre keeps the robot's radius from the edges.
         lower = grid2.lower + cfg.robot_radius
@@ -470,7 +511,12 @@ class IrpaPlannerSystem(LeafSystem):
         tic = time.perf_counter()
         status, path_length, refined_length, refinement = "invalid_start", math.nan, math.nan, "none"
         trajectory = None
-        if here > inflation:
+        inflation = cfg.min_inflation
+        if here > cfg.min_inflation:
+            inflation = self._plan_inflation(here, field_, start, np.clip(goal, lower, upper), lower, upper)
+            if inflation is None:
+                status, inflation = "no_corridor", cfg.min_inflation
+        if here > inflation and status != "no_corridor":
             problem = make_grid_problem(
                 occupancy, grid2, start=start, goal=np.clip(goal, lower, upper), inflation=inflation,
                 bounds=np.column_stack([lower, upper]),
@@ -509,7 +555,7 @@ class IrpaPlannerSystem(LeafSystem):
         keeps, its refinement status and length.
 
         The trajectory may use half the plan margin: it must keep ``keep =
-        max(min_inflation, inflation - plan_margin / 2)`` (at most
+        max(min_inflation, inflation - plan_margin / 2, the nominal inflation)`` (at most
         ``inflation``) from the map's occupied cells. Candidates, in order: the
         B-spline refinement, the polyline with its corners rounded by fillets
         at most a quarter of the margin from it, and the polyline itself
@@ -520,7 +566,7 @@ class IrpaPlannerSystem(LeafSystem):
         """
         cfg = self._config
         limits = cfg.limits if limits is None else limits
-        keep = min(inflation, max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin))
+        keep = min(inflation, max(cfg.min_inflation, inflation - 0.5 * cfg.plan_margin, cfg.inflation))
         from ptm_drake.occupancy import GridMotionValidator
         from ptm_drake.space import RealVectorSpace
 
