@@ -77,9 +77,14 @@ class GovernorParams:
     """Smallest limit scale sigma (the speed limit and IRPA's step bound of a replan)."""
     rest_move: float = 1e-3
     """A predicted move shorter than this (m) is the robot at rest: sigma = 1."""
+    swept_scale: float = 1.0
+    """Least speed scale while a moving obstacle's predicted sweep covers the robot's position
+    (the ``stop_swept`` input, with obstacle prediction): stopping or slowing there waits for
+    the obstacle to arrive, so the robot follows its plan, which the planner checks against
+    the same prediction (a yield out of the sweep when no plan to the goal is clear)."""
 
     def __post_init__(self):
-        for name in ("min_scale", "relative_scale", "escape_scale", "limit_floor"):
+        for name in ("min_scale", "relative_scale", "escape_scale", "limit_floor", "swept_scale"):
             v = getattr(self, name)
             if not (0.0 <= v <= 1.0):
                 raise ValueError(f"GovernorParams.{name} must be in [0, 1], got {v!r}")
@@ -137,8 +142,10 @@ def curve_scale(safety_radius: float, equilibrium_error: float, move: float,
 
 def governor_step(state: GovernorState, *, time: float, safety_class: int, leave_probability: float,
                   predicted_safe: bool, safety_radius: float, equilibrium_error: float, move: float,
-                  params: GovernorParams = GovernorParams()) -> GovernorState:
-    """The governor's state after the monitor's sample at ``time``."""
+                  params: GovernorParams = GovernorParams(), stop_swept: bool = False) -> GovernorState:
+    """The governor's state after the monitor's sample at ``time``. ``stop_swept``: a moving
+    obstacle's predicted sweep covers the robot's position, so the speed scale is at least
+    ``swept_scale`` (no stop there; an unsafe sample still asks for a replan)."""
     unsafe = int(safety_class) == UNSTABLE or not predicted_safe
     requests, in_episode, stop_until = state.requests, state.in_episode, state.stop_until
     if unsafe and not in_episode:  # a new unsafe episode: stop, and ask for a replan
@@ -149,6 +156,8 @@ def governor_step(state: GovernorState, *, time: float, safety_class: int, leave
         target = 0.0 if time < stop_until - 1e-9 else params.escape_scale
     else:
         target = leave_scale(ABSOLUTELY_STABLE if safety_class < 0 else safety_class, leave_probability, params)
+    if stop_swept:
+        target = max(target, params.swept_scale)
     s = target
     if target > state.speed_scale and math.isfinite(state.last_time):
         s = min(target, state.speed_scale + params.ramp_rate * max(time - state.last_time, 0.0))

@@ -38,7 +38,7 @@ import numpy as np
 from ptm_drake.geometry import Box, ObstacleSet, Sphere
 
 __all__ = ["ObstaclePredictionConfig", "Track", "ObstaclePrediction", "observe", "update_tracks",
-           "first_conflict", "swept_footprints", "prediction_errors"]
+           "first_conflict", "least_clearance", "standing_clearance", "swept_footprints", "prediction_errors"]
 
 
 @dataclass(frozen=True)
@@ -229,6 +229,28 @@ def first_conflict(prediction: ObstaclePrediction, trajectory, t0: float, now: f
     clearance = prediction.footprint_clearance(np.column_stack([x, y]), times, now)
     bad = np.nonzero(clearance < inflation)[0]
     return float(times[bad[0]]) if bad.size else None
+
+
+def least_clearance(prediction: ObstaclePrediction, trajectory, t0: float, now: float, horizon: float,
+                    step: float) -> float:
+    """The least distance over [now, now + horizon] (every ``step``) between ``trajectory``'s
+    point (started at ``t0``; after its end the robot waits at its last pose) and the predicted
+    footprints at the same instant; inf without live tracks."""
+    if not prediction.live(now):
+        return math.inf
+    times = now + np.arange(0.0, horizon + 1e-9, step)
+    x, y, *_ = trajectory.at(times - t0)
+    return float(prediction.footprint_clearance(np.column_stack([x, y]), times, now).min())
+
+
+def standing_clearance(prediction: ObstaclePrediction, position, now: float, horizon: float, step: float) -> float:
+    """The least distance over [now, now + horizon] between a robot standing at ``position``
+    (x, y) and the predicted footprints: what a stop there would keep; inf without live tracks."""
+    if not prediction.live(now):
+        return math.inf
+    times = now + np.arange(0.0, horizon + 1e-9, step)
+    points = np.repeat(np.asarray(position, float)[None, :2], len(times), axis=0)
+    return float(prediction.footprint_clearance(points, times, now).min())
 
 
 def swept_footprints(prediction: ObstaclePrediction, now: float, horizon: float, step: float) -> ObstacleSet:

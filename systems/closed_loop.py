@@ -329,21 +329,32 @@ def _curve_params(planner_cfg: IrpaPlannerConfig) -> SafetyCurveParams:
 
 
 def _add_governor(builder: DiagramBuilder, *, config: SimulationConfig, monitor: MarkovSafetyMonitorSystem,
-                  planner: IrpaPlannerSystem) -> SafetyGovernorSystem:
+                  planner: IrpaPlannerSystem, tracker=None, clearance: float = 0.0) -> SafetyGovernorSystem:
     """The governor, fed by the monitor (and the monitor's position inputs), driving the planner.
 
     It updates a third of a monitor period after the monitor and the planner's clock a third after
     it, so a new sample reaches the reference within one period; its stop lasts at least one
-    planner period, so the requested replan is made while the robot stands."""
+    planner period, so the requested replan is made while the robot stands. With the obstacle
+    ``tracker``, a SweptStopSystem tells it when a stop would stand in a moving obstacle's
+    predicted sweep (``clearance``: the planner's inflation), and it does not stop there."""
     dt = config.monitor_period
     params = dataclasses.replace(config.governor, stop_hold=max(config.governor.stop_hold,
                                                                 config.planner.period + dt))
     governor = builder.AddNamedSystem("safety_governor", SafetyGovernorSystem(
-        params=params, period=dt, offset=0.3 * dt, dim=2))
+        params=params, period=dt, offset=0.3 * dt, dim=2, stop_check=tracker is not None))
     for name in ("safety_class", "leave_probability", "predicted_safe", "safety_radius", "equilibrium_error"):
         builder.Connect(monitor.GetOutputPort(name), governor.GetInputPort(name))
     for name in ("position", "predicted_position"):
         builder.ConnectToSame(monitor.GetInputPort(name), governor.GetInputPort(name))
+    if tracker is not None:
+        from ptm_drake.systems.obstacle_predictor import SweptStopSystem
+
+        p = config.obstacle_prediction
+        swept = builder.AddNamedSystem("swept_stop", SweptStopSystem(
+            clearance=clearance, horizon=p.horizon, step=p.check_step, dim=2))
+        builder.Connect(tracker.GetOutputPort("predicted_obstacles"), swept.GetInputPort("predicted_obstacles"))
+        builder.ConnectToSame(monitor.GetInputPort("position"), swept.GetInputPort("position"))
+        builder.Connect(swept.GetOutputPort("stop_swept"), governor.GetInputPort("stop_swept"))
     for name in ("speed_scale", "replan_request", "limit_scale"):
         builder.Connect(governor.GetOutputPort(name), planner.GetInputPort(name))
     return governor
@@ -382,7 +393,7 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     builder.Connect(scene_graph.get_query_output_port(), distance.GetInputPort("geometry_query"))
     monitor, predictor, next_position, governor = _add_monitor(
         builder, scenario, config, planner_cfg=planner_cfg, control=control, distance=distance, planner=planner,
-        sensors=sensors)
+        sensors=sensors, tracker=tracker)
     loggers = _add_loggers(builder, config, control=control, distance=distance, monitor=monitor,
                            governor=governor, predictor=predictor, plant=plant, scene_graph=scene_graph, robot=robot)
     visualizer = None
@@ -464,7 +475,7 @@ def _add_barrier(builder, config: SimulationConfig, *, plant, robot, scene_graph
 
 
 def _add_monitor(builder, scenario: Scenario, config: SimulationConfig, *, planner_cfg, control, distance, planner,
-                 sensors):
+                 sensors, tracker=None):
     """The Markov monitor on the robot's clearance, position and predicted next position (from the
     Classification LSTM's decision with ``predictor``, else constant velocity), and its governor
     (``monitor_acts``): (monitor, predictor or None, next-position system or None, governor or None)."""
@@ -500,7 +511,8 @@ def _add_monitor(builder, scenario: Scenario, config: SimulationConfig, *, plann
         builder.Connect(predictor.GetOutputPort("predicted_class"), next_position.GetInputPort("predicted_class"))
         builder.Connect(next_position.GetOutputPort("predicted_position"), monitor.GetInputPort("predicted_position"))
     # After the monitor's inputs are all connected: the governor reads the same ones.
-    governor = _add_governor(builder, config=config, monitor=monitor, planner=planner) if config.monitor_acts else None
+    governor = _add_governor(builder, config=config, monitor=monitor, planner=planner, tracker=tracker,
+                             clearance=planner_cfg.inflation) if config.monitor_acts else None
     return monitor, predictor, next_position, governor
 
 

@@ -35,6 +35,7 @@ class SafetyGovernorSystem(LeafSystem):
         - equilibrium_error
         - position
         - predicted_position
+        - stop_swept (with stop_check)
         output_ports:
         - speed_scale
         - replan_request
@@ -49,11 +50,15 @@ class SafetyGovernorSystem(LeafSystem):
     state (no direct feedthrough; they evaluate with no input connected):
     ``speed_scale`` (1) is s in [0, 1] (1 at start), ``replan_request`` (1)
     the number of replan requests made (a new request when it grows),
-    ``limit_scale`` (1) sigma in [limit_floor, 1] (1 at start).
+    ``limit_scale`` (1) sigma in [limit_floor, 1] (1 at start). ``stop_check``
+    adds the input ``stop_swept`` (1; > 0.5: a moving obstacle's predicted sweep
+    covers the robot's position, from
+    :class:`~ptm_drake.systems.obstacle_predictor.SweptStopSystem`): the speed
+    scale then stays at least ``params.swept_scale``.
     """
 
     def __init__(self, *, params: GovernorParams = GovernorParams(), period: float = 0.05, offset: float = 0.0,
-                 dim: int = 2):
+                 dim: int = 2, stop_check: bool = False):
         super().__init__()
         if not period > 0 or not offset >= 0:
             raise ValueError("period must be > 0 and offset >= 0")
@@ -67,6 +72,8 @@ class SafetyGovernorSystem(LeafSystem):
         self._k = self.DeclareVectorInputPort("equilibrium_error", 1)
         self._position = self.DeclareVectorInputPort("position", dim)
         self._predicted = self.DeclareVectorInputPort("predicted_position", dim)
+        # With obstacle prediction: 1 when a moving obstacle's predicted sweep covers the robot's position.
+        self._stop_swept = self.DeclareVectorInputPort("stop_swept", 1) if stop_check else None
         self._state_index = self.DeclareDiscreteState(GovernorState().vector())
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=period, offset_sec=offset, update=self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
@@ -87,7 +94,8 @@ class SafetyGovernorSystem(LeafSystem):
             leave_probability=float(self._leave.Eval(context)[0]),
             predicted_safe=float(self._safe.Eval(context)[0]) > 0.5,
             safety_radius=float(self._radius.Eval(context)[0]),
-            equilibrium_error=float(self._k.Eval(context)[0]), move=move, params=self._params)
+            equilibrium_error=float(self._k.Eval(context)[0]), move=move, params=self._params,
+            stop_swept=self._stop_swept is not None and float(self._stop_swept.Eval(context)[0]) > 0.5)
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(new.vector())
         return EventStatus.Succeeded()
 

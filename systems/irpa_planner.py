@@ -432,12 +432,19 @@ class IrpaPlannerSystem(LeafSystem):
         request = self._pending_request(context)
         reason = "monitor" if request is not None else reason
         prediction = self._predicted.Eval(context) if self._predicted is not None else None
+        if prediction is not None and reason == "blocked":
+            from ptm_drake.systems.obstacle_predictor import yield_age
+
+            if yield_age(s, now) is not None:
+                reason = None  # a yield follows the predicted motion, not the map's cells of now
         if reason is None and prediction is not None:
-            from ptm_drake.systems.obstacle_predictor import predicted_conflict
+            from ptm_drake.systems.obstacle_predictor import predicted_conflict, yield_ended
 
             # The trajectory's own clock: governed, it runs at the speed scale, not with wall time.
             t0 = now - self._trajectory_time(context, s)
-            if predicted_conflict(self._prediction, prediction, s, now, self._config.inflation, t0=t0) is not None:
+            if yield_ended(self._prediction, s, now):
+                reason = "resume"
+            elif predicted_conflict(self._prediction, prediction, s, now, self._config.inflation, t0=t0) is not None:
                 reason = "predicted_conflict"
         if reason is None:
             return EventStatus.Succeeded()

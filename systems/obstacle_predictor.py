@@ -11,6 +11,7 @@ planner's replan when :class:`~ptm_drake.systems.irpa_planner.IrpaPlannerSystem`
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -21,13 +22,21 @@ from ptm_drake.obstacle_prediction import (
     ObstaclePrediction,
     ObstaclePredictionConfig,
     first_conflict,
+    least_clearance,
     observe,
+    standing_clearance,
     swept_footprints,
     update_tracks,
 )
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
-__all__ = ["ObstacleTrackerSystem", "add_obstacle_tracker", "plan_against_prediction", "predicted_conflict"]
+__all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction", "predicted_conflict",
+           "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES"]
+
+YIELD_DIRECTIONS = 16
+"""Headings (evenly spaced) of the candidate moves of a yield."""
+YIELD_DISTANCES = (0.5, 1.0, 1.5)
+"""Lengths (m) of the candidate moves of a yield."""
 
 
 class ObstacleTrackerSystem(LeafSystem):
@@ -90,6 +99,40 @@ class ObstacleTrackerSystem(LeafSystem):
         return EventStatus.Succeeded()
 
 
+class SweptStopSystem(LeafSystem):
+    """Would a stop here wait for a moving obstacle? For the safety governor.
+
+    .. pydrake_system::
+
+        name: SweptStopSystem
+        input_ports:
+        - predicted_obstacles
+        - position
+        output_ports:
+        - stop_swept
+
+    ``stop_swept`` (1) is 1.0 when a robot standing at ``position`` (x, y) would
+    come within ``clearance`` (the planner's inflation: robot disc plus d_safe)
+    of a predicted footprint over the next ``horizon`` seconds
+    (:func:`~ptm_drake.obstacle_prediction.standing_clearance` on the tracker's
+    ``predicted_obstacles``), else 0.0. Direct feedthrough from both inputs."""
+
+    def __init__(self, *, clearance: float, horizon: float, step: float, dim: int = 2):
+        super().__init__()
+        if not (clearance > 0 and horizon > 0 and step > 0):
+            raise ValueError("clearance, horizon and step must be > 0")
+        self._clearance, self._horizon, self._step = float(clearance), float(horizon), float(step)
+        self._prediction = self.DeclareAbstractInputPort("predicted_obstacles", AbstractValue.Make(ObstaclePrediction()))
+        self._position = self.DeclareVectorInputPort("position", dim)
+        self.DeclareVectorOutputPort("stop_swept", 1, self._calc)
+
+    def _calc(self, context, output):
+        prediction: ObstaclePrediction = self._prediction.Eval(context)
+        kept = standing_clearance(prediction, np.asarray(self._position.Eval(context))[:2], context.get_time(),
+                                  self._horizon, self._step)
+        output.SetAtIndex(0, 1.0 if kept < self._clearance else 0.0)
+
+
 def predicted_conflict(config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float,
                        inflation: float, *, t0: float | None = None) -> float | None:
     """When the planner's current trajectory (``s``, a PlannerState) first meets a predicted
@@ -101,6 +144,22 @@ def predicted_conflict(config: ObstaclePredictionConfig, prediction: ObstaclePre
         return None
     return first_conflict(prediction, s.trajectory, s.t0 if t0 is None else t0, now, config.horizon,
                           config.check_step, inflation)
+
+
+def yield_age(s, now: float) -> float | None:
+    """How long the robot has followed its yield (the last plan, status "yield"), or None."""
+    last = s.events[-1] if s.events else None
+    if s.trajectory is None or last is None or last.status != "yield":
+        return None
+    return now - last.time
+
+
+def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
+    """Has the robot followed its yield for ``replan_interval``? Then it plans on to the goal
+    (reason "resume"). Before that the map's "blocked" does not replan it: the yield was chosen
+    on the moving obstacles' predicted motion, and the cells they cover now move onto it."""
+    age = yield_age(s, now)
+    return age is not None and age >= config.replan_interval - 1e-9
 
 
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
@@ -130,11 +189,71 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
                           cfg.inflation) is None:
             return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
     out = planner._plan(s, now, pose, speed, occupancy, field_, grid2, reason, goal, **limits)
+    if out.trajectory is not None and first_conflict(prediction, out.trajectory, now, now, config.horizon,
+                                                     config.check_step, cfg.inflation) is None:
+        return _tag(out, "clear", prediction, now, config.horizon)
+    if live:
+        # No conflict-free plan to the goal: get out of the predicted sweep and wait there (the
+        # next plan, within replan_interval, goes on to the goal), if that keeps more than the plan.
+        kept = -math.inf if out.trajectory is None else least_clearance(
+            prediction, out.trajectory, now, now, config.horizon, config.check_step)
+        escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal,
+                                  limits.get("limits"))
+        if escape is not None and escape[1] > kept:
+            return _tag(_yielded(s, now, reason, *escape[::2]), "yield", prediction, now, config.horizon)
     if out.trajectory is None:
         return out
-    clear = first_conflict(prediction, out.trajectory, now, now, config.horizon, config.check_step,
-                           cfg.inflation) is None
-    return _tag(out, "clear" if clear else "conflict", prediction, now, config.horizon)
+    return _tag(out, "conflict", prediction, now, config.horizon)
+
+
+def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, now: float, pose,
+                     speed: float, field_, grid2, goal, limits=None):
+    """The robot's best short move out of the predicted sweep: (trajectory, the least predicted
+    clearance it keeps over the horizon, the least map distance it keeps), or None.
+
+    Candidates: straight moves of ``YIELD_DISTANCES`` along ``YIELD_DIRECTIONS`` headings (a
+    DDR turns in place first; the trajectory's timing includes the turn), each staying inside
+    the planning bounds and nowhere nearer the map's occupied cells than min(inflation, the
+    robot's distance now) (it may not drive into a static obstacle, and may leave the cells a
+    moving obstacle covers now). Of those that keep the full inflation from every predicted
+    footprint over the horizon (waiting at their end), the one ending nearest the goal; if
+    none does, the one keeping the most."""
+    from ptm_drake.trajectory import BaseTrajectory
+
+    cfg = planner._config
+    limits = cfg.limits if limits is None else limits
+    here = float(field_.distance(pose[None, :2])[0])
+    need = min(cfg.inflation, here - 0.02)
+    lower = grid2.lower + cfg.robot_radius
+    upper = grid2.lower + np.asarray(grid2.shape) * grid2.resolution - cfg.robot_radius
+    best, best_key = None, None
+    angles = 2.0 * math.pi * np.arange(YIELD_DIRECTIONS) / YIELD_DIRECTIONS
+    for length in YIELD_DISTANCES:
+        for a in angles:
+            end = pose[:2] + length * np.array([math.cos(a), math.sin(a)])
+            if np.any(end < lower) or np.any(end > upper):
+                continue
+            samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
+            if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
+                continue
+            trajectory = BaseTrajectory(np.vstack([pose[:2], end]), limits, start_speed=speed,
+                                        start_heading=float(pose[2]), max_deviation=0.0)
+            kept = least_clearance(prediction, trajectory, now, now, config.horizon, config.check_step)
+            clear = kept >= cfg.inflation
+            key = (clear, -float(np.linalg.norm(end - goal)) if clear else kept)
+            if best_key is None or key > best_key:
+                best, best_key = (trajectory, kept, max(need, 1e-3)), key
+    return best
+
+
+def _yielded(s, now: float, reason: str, trajectory, inflation: float):
+    """The planner state following the yield ``trajectory`` (keeping ``inflation`` on the map) from ``now``."""
+    from ptm_drake.systems.irpa_planner import ROUTE_SPACING, PlanEvent
+
+    route = tuple((round(x, 3), round(y, 3)) for x, y in trajectory.sample(ROUTE_SPACING)[1].tolist())
+    event = PlanEvent(now, reason, "yield", 0.0, "none", trajectory.length, trajectory.length, route)
+    return dataclasses.replace(s, trajectory=trajectory, t0=now, hold=None, inflation=inflation,
+                               replans=s.replans + 1, events=s.events + (event,))
 
 
 def _tag(s, label: str, prediction: ObstaclePrediction, now: float, horizon: float):
