@@ -35,7 +35,7 @@ class SafetyGovernorSystem(LeafSystem):
         - equilibrium_error
         - position
         - predicted_position
-        - stop_swept (with stop_check)
+        - stop_swept
         output_ports:
         - speed_scale
         - replan_request

@@ -134,6 +134,7 @@ def _cases():
         ("irpa_planner_governed", lambda: planner(clock_period=0.05), set()),
         # The governor's outputs are its discrete state; the monitor's outputs are read by its update.
         ("safety_governor", lambda: SafetyGovernorSystem(), set()),
+        ("safety_governor_stop_check", lambda: SafetyGovernorSystem(stop_check=True), set()),
         # The map is state; obstacles (and the onboard sensor's position) are read by the update only.
         ("sensor_map", lambda: sensor_map(), set()),
         ("sensor_map_onboard", lambda: sensor_map(3.0), set()),
@@ -179,7 +180,16 @@ def _cases():
         # The tracks are state; the obstacles and the onboard position are read by the update only.
         ("obstacle_tracker", lambda: _obstacle_tracker(0.0), set()),
         ("obstacle_tracker_onboard", lambda: _obstacle_tracker(3.0), set()),
+        # Whether a stop would stand in a predicted sweep: a function of the prediction and the position.
+        ("swept_stop", lambda: _swept_stop(),
+         {("predicted_obstacles", "stop_swept"), ("position", "stop_swept")}),
     ]
+
+
+def _swept_stop():
+    from ptm_drake.systems.obstacle_predictor import SweptStopSystem
+
+    return SweptStopSystem(clearance=0.65, horizon=1.5, step=0.1)
 
 
 def _next_position():
@@ -242,10 +252,10 @@ def test_docstring_lists_the_declared_ports(factory):
     inputs, outputs = declared_ports(system)
     assert outputs == doc_outputs
     # Optional inputs (SensorMapSystem's sensor_position, the governed planner's three, the
-    # planner's predicted_obstacles) are listed but declared only when used.
+    # planner's predicted_obstacles, the governor's stop_swept) are listed but declared only when used.
     assert [name for name in doc_inputs if name in inputs] == inputs
     assert set(doc_inputs) - set(inputs) <= {"sensor_position", "speed_scale", "replan_request", "limit_scale",
-                                             "predicted_obstacles"}
+                                             "predicted_obstacles", "stop_swept"}
 
 
 def test_every_leaf_system_of_systems_is_covered():
@@ -362,8 +372,8 @@ def test_the_predictive_closed_loop_has_no_algebraic_loop_and_the_reactive_one_n
     def named(loop):  # (loggers have generated names)
         return {s.get_name() for s in loop.diagram.GetSystems() if not s.get_name().startswith("drake/")}
 
-    # The same Diagram, with the tracker.
-    assert named(predictive) - named(closed_loop) == {"obstacle_tracker"}
+    # The same Diagram, with the tracker (and, the monitor acting, the governor's swept-stop check).
+    assert named(predictive) - named(closed_loop) == {"obstacle_tracker", "swept_stop"}
     assert named(closed_loop) <= named(predictive)
 
 
