@@ -373,3 +373,36 @@ def test_predict_obstacles_is_a_config_switch(tmp_path):
     assert config.predict_obstacles and config.obstacle_prediction.horizon == 2.0
     assert config.obstacle_prediction.swept_horizons == (2.0,)
     assert not SimulationConfig().predict_obstacles  # the reactive loop by default
+
+
+def test_a_passage_narrower_than_the_plan_margin_is_planned_through_at_the_bare_inflation():
+    from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.systems.irpa_planner import corridor_open
+
+    dut, grid = _planner(max_iterations=3000)
+    # A wall across the room with a 1.5 m gap (y in [2.0, 3.5]): wider than 2 x the inflation
+    # (0.65 m), narrower than 2 x (inflation + plan margin) (0.8 m).
+    occupancy = np.full(grid.shape, FREE, dtype=np.int8)
+    occupancy[38:42, :20] = OCCUPIED
+    occupancy[38:42, 35:] = OCCUPIED
+    field = OccupancyDistanceField(occupancy, grid)
+    lower, upper = np.array([0.45, 0.45]), np.array([7.55, 5.55])
+    args = (np.array([1.0, 1.0]), np.array([7.0, 4.5]))
+    assert corridor_open(field, *args, 0.65, 0.2, lower, upper)
+    assert not corridor_open(field, *args, 0.8, 0.2, lower, upper)
+    simulator = Simulator(dut)
+    context = simulator.get_mutable_context()
+    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    simulator.AdvanceTo(0.1)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.events[-1].status == "exact_solution" and state.inflation >= dut._config.inflation
+    # Walled off: no planner call at all (and no 3000-iteration timeout).
+    occupancy[38:42, :] = OCCUPIED
+    dut2, _ = _planner(max_iterations=3000)
+    sim2 = Simulator(dut2)
+    c2 = sim2.get_mutable_context()
+    dut2.GetInputPort("occupancy_map").FixValue(c2, occupancy)
+    dut2.GetInputPort("base_state").FixValue(c2, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    sim2.AdvanceTo(0.1)
+    assert dut2.GetOutputPort("planner_state").Eval(c2).events[-1].status == "no_corridor"

@@ -176,3 +176,85 @@ def test_a_bad_prediction_config_is_refused():
         ObstaclePredictionConfig(horizon=0.0)
     with pytest.raises(ValueError, match="position_gain"):
         ObstaclePredictionConfig(position_gain=0.0)
+
+
+def test_a_stop_in_a_crossing_obstacles_way_is_flagged_and_one_beside_it_is_not():
+    from ptm_drake.obstacle_prediction import standing_clearance
+    from ptm_drake.systems.obstacle_predictor import SweptStopSystem
+
+    # A disc of 0.4 m coming down at 0.8 m/s towards (3, 2), 1 s away: a robot standing there meets it.
+    coming = Track(0, Sphere((3.0, 2.8), 0.4), (3.0, 2.8), (0.0, -0.8), 0.0, 2)
+    prediction = ObstaclePrediction(time=0.0, tracks=(coming,), growth=0.0)
+    assert standing_clearance(prediction, (3.0, 2.0), 0.0, 1.5, 0.1) == pytest.approx(-0.4)
+    assert standing_clearance(prediction, (5.0, 2.0), 0.0, 1.5, 0.1) > 1.0
+    assert standing_clearance(ObstaclePrediction(), (3.0, 2.0), 0.0, 1.5, 0.1) == np.inf
+    dut = SweptStopSystem(clearance=0.65, horizon=1.5, step=0.1)
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    for position, swept in (((3.0, 2.0), 1.0), ((5.0, 2.0), 0.0)):
+        dut.GetInputPort("position").FixValue(context, position)
+        assert dut.GetOutputPort("stop_swept").Eval(context)[0] == swept
+
+
+def test_the_governor_does_not_stop_in_a_predicted_sweep_but_still_asks_for_a_replan():
+    from ptm_drake.governor import GovernorParams, GovernorState, governor_step
+    from ptm_drake.markov import UNSTABLE
+
+    kw = dict(time=1.0, safety_class=UNSTABLE, leave_probability=0.9, predicted_safe=False, safety_radius=0.0,
+              equilibrium_error=0.0, move=0.05)
+    start = GovernorState(speed_scale=1.0, last_time=0.95)
+    stopped = governor_step(start, **kw)
+    assert stopped.speed_scale == 0.0 and stopped.requests == 1  # no prediction: stop and replan
+    swept = governor_step(start, **kw, stop_swept=True)
+    assert swept.speed_scale == GovernorParams().swept_scale == 1.0 and swept.requests == 1 and swept.in_episode
+    with pytest.raises(ValueError, match="swept_scale"):
+        GovernorParams(swept_scale=1.5)
+
+
+def _yield_planner():
+    cfg = ObstaclePredictionConfig(horizon=1.5, swept_horizons=(1.5,), replan_interval=1.0)
+    dut, grid = _planner(cfg)
+    # From x = 3 m on, the route to the goal (9, 3) runs in a corridor 2 m wide (y in [2, 4]).
+    occupancy = np.full(grid.shape, FREE, dtype=np.int8)
+    occupancy[30:, :20] = 1
+    occupancy[30:, 40:] = 1
+    return dut, grid, cfg, occupancy
+
+
+def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sweep():
+    from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.obstacle_prediction import least_clearance
+
+    dut, grid, cfg, occupancy = _yield_planner()
+    # A disc of 0.5 m coming out of the corridor at 0.5 m/s: every path to the goal meets it in
+    # the corridor within the horizon; the robot can wait out of its way in front of the corridor.
+    coming = Track(0, Sphere((3.4, 3.0), 0.5), (3.4, 3.0), (-0.5, 0.0), 0.0, 3)
+    prediction = ObstaclePrediction(time=0.0, tracks=(coming,), growth=0.0)
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.1)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    event = state.events[-1]
+    assert event.status == "yield" and event.prediction == "yield" and state.trajectory is not None
+    kept = least_clearance(prediction, state.trajectory, state.t0, state.t0, cfg.horizon, cfg.check_step)
+    assert kept >= dut._config.inflation
+    # No closer to the walls than the robot was, and as near the goal as a clear yield gets.
+    field = OccupancyDistanceField(occupancy, grid)
+    _, points = state.trajectory.sample(0.05)
+    assert field.distance(points).min() >= min(0.65, float(field.distance(np.array([[1.0, 3.0]]))[0])) - 0.03
+    assert np.linalg.norm(points[-1] - [9.0, 3.0]) < 8.0
+    # The map's cells of the obstacle do not replan it ("blocked"); after replan_interval it goes on.
+    blocked = occupancy.copy()
+    i, j = (points[-1] / 0.1).astype(int)
+    blocked[i - 2:i + 3, j - 2:j + 3] = 1  # the obstacle's cells, now at the yield's end
+    dut.GetInputPort("occupancy_map").FixValue(context, blocked)
+    simulator.AdvanceTo(0.9)
+    assert len(dut.GetOutputPort("planner_state").Eval(context).events) == 1
+    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
+    dut.GetInputPort("predicted_obstacles").FixValue(context, ObstaclePrediction(time=1.2))
+    simulator.AdvanceTo(1.3)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    assert state.events[-1].reason == "resume" and state.events[-1].status == "exact_solution"
