@@ -159,7 +159,7 @@ def governor_step(state: GovernorState, *, time: float, safety_class: int, leave
     if stop_swept:
         target = max(target, params.swept_scale)
     s = target
-    if target > state.speed_scale and math.isfinite(state.last_time):
+    if target > state.speed_scale and math.isfinite(state.last_time) and not stop_swept:
         s = min(target, state.speed_scale + params.ramp_rate * max(time - state.last_time, 0.0))
     sigma = curve_scale(safety_radius, equilibrium_error, move, params)
     return GovernorState(speed_scale=s, limit_scale=sigma, requests=requests, in_episode=in_episode,

@@ -197,8 +197,9 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
         # next plan, within replan_interval, goes on to the goal), if that keeps more than the plan.
         kept = -math.inf if out.trajectory is None else least_clearance(
             prediction, out.trajectory, now, now, config.horizon, config.check_step)
-        escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal,
-                                  limits.get("limits"))
+        # At the robot's full limits: the governor's limit scale (slower near obstacles) would
+        # hold it in the sweep, and the yield is checked against the prediction at its own timing.
+        escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal)
         if escape is not None and escape[1] > kept:
             return _tag(_yielded(s, now, reason, *escape[::2]), "yield", prediction, now, config.horizon)
     if out.trajectory is None:
@@ -211,8 +212,9 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     """The robot's best short move out of the predicted sweep: (trajectory, the least predicted
     clearance it keeps over the horizon, the least map distance it keeps), or None.
 
-    Candidates: straight moves of ``YIELD_DISTANCES`` along ``YIELD_DIRECTIONS`` headings (a
-    DDR turns in place first; the trajectory's timing includes the turn), each staying inside
+    Candidates: braking to a stand along the current heading, and straight moves of
+    ``YIELD_DISTANCES`` along ``YIELD_DIRECTIONS`` headings (a DDR turns in place first; the
+    trajectory's timing includes the turn), each staying inside
     the planning bounds and nowhere nearer the map's occupied cells than min(inflation, the
     robot's distance now) (it may not drive into a static obstacle, and may leave the cells a
     moving obstacle covers now). Of those that keep the full inflation from every predicted
@@ -228,21 +230,23 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     upper = grid2.lower + np.asarray(grid2.shape) * grid2.resolution - cfg.robot_radius
     best, best_key = None, None
     angles = 2.0 * math.pi * np.arange(YIELD_DIRECTIONS) / YIELD_DIRECTIONS
-    for length in YIELD_DISTANCES:
-        for a in angles:
-            end = pose[:2] + length * np.array([math.cos(a), math.sin(a)])
-            if np.any(end < lower) or np.any(end > upper):
-                continue
-            samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
-            if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
-                continue
-            trajectory = BaseTrajectory(np.vstack([pose[:2], end]), limits, start_speed=speed,
-                                        start_heading=float(pose[2]), max_deviation=0.0)
-            kept = least_clearance(prediction, trajectory, now, now, config.horizon, config.check_step)
-            clear = kept >= cfg.inflation
-            key = (clear, -float(np.linalg.norm(end - goal)) if clear else kept)
-            if best_key is None or key > best_key:
-                best, best_key = (trajectory, kept, max(need, 1e-3)), key
+    # Braking along the current heading (to a stand within 5 cm when at rest) is one candidate.
+    braking = max(0.05, speed * speed / (2.0 * limits.a_max))
+    moves = [(braking, float(pose[2]))] + [(length, float(a)) for length in YIELD_DISTANCES for a in angles]
+    for length, a in moves:
+        end = pose[:2] + length * np.array([math.cos(a), math.sin(a)])
+        if np.any(end < lower) or np.any(end > upper):
+            continue
+        samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
+        if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
+            continue
+        trajectory = BaseTrajectory(np.vstack([pose[:2], end]), limits, start_speed=speed,
+                                    start_heading=float(pose[2]), max_deviation=0.0)
+        kept = least_clearance(prediction, trajectory, now, now, config.horizon, config.check_step)
+        clear = kept >= cfg.inflation
+        key = (clear, -float(np.linalg.norm(end - goal)) if clear else kept)
+        if best_key is None or key > best_key:
+            best, best_key = (trajectory, kept, max(need, 1e-3)), key
     return best
 
 
