@@ -31,12 +31,16 @@ from ptm_drake.obstacle_prediction import (
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
 __all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction", "predicted_conflict",
-           "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES"]
+           "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES",
+           "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
 """Headings (evenly spaced) of the candidate moves of a yield."""
 YIELD_DISTANCES = (0.5, 1.0, 1.5)
 """Lengths (m) of the candidate moves of a yield."""
+YIELD_LOOKAHEAD = 2.0
+"""A yield is checked over this many horizons: the robot waits at its end, and a spot that is
+clear for one horizon only (ahead of the obstacle, along its path) is a trap."""
 
 
 class ObstacleTrackerSystem(LeafSystem):
@@ -196,7 +200,7 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
         # No conflict-free plan to the goal: get out of the predicted sweep and wait there (the
         # next plan, within replan_interval, goes on to the goal), if that keeps more than the plan.
         kept = -math.inf if out.trajectory is None else least_clearance(
-            prediction, out.trajectory, now, now, config.horizon, config.check_step)
+            prediction, out.trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         # At the robot's full limits: the governor's limit scale (slower near obstacles) would
         # hold it in the sweep, and the yield is checked against the prediction at its own timing.
         escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal)
@@ -218,8 +222,8 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     the planning bounds and nowhere nearer the map's occupied cells than min(inflation, the
     robot's distance now) (it may not drive into a static obstacle, and may leave the cells a
     moving obstacle covers now). Of those that keep the full inflation from every predicted
-    footprint over the horizon (waiting at their end), the one ending nearest the goal; if
-    none does, the one keeping the most."""
+    footprint over ``YIELD_LOOKAHEAD`` horizons (waiting at their end), the one ending nearest
+    the goal; if none does, the one keeping the most."""
     from ptm_drake.trajectory import BaseTrajectory
 
     cfg = planner._config
@@ -242,7 +246,7 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
             continue
         trajectory = BaseTrajectory(np.vstack([pose[:2], end]), limits, start_speed=speed,
                                     start_heading=float(pose[2]), max_deviation=0.0)
-        kept = least_clearance(prediction, trajectory, now, now, config.horizon, config.check_step)
+        kept = least_clearance(prediction, trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         clear = kept >= cfg.inflation
         key = (clear, -float(np.linalg.norm(end - goal)) if clear else kept)
         if best_key is None or key > best_key:
