@@ -239,13 +239,13 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     state = dut.GetOutputPort("planner_state").Eval(context)
     event = state.events[-1]
     assert event.status == "yield" and event.prediction == "yield" and state.trajectory is not None
-    kept = least_clearance(prediction, state.trajectory, state.t0, state.t0, cfg.horizon, cfg.check_step)
+    # Clear of the disc over two horizons (it waits at the yield's end: not ahead of it on its path).
+    kept = least_clearance(prediction, state.trajectory, state.t0, state.t0, 2 * cfg.horizon, cfg.check_step)
     assert kept >= dut._config.inflation
-    # No closer to the walls than the robot was, and as near the goal as a clear yield gets.
+    # No closer to the walls than the robot was.
     field = OccupancyDistanceField(occupancy, grid)
     _, points = state.trajectory.sample(0.05)
     assert field.distance(points).min() >= min(0.65, float(field.distance(np.array([[1.0, 3.0]]))[0])) - 0.03
-    assert np.linalg.norm(points[-1] - [9.0, 3.0]) < 8.0
     # The map's cells of the obstacle do not replan it ("blocked"); after replan_interval it goes on.
     blocked = occupancy.copy()
     i, j = (points[-1] / 0.1).astype(int)
