@@ -212,7 +212,7 @@ def test_the_paper_map_in_millimetres_plans_as_in_metres_in_under_a_gib(tmp_path
     metres = _irpa_in_unit(tmp_path, 1.0, seeds)
     millimetres = _irpa_in_unit(tmp_path, 1000.0, seeds)
 
-    assert millimetres["maxrss_kib"] < 1024 * 1024  # ru_maxrss is in KiB on Linux
+    assert millimetres["maxrss_kib"] < 1024 * 1024, millimetres  # ru_maxrss is in KiB on Linux
     assert millimetres["sensors"] == metres["sensors"] == 12
     assert all(run["success"] for run in metres["runs"] + millimetres["runs"])
     for m, mm in zip(metres["runs"], millimetres["runs"]):
