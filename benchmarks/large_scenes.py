@@ -40,7 +40,10 @@ problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMoti
                   start, goal, 1.0)
 build = time.perf_counter() - tic
 result = make_planner(name, rng=np.random.default_rng(seed)).solve(problem, TimeLimit(limit))
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+try:  # VmHWM: Linux carries ru_maxrss across fork and exec (the parent's size)
+    rss = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM")) / 1024.0
+except OSError:
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 print(json.dumps({"planner": name, "status": str(result.status.value), "planning_time_s": result.planning_time_s,
                   "build_s": build, "rss_mib": rss, "obstacles": int(keep.sum())}))
 """

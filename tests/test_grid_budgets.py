@@ -191,8 +191,13 @@ _MM_SCRIPT = textwrap.dedent("""
     for seed in seeds:
         r = make_planner("irpa", rng=seed).solve(problem, TimeLimit(10.0))
         runs.append({"success": r.success, "length": r.path_length / k, "time": r.planning_time_s})
-    print(json.dumps({"runs": runs, "sensors": len(problem.sensors),
-                      "maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+    # VmHWM, not ru_maxrss: Linux carries ru_maxrss across fork and exec, so a child of a
+    # large pytest process would report the parent's size.
+    try:
+        peak = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM"))
+    except OSError:
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"runs": runs, "sensors": len(problem.sensors), "maxrss_kib": peak}))
 """)
 
 
@@ -212,7 +217,7 @@ def test_the_paper_map_in_millimetres_plans_as_in_metres_in_under_a_gib(tmp_path
     metres = _irpa_in_unit(tmp_path, 1.0, seeds)
     millimetres = _irpa_in_unit(tmp_path, 1000.0, seeds)
 
-    assert millimetres["maxrss_kib"] < 1024 * 1024, millimetres  # ru_maxrss is in KiB on Linux
+    assert millimetres["maxrss_kib"] < 1024 * 1024, millimetres  # KiB
     assert millimetres["sensors"] == metres["sensors"] == 12
     assert all(run["success"] for run in metres["runs"] + millimetres["runs"])
     for m, mm in zip(metres["runs"], millimetres["runs"]):
