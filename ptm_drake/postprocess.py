@@ -35,7 +35,6 @@ import numpy as np
 from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.problem import path_length
 from ptm_drake.space import MotionValidator, ObstacleMotionValidator
-from ptm_drake.validation import segments_valid
 
 __all__ = ["densify", "backtrack_marked", "simplify_dead_zones", "shortcut", "refine"]
 
@@ -230,11 +229,13 @@ def refine(
     itself ``expensive`` (a round costs it thousands of sampled configurations), else 0
     (``tolerance`` alone decides).
 
-    On the compiled route (an ObstacleMotionValidator on compiled kernels) a round gives
-    the numpy route's path with fewer segment tests, each counted in ``motion_checks``: the
+    On both routes the round's final check skips the segments the round itself has just
+    found valid (the validator is deterministic: the same answer with fewer checks). On the
+    compiled route (an ObstacleMotionValidator on compiled kernels) a round gives the numpy
+    route's path with fewer segment tests still, each counted in ``motion_checks``: the
     farthest valid link is searched farthest first and the search ends at the first valid
-    one (the numpy route asks all of them in one batch), and the round's final check skips
-    the segments the round itself has just found valid and ends at the first rejected one.
+    one (the numpy route asks all of them in one batch), and the final check ends at the
+    first rejected segment.
     """
     if min_gain is None:
         min_gain = EXPENSIVE_MIN_GAIN if getattr(motion, "expensive", False) else 0.0
@@ -257,26 +258,77 @@ def refine(
             if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
                 break
             continue
-        dense, vertex_idx = _densify_with_vertices(path, spacing)
-        seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
-        if backtracking:
-            keep_idx = _backtrack_indices(dense, seen, motion, vertex_idx)
-            dense, seen = dense[keep_idx], seen[keep_idx]
-        if dead_zone_simplification:
-            keep_idx = _dead_zone_indices(dense, ~seen, motion)
-            dense, seen = dense[keep_idx], seen[keep_idx]
-        if backtracking:
-            dense = cut_corners(dense, seen, motion)
-        new = _drop_collinear(dense, motion, collinear_eps)
-        # A round's pieces of earlier segments were never asked about as such: a round is
-        # kept only when the motion validator accepts every segment of its result.
-        if not segments_valid(new, motion).all():
+        new = _numpy_round(path, spacing, covered, _AcceptedLinks(motion), backtracking, dead_zone_simplification,
+                           collinear_eps)
+        if new is None:
             break
         lengths.append(path_length(new))
         path = new
         if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
             break
     return path, lengths
+
+
+def _numpy_round(path, spacing, covered, links: _AcceptedLinks, backtracking, dead_zone_simplification, eps):
+    """One round of :func:`refine` on the numpy route: its path, or None when the round is dropped."""
+    dense, vertex_idx = _densify_with_vertices(path, spacing)
+    seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
+    if backtracking:
+        keep_idx = _backtrack_indices(dense, seen, links, vertex_idx)
+        dense, seen = dense[keep_idx], seen[keep_idx]
+    if dead_zone_simplification:
+        keep_idx = _dead_zone_indices(dense, ~seen, links)
+        dense, seen = dense[keep_idx], seen[keep_idx]
+    if backtracking:
+        dense = cut_corners(dense, seen, links)
+    new = _drop_collinear(dense, links, eps)
+    # A round's pieces of earlier segments were never asked about as such: a round is kept
+    # only when the motion validator accepts every segment of its result.
+    return new if links.all_valid(new) else None
+
+
+class _AcceptedLinks:
+    """A motion validator's stand-in for one refinement round that remembers the links it
+    accepted, so the round's final check asks only the other segments of its result (as the
+    compiled route's does). The validator is deterministic, so the answer, and the path, are
+    the same as re-asking them all; each link actually asked is counted by the validator."""
+
+    def __init__(self, motion: MotionValidator):
+        self.motion = motion
+        self.expensive = getattr(motion, "expensive", False)
+        self._accepted: set[bytes] = set()
+
+    def _remember(self, a: np.ndarray, b: np.ndarray) -> None:
+        self._accepted.add(np.concatenate([a, b]).tobytes())
+
+    def check_motions(self, a, b) -> np.ndarray:
+        a, b = np.atleast_2d(np.asarray(a, float)), np.atleast_2d(np.asarray(b, float))
+        ok = np.asarray(self.motion.check_motions(a, b), dtype=bool)
+        for k in np.nonzero(ok)[0]:
+            self._remember(a[k], b[k])
+        return ok
+
+    def check_motion(self, a, b) -> bool:
+        ok = bool(self.motion.check_motion(a, b))
+        if ok:
+            self._remember(np.asarray(a, float).ravel(), np.asarray(b, float).ravel())
+        return ok
+
+    def first_valid(self, a, b) -> int | None:
+        a, b = np.atleast_2d(np.asarray(a, float)), np.atleast_2d(np.asarray(b, float))
+        k = self.motion.first_valid(a, b)
+        if k is not None:
+            self._remember(a[k], b[k])
+        return k
+
+    def all_valid(self, path: np.ndarray) -> bool:
+        """Whether the validator accepts every segment of ``path``, asking only the segments
+        this round has not accepted already."""
+        if len(path) < 2:
+            return True
+        ends = np.concatenate([path[:-1], path[1:]], axis=1)
+        ask = np.array([row.tobytes() not in self._accepted for row in ends], dtype=bool)
+        return not ask.any() or bool(np.all(self.motion.check_motions(path[:-1][ask], path[1:][ask])))
 
 
 def _compiled_round(loop, path, spacing, covered, motion, backtracking, dead_zone_simplification, eps):
