@@ -63,6 +63,15 @@ __all__ = [
 
 _CHUNK = 1 << 17  # window elements per vectorised block
 _MAX_WINDOW = 1 << 21  # cells in the largest search window
+_EXACT_PIECE_CELLS = {2: 4, 3: 1}
+"""Longest piece, in cells, that sphere tracing decides by one exact segment-box test where
+the clearance is small (by dimension). Longer pieces mean fewer steps along a grazing segment
+and a larger window per test: replaying IRPA's segment queries of arena-b12-0 and
+random-32-32-20-b6-0 (suite seeds, 964 batches, 7089 segments; ``python -m
+studies.grid_march_pieces``, two interleaved rounds, CPU medians on a busy machine) 1 cell
+took 1.46 s, 2 1.39 s, 4 1.17 s, 8 1.24 s, 16 1.52 s (a quieter run: 1.40, 1.21, 1.07,
+1.06, 1.35 s), with the same answer for every segment. 3D keeps 1 cell: its window grows
+with the cube; not measured."""
 
 
 def _check_map(occupancy, grid: OccupancyGrid, what: str = "occupancy") -> np.ndarray:
@@ -251,9 +260,13 @@ class OccupancyDistanceField:
     def _exact(self, p: np.ndarray, edt, nearest, mask_pad, cap: float | None = None):
         """(distance capped at max_distance (or the smaller ``cap``), a target cell per row,
         whether that cell was found, the target point from the lattice)."""
+        return self._exact_within(p, self._lattice_bounds(p, edt, nearest), mask_pad, cap)
+
+    def _exact_within(self, p: np.ndarray, bounds, mask_pad, cap: float | None = None):
+        """:meth:`_exact` given p's lattice bounds (L0, U, o) (sphere tracing has them already)."""
         h = self.resolution
         cap = self.max_distance if cap is None else min(float(cap), self.max_distance)
-        lo, up, o = self._lattice_bounds(p, edt, nearest)
+        lo, up, o = bounds
         dist = np.minimum(up, cap)
         far = lo >= cap
         dist[far] = cap
@@ -289,9 +302,13 @@ class OccupancyDistanceField:
         the occupied region. Meant for short segments (cost grows with length / resolution):
         it checks every occupied cell that may lie within inflation + length of a."""
         a, b = self._points(a), self._points(b)
+        if self.empty or a.shape[0] == 0:
+            return np.ones(a.shape[0], dtype=bool)
+        return self._segments_clear(a, b, inflation)
+
+    def _segments_clear(self, a: np.ndarray, b: np.ndarray, inflation: float) -> np.ndarray:
+        """:meth:`segments_clear` for checked points on a map with occupied cells."""
         n = a.shape[0]
-        if self.empty or n == 0:
-            return np.ones(n, dtype=bool)
         h = self.resolution
         length = np.sqrt(np.einsum("nd,nd->n", b - a, b - a))
         radii = np.ceil((inflation + length) / h).astype(np.int64)
@@ -481,8 +498,10 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     of radius c about x is clear (distance is a lower bound of the 1-Lipschitz
     true distance), so the march advances by c; the end b is checked itself.
     Where c < ``exact_below`` (near a grazing contact, where sphere tracing would
-    crawl) the next piece of length <= resolution is decided exactly by
-    :meth:`OccupancyDistanceField.segments_clear`. Clearance <= 0 rejects;
+    crawl) the next piece, up to ``_EXACT_PIECE_CELLS`` cells long (and within the field's
+    cap), is decided exactly by :meth:`OccupancyDistanceField.segments_clear`: an exact test
+    of the same predicate, so the piece length changes the cost, not the answer (up to
+    rounding at a contact). Clearance <= 0 rejects;
     so does running out of ``max_steps`` (each step advances by at least
     min(exact_below, resolution), so this only guards against misuse): the
     answer errs only towards "invalid".
@@ -500,21 +519,31 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     # The cheap lattice bound is within resolution * sqrt(d) / 2 of the truth:
     # use it where it already gives a long step, the exact distance elsewhere.
     cheap_ok = max(h * math.sqrt(field.dim), exact_below)
+    # The loop calls the field's internals on points it made itself (finite, (n, d)), and asks
+    # the exact distance with the lattice bounds it has already computed for the cheap one:
+    # the same values as fast_lower_bound / distance / segments_clear, without their checks
+    # and the second lattice lookup (most steps march one segment, where those dominate).
+    edt, nearest, occ_pad = field._edt, field._nearest, field._occ_pad
+    near_cap = inflation + cheap_ok + h
+    # An exact piece's test window must stay within the field's cap (segments_clear).
+    piece_max = max(h, min(_EXACT_PIECE_CELLS.get(field.dim, 1) * h, field.max_distance - inflation))
     for _ in range(max_steps):
         if active.size == 0:
             return ok
         x = a[active] + t[active, None] * u[active]
-        c = field.fast_lower_bound(x) - inflation
+        lo, up, o = field._lattice_bounds(x, edt, nearest)
+        c = np.minimum(lo, field.max_distance) - inflation
         near = c < cheap_ok
         if near.any():
-            c[near] = field.distance(x[near], cap=inflation + cheap_ok + h) - inflation
+            bounds = (lo[near], up[near], o[near])
+            c[near] = field._exact_within(x[near], bounds, occ_pad, near_cap)[0] - inflation
         blocked = c <= 0.0
         ok[active[blocked]] = False
         local = (c < exact_below) & ~blocked
         if local.any():
             rows = active[local]
-            piece = np.minimum(length[rows] - t[rows], h)
-            clear = field.segments_clear(x[local], x[local] + piece[:, None] * u[rows], inflation)
+            piece = np.minimum(length[rows] - t[rows], piece_max)
+            clear = field._segments_clear(x[local], x[local] + piece[:, None] * u[rows], inflation)
             ok[rows[~clear]] = False
             c[local] = np.where(clear, piece, 0.0)
             blocked[local] = ~clear
@@ -532,7 +561,7 @@ class GridMotionValidator(MotionValidator):
     of it is farther than ``inflation`` from the occupied region: sphere
     tracing in the open, and where the clearance drops below ``exact_below``
     (default ``resolution / 2``) an exact segment-box test of the next piece
-    (at most one cell long) against the nearby occupied cells. It never
+    (a few cells long) against the nearby occupied cells. It never
     accepts a segment that touches the inflated region and, up to rounding,
     rejects only those that do (or that need more than ``max_steps`` steps;
     each advances at least min(exact_below, resolution)). No sampling
