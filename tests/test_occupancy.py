@@ -322,3 +322,32 @@ def test_every_planner_solves_a_grid_problem(name):
     assert _dense_valid(path, occ, grid, 0.4, problem.space), f"{name}: path fails the dense check"
     # The wall at x in [7, 9] spans y in [0, 14]: a valid path goes around it.
     assert path[:, 1].max() > 14.4
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_motion_answers_do_not_depend_on_the_exact_piece_length(dim, monkeypatch):
+    # Grazing segments (along cell faces, 1e-6 or 1e-3 cells off an inflation away) are where
+    # the march decides pieces exactly: pieces of 1 cell and of several give the same answers,
+    # the exact ones. (At an exact contact, distance == inflation, rounding decides either way.)
+    import ptm_drake.occupancy as occupancy
+
+    rng = np.random.default_rng(70 + dim)
+    occ, grid = _random_map(rng, dim, p_occ=0.15)
+    field = OccupancyDistanceField(occ, grid, max_distance=4.0 * grid.resolution)
+    inflation = 0.3 * grid.resolution
+    n = 400
+    a = grid.lower + rng.integers(0, np.asarray(grid.shape) + 1, size=(n, dim)) * grid.resolution
+    axis = rng.integers(dim, size=n)
+    b = a.copy()
+    b[np.arange(n), axis] += rng.choice([-1, 1], size=n) * rng.integers(2, 8, size=n) * grid.resolution
+    offset = (inflation + rng.choice([-1e-3, -1e-6, 1e-6, 1e-3], size=(n, 1)) * grid.resolution) * rng.choice([-1, 1], size=(n, dim))
+    a, b = a + offset, b + offset
+    answers = {}
+    for cells in (1, 3, 8):
+        monkeypatch.setattr(occupancy, "_EXACT_PIECE_CELLS", {2: cells, 3: cells})
+        answers[cells] = occupancy._march(field, a, b, inflation, 0.5 * grid.resolution, 100_000)
+    lo, hi = _boxes(occ == OCCUPIED, grid)
+    exact = segment_box_distance(a, b, lo, hi).min(axis=1) > inflation
+    assert 0 < exact.sum() < n  # both verdicts occur
+    for cells, got in answers.items():
+        assert np.array_equal(got, exact), cells
