@@ -490,6 +490,24 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
         return self._clearance(s)[:, None]
 
 
+def _step_clearances(field: OccupancyDistanceField, x: np.ndarray, inflation: float, cheap_ok: float,
+                     near_cap: float) -> np.ndarray:
+    """Sphere tracing's step at points x: the cheap lattice bound minus ``inflation`` where that
+    is at least ``cheap_ok``, else the exact distance (capped at ``near_cap``) minus it.
+
+    Calls the field's internals on points the march made itself (finite, (n, d)) and gives the
+    exact distance the lattice bounds computed for the cheap one: the same values as
+    fast_lower_bound / distance, without their checks and a second lattice lookup (most steps
+    march one segment, where those dominate)."""
+    lo, up, o = field._lattice_bounds(x, field._edt, field._nearest)
+    c = np.minimum(lo, field.max_distance) - inflation
+    near = c < cheap_ok
+    if near.any():
+        bounds = (lo[near], up[near], o[near])
+        c[near] = field._exact_within(x[near], bounds, field._occ_pad, near_cap)[0] - inflation
+    return c
+
+
 def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflation: float,
            exact_below: float, max_steps: int) -> np.ndarray:
     """Sphere tracing: True where every point of a -> b is farther than ``inflation``.
@@ -511,32 +529,25 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     if field.empty or n == 0:
         return ok
     h = field.resolution
-    ok &= field.distance(b, cap=inflation + h) > inflation
     length = np.sqrt(np.einsum("nd,nd->n", b - a, b - a))
     u = np.where(length[:, None] > 0, (b - a) / np.maximum(length, 1e-300)[:, None], 0.0)
     t = np.zeros(n)
-    active = np.nonzero(ok & (length > 0))[0]
     # The cheap lattice bound is within resolution * sqrt(d) / 2 of the truth:
     # use it where it already gives a long step, the exact distance elsewhere.
     cheap_ok = max(h * math.sqrt(field.dim), exact_below)
-    # The loop calls the field's internals on points it made itself (finite, (n, d)), and asks
-    # the exact distance with the lattice bounds it has already computed for the cheap one:
-    # the same values as fast_lower_bound / distance / segments_clear, without their checks
-    # and the second lattice lookup (most steps march one segment, where those dominate).
-    edt, nearest, occ_pad = field._edt, field._nearest, field._occ_pad
     near_cap = inflation + cheap_ok + h
     # An exact piece's test window must stay within the field's cap (segments_clear).
     piece_max = max(h, min(_EXACT_PIECE_CELLS.get(field.dim, 1) * h, field.max_distance - inflation))
-    for _ in range(max_steps):
+    # The ends b and the first step's points a in one query: b is clear iff its step
+    # clearance is > 0 (the cheap bound, or the exact distance below near_cap).
+    first = _step_clearances(field, np.concatenate([b, a]), inflation, cheap_ok, near_cap)
+    ok &= first[:n] > 0.0
+    active = np.nonzero(ok & (length > 0))[0]
+    for step in range(max_steps):
         if active.size == 0:
             return ok
         x = a[active] + t[active, None] * u[active]
-        lo, up, o = field._lattice_bounds(x, edt, nearest)
-        c = np.minimum(lo, field.max_distance) - inflation
-        near = c < cheap_ok
-        if near.any():
-            bounds = (lo[near], up[near], o[near])
-            c[near] = field._exact_within(x[near], bounds, occ_pad, near_cap)[0] - inflation
+        c = first[n + active] if step == 0 else _step_clearances(field, x, inflation, cheap_ok, near_cap)
         blocked = c <= 0.0
         ok[active[blocked]] = False
         local = (c < exact_below) & ~blocked
