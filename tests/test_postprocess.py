@@ -276,3 +276,35 @@ def test_path_length_is_the_sum_of_numpys_segment_norms_to_the_bit():
             path = rng.normal(size=(n, dim)) * rng.uniform(1e-3, 1e3)
             assert path_length(path) == float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     assert path_length(np.zeros((1, 2))) == 0.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_numpy_rounds_final_check_skips_accepted_links_with_the_same_path(monkeypatch, seed):
+    from ptm_drake import postprocess
+    from ptm_drake.planners import make_planner
+    from ptm_drake.problem import Problem, TimeLimit
+    from ptm_drake.sensors import SensorField
+    from ptm_drake.space import ObstacleValidityChecker
+
+    rng = np.random.default_rng(500 + seed)
+    space, obstacles = _random_world(rng, 2)
+    problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                      np.full(2, 0.5), np.full(2, 19.5), 0.1)
+    result = make_planner("rrt", rng=rng).solve(problem, TimeLimit(5.0))
+    assert result.success
+    sensors = SensorField(rng.uniform(0, 20, (6, 2)), rng.uniform(2, 6, 6))
+    monkeypatch.setattr(postprocess, "COMPILED", False)
+
+    def ask_every_segment(links, path):
+        return bool(np.all(links.motion.check_motions(path[:-1], path[1:])))
+
+    runs = []
+    for final_check in (ask_every_segment, postprocess._AcceptedLinks.all_valid):
+        monkeypatch.setattr(postprocess._AcceptedLinks, "all_valid", final_check)
+        motion = ObstacleMotionValidator(space, obstacles)
+        path, lengths = refine(result.path, motion, covered=sensors.covered)
+        runs.append((path, lengths, motion.motion_checks))
+    (every_path, every_lengths, every_checks), (path, lengths, checks) = runs
+    np.testing.assert_array_equal(path, every_path)
+    assert lengths == every_lengths and len(lengths) > 1
+    assert 0 < checks < every_checks
