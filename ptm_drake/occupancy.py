@@ -63,6 +63,15 @@ __all__ = [
 
 _CHUNK = 1 << 17  # window elements per vectorised block
 _MAX_WINDOW = 1 << 21  # cells in the largest search window
+_EXACT_PIECE_CELLS = {2: 4, 3: 1}
+"""Longest piece, in cells, that sphere tracing decides by one exact segment-box test where
+the clearance is small (by dimension). Longer pieces mean fewer steps along a grazing segment
+and a larger window per test: replaying IRPA's segment queries of arena-b12-0 and
+random-32-32-20-b6-0 (suite seeds, 964 batches, 7089 segments; ``python -m
+studies.grid_march_pieces``, two interleaved rounds, CPU medians on a busy machine) 1 cell
+took 1.46 s, 2 1.39 s, 4 1.17 s, 8 1.24 s, 16 1.52 s (a quieter run: 1.40, 1.21, 1.07,
+1.06, 1.35 s), with the same answer for every segment. 3D keeps 1 cell: its window grows
+with the cube; not measured."""
 
 
 def _check_map(occupancy, grid: OccupancyGrid, what: str = "occupancy") -> np.ndarray:
@@ -251,9 +260,13 @@ class OccupancyDistanceField:
     def _exact(self, p: np.ndarray, edt, nearest, mask_pad, cap: float | None = None):
         """(distance capped at max_distance (or the smaller ``cap``), a target cell per row,
         whether that cell was found, the target point from the lattice)."""
+        return self._exact_within(p, self._lattice_bounds(p, edt, nearest), mask_pad, cap)
+
+    def _exact_within(self, p: np.ndarray, bounds, mask_pad, cap: float | None = None):
+        """:meth:`_exact` given p's lattice bounds (L0, U, o) (sphere tracing has them already)."""
         h = self.resolution
         cap = self.max_distance if cap is None else min(float(cap), self.max_distance)
-        lo, up, o = self._lattice_bounds(p, edt, nearest)
+        lo, up, o = bounds
         dist = np.minimum(up, cap)
         far = lo >= cap
         dist[far] = cap
@@ -289,9 +302,13 @@ class OccupancyDistanceField:
         the occupied region. Meant for short segments (cost grows with length / resolution):
         it checks every occupied cell that may lie within inflation + length of a."""
         a, b = self._points(a), self._points(b)
+        if self.empty or a.shape[0] == 0:
+            return np.ones(a.shape[0], dtype=bool)
+        return self._segments_clear(a, b, inflation)
+
+    def _segments_clear(self, a: np.ndarray, b: np.ndarray, inflation: float) -> np.ndarray:
+        """:meth:`segments_clear` for checked points on a map with occupied cells."""
         n = a.shape[0]
-        if self.empty or n == 0:
-            return np.ones(n, dtype=bool)
         h = self.resolution
         length = np.sqrt(np.einsum("nd,nd->n", b - a, b - a))
         radii = np.ceil((inflation + length) / h).astype(np.int64)
@@ -473,6 +490,24 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
         return self._clearance(s)[:, None]
 
 
+def _step_clearances(field: OccupancyDistanceField, x: np.ndarray, inflation: float, cheap_ok: float,
+                     near_cap: float) -> np.ndarray:
+    """Sphere tracing's step at points x: the cheap lattice bound minus ``inflation`` where that
+    is at least ``cheap_ok``, else the exact distance (capped at ``near_cap``) minus it.
+
+    Calls the field's internals on points the march made itself (finite, (n, d)) and gives the
+    exact distance the lattice bounds computed for the cheap one: the same values as
+    fast_lower_bound / distance, without their checks and a second lattice lookup (most steps
+    march one segment, where those dominate)."""
+    lo, up, o = field._lattice_bounds(x, field._edt, field._nearest)
+    c = np.minimum(lo, field.max_distance) - inflation
+    near = c < cheap_ok
+    if near.any():
+        bounds = (lo[near], up[near], o[near])
+        c[near] = field._exact_within(x[near], bounds, field._occ_pad, near_cap)[0] - inflation
+    return c
+
+
 def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflation: float,
            exact_below: float, max_steps: int) -> np.ndarray:
     """Sphere tracing: True where every point of a -> b is farther than ``inflation``.
@@ -481,8 +516,10 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     of radius c about x is clear (distance is a lower bound of the 1-Lipschitz
     true distance), so the march advances by c; the end b is checked itself.
     Where c < ``exact_below`` (near a grazing contact, where sphere tracing would
-    crawl) the next piece of length <= resolution is decided exactly by
-    :meth:`OccupancyDistanceField.segments_clear`. Clearance <= 0 rejects;
+    crawl) the next piece, up to ``_EXACT_PIECE_CELLS`` cells long (and within the field's
+    cap), is decided exactly by :meth:`OccupancyDistanceField.segments_clear`: an exact test
+    of the same predicate, so the piece length changes the cost, not the answer (up to
+    rounding at a contact). Clearance <= 0 rejects;
     so does running out of ``max_steps`` (each step advances by at least
     min(exact_below, resolution), so this only guards against misuse): the
     answer errs only towards "invalid".
@@ -492,29 +529,32 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     if field.empty or n == 0:
         return ok
     h = field.resolution
-    ok &= field.distance(b, cap=inflation + h) > inflation
     length = np.sqrt(np.einsum("nd,nd->n", b - a, b - a))
     u = np.where(length[:, None] > 0, (b - a) / np.maximum(length, 1e-300)[:, None], 0.0)
     t = np.zeros(n)
-    active = np.nonzero(ok & (length > 0))[0]
     # The cheap lattice bound is within resolution * sqrt(d) / 2 of the truth:
     # use it where it already gives a long step, the exact distance elsewhere.
     cheap_ok = max(h * math.sqrt(field.dim), exact_below)
-    for _ in range(max_steps):
+    near_cap = inflation + cheap_ok + h
+    # An exact piece's test window must stay within the field's cap (segments_clear).
+    piece_max = max(h, min(_EXACT_PIECE_CELLS.get(field.dim, 1) * h, field.max_distance - inflation))
+    # The ends b and the first step's points a in one query: b is clear iff its step
+    # clearance is > 0 (the cheap bound, or the exact distance below near_cap).
+    first = _step_clearances(field, np.concatenate([b, a]), inflation, cheap_ok, near_cap)
+    ok &= first[:n] > 0.0
+    active = np.nonzero(ok & (length > 0))[0]
+    for step in range(max_steps):
         if active.size == 0:
             return ok
         x = a[active] + t[active, None] * u[active]
-        c = field.fast_lower_bound(x) - inflation
-        near = c < cheap_ok
-        if near.any():
-            c[near] = field.distance(x[near], cap=inflation + cheap_ok + h) - inflation
+        c = first[n + active] if step == 0 else _step_clearances(field, x, inflation, cheap_ok, near_cap)
         blocked = c <= 0.0
         ok[active[blocked]] = False
         local = (c < exact_below) & ~blocked
         if local.any():
             rows = active[local]
-            piece = np.minimum(length[rows] - t[rows], h)
-            clear = field.segments_clear(x[local], x[local] + piece[:, None] * u[rows], inflation)
+            piece = np.minimum(length[rows] - t[rows], piece_max)
+            clear = field._segments_clear(x[local], x[local] + piece[:, None] * u[rows], inflation)
             ok[rows[~clear]] = False
             c[local] = np.where(clear, piece, 0.0)
             blocked[local] = ~clear
@@ -532,7 +572,7 @@ class GridMotionValidator(MotionValidator):
     of it is farther than ``inflation`` from the occupied region: sphere
     tracing in the open, and where the clearance drops below ``exact_below``
     (default ``resolution / 2``) an exact segment-box test of the next piece
-    (at most one cell long) against the nearby occupied cells. It never
+    (a few cells long) against the nearby occupied cells. It never
     accepts a segment that touches the inflated region and, up to rounding,
     rejects only those that do (or that need more than ``max_steps`` steps;
     each advances at least min(exact_below, resolution)). No sampling
