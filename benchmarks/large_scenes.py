@@ -56,7 +56,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--planners", default=",".join(PLANNERS))
     args = ap.parse_args(argv)
-    print(f"| planner | status | planning time (s) | overrun (ms) | scene build (s) | peak RSS (MiB) |")
+    print("| planner | status | planning time (s) | overrun (ms) | scene build (s) | peak RSS (MiB) |")
     print("|---|---|---|---|---|---|")
     for name in args.planners.split(","):
         proc = subprocess.run([sys.executable, "-c", _WORKER, name, str(args.obstacles), str(args.time_limit),
