@@ -251,15 +251,9 @@ def refine(
         if loop is not None:
             new = _compiled_round(loop, path, spacing, covered, motion, backtracking, dead_zone_simplification,
                                   collinear_eps)
-            if new is None:
-                break
-            lengths.append(path_length(new))
-            path = new
-            if abs(lengths[-2] - lengths[-1]) < max(tolerance, min_gain * lengths[-2]):
-                break
-            continue
-        new = _numpy_round(path, spacing, covered, _AcceptedLinks(motion), backtracking, dead_zone_simplification,
-                           collinear_eps)
+        else:
+            new = _numpy_round(path, spacing, covered, _AcceptedLinks(motion), backtracking,
+                               dead_zone_simplification, collinear_eps)
         if new is None:
             break
         lengths.append(path_length(new))
