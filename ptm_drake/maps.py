@@ -38,9 +38,10 @@ from pathlib import Path
 import numpy as np
 
 from ptm_drake.config import ConfigError, parse_yaml, short
-from ptm_drake.occupancy import make_grid_problem
+from ptm_drake.occupancy import cell_obstacle_set, make_grid_problem
 from ptm_drake.problem import Problem
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
 
 __all__ = [
     "MapError",
@@ -51,6 +52,7 @@ __all__ = [
     "load_ros_map",
     "map_problem",
     "query_problem",
+    "MAP_CHECKERS",
     "MAX_PIXELS",
     "MAX_YAML_BYTES",
 ]
@@ -522,15 +524,28 @@ def _why_invalid(grid_map: GridMap, p: np.ndarray, distance: float, safe_distanc
     return f"{_fmt(p)} is within safe_distance {safe_distance:g} of a blocked cell (distance {distance:.6g})"
 
 
+MAP_CHECKERS = ("boxes", "field")
+"""How :func:`map_problem` answers validity: ``"boxes"`` (the blocked cells merged into boxes,
+an ObstacleValidityChecker and ObstacleMotionValidator on the compiled obstacle kernels) or
+``"field"`` (the exact distance field's GridValidityChecker and GridMotionValidator)."""
+
+
 def map_problem(grid_map: GridMap, *, start, goal, safe_distance: float = 0.0, goal_tolerance: float = 0.5,
-                name: str | None = None, unknown_is_occupied: bool = True) -> Problem:
-    """A point-robot :class:`Problem` on the map (see :func:`ptm_drake.occupancy.make_grid_problem`).
+                name: str | None = None, unknown_is_occupied: bool = True, checker: str = "boxes") -> Problem:
+    """A point-robot :class:`Problem` on the map.
 
     A state is valid iff it lies in the grid box and its distance to the
     blocked cells (OCCUPIED, and UNKNOWN unless ``unknown_is_occupied`` is
     False) exceeds ``safe_distance``; with 0 a point on a blocked cell's
     boundary is invalid. Start and goal are checked here: MapError naming
     ``start``/``goal`` when one is outside the map or invalid.
+
+    ``checker`` (:data:`MAP_CHECKERS`) picks how that rule is answered; both are exact, so
+    they give the same verdicts up to rounding. ``"boxes"`` (default) is
+    :func:`ptm_drake.occupancy.cell_obstacle_set`: the planners' compiled loops run on it
+    (on random-32-32-20 it answers a point in about 1 us, the field in tens). ``"field"`` is
+    :func:`ptm_drake.occupancy.make_grid_problem` (its ``obstacle_clearances`` treat the
+    whole region as one obstacle, where the boxes give one column per box).
     """
     source = grid_map.source
     start_p = _point(source, "start", start)
@@ -538,6 +553,10 @@ def map_problem(grid_map: GridMap, *, start, goal, safe_distance: float = 0.0, g
     safe = float(safe_distance)
     if not (safe >= 0 and math.isfinite(safe)):
         raise MapError(source, "safe_distance", f"must be a finite number >= 0, got {safe_distance!r}")
+    if checker not in MAP_CHECKERS:
+        raise MapError(source, "checker", f"must be one of {', '.join(MAP_CHECKERS)}, got {short(checker)}")
+    if checker == "boxes":
+        return _boxes_problem(grid_map, start_p, goal_p, safe, goal_tolerance, name, unknown_is_occupied)
     h = grid_map.grid.resolution
     cap = None if safe < 16 * h else 2 * safe + 2 * h
     try:
@@ -547,12 +566,31 @@ def map_problem(grid_map: GridMap, *, start, goal, safe_distance: float = 0.0, g
     except ValueError as exc:
         raise MapError(source, "safe_distance", str(exc)) from None
     field = problem.validity.field
-    distances = field.distance(np.stack([start_p, goal_p]), cap=safe + h)
-    for key, p, d in (("start", start_p, distances[0]), ("goal", goal_p, distances[1])):
+    _check_ends(grid_map, start_p, goal_p, field.distance(np.stack([start_p, goal_p]), cap=safe + h), safe,
+                unknown_is_occupied)
+    return problem
+
+
+def _check_ends(grid_map: GridMap, start: np.ndarray, goal: np.ndarray, distances, safe: float,
+                unknown_is_occupied: bool) -> None:
+    for key, p, d in (("start", start, distances[0]), ("goal", goal, distances[1])):
         reason = _why_invalid(grid_map, p, float(d), safe, unknown_is_occupied)
         if reason is not None:
-            raise MapError(source, key, reason)
-    return problem
+            raise MapError(grid_map.source, key, reason)
+
+
+def _boxes_problem(grid_map: GridMap, start: np.ndarray, goal: np.ndarray, safe: float, goal_tolerance,
+                   name: str | None, unknown_is_occupied: bool) -> Problem:
+    obstacles = cell_obstacle_set(grid_map.occupancy, grid_map.grid, inflation=safe,
+                                  unknown_is_occupied=unknown_is_occupied)
+    space = RealVectorSpace(grid_map.lower, grid_map.upper)
+    ends = np.stack([start, goal])
+    _check_ends(grid_map, start, goal, obstacles.clearance(ends) + safe, safe, unknown_is_occupied)
+    try:
+        return Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                       start, goal, goal_tolerance, name=grid_map.name if name is None else name)
+    except ValueError as exc:
+        raise MapError(grid_map.source, "goal_tolerance", str(exc)) from None
 
 
 def query_problem(grid_map: GridMap, query: MovingAIQuery, *, safe_distance: float = 0.0,

@@ -58,6 +58,7 @@ __all__ = [
     "GridValidityChecker",
     "GridMotionValidator",
     "make_grid_problem",
+    "blocked_cell_boxes",
     "first_blocked_index",
 ]
 
@@ -622,6 +623,63 @@ def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation:
     validity = GridValidityChecker(field, space, inflation=inflation)
     motion = GridMotionValidator(field, space, inflation=inflation)
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors, name=name)
+
+
+def blocked_cell_boxes(blocked) -> tuple[np.ndarray, np.ndarray]:
+    """The blocked cells of a bool map as few disjoint axis-aligned boxes of cells:
+    (lo, hi) int64 arrays (B, d), box b covering the cells lo[b] <= i < hi[b].
+
+    Their union is exactly the blocked cells. Runs along the last axis are made first,
+    then boxes equal in every other axis and adjacent along the next axis are merged,
+    axis by axis towards the first (a deterministic greedy, not the fewest boxes:
+    random-32-32-20's 205 blocked cells give 142 boxes, room-32-32-4's 342 give 134,
+    arena's 347 give 48).
+    """
+    b = np.asarray(blocked, dtype=bool)
+    d = b.ndim
+    if not b.any():
+        return np.zeros((0, d), np.int64), np.zeros((0, d), np.int64)
+    # Runs along the last axis: a run starts where a blocked cell follows a free one.
+    pad = np.pad(b, [(0, 0)] * (d - 1) + [(1, 1)]).astype(np.int8)
+    edge = np.diff(pad, axis=-1)
+    starts, ends = np.argwhere(edge == 1), np.argwhere(edge == -1)  # both in C order: pair up
+    lo = starts.astype(np.int64)
+    hi = starts.astype(np.int64) + 1
+    hi[:, -1] = ends[:, -1]
+    for axis in range(d - 2, -1, -1):
+        others = [k for k in range(d) if k != axis]
+        keys = [lo[:, k] for k in others] + [hi[:, k] for k in others]
+        order = np.lexsort([lo[:, axis]] + keys[::-1])
+        lo, hi = lo[order], hi[order]
+        same = np.all(lo[1:, others] == lo[:-1, others], axis=1) & np.all(hi[1:, others] == hi[:-1, others], axis=1)
+        joins = same & (lo[1:, axis] == hi[:-1, axis])
+        first = np.concatenate([[True], ~joins])
+        last = np.concatenate([~joins, [True]])
+        new_lo, new_hi = lo[first].copy(), hi[last].copy()
+        new_hi[:, others] = hi[first][:, others]
+        lo, hi = new_lo, new_hi
+    return lo, hi
+
+
+def cell_obstacle_set(occupancy, grid: OccupancyGrid, *, inflation: float, unknown_is_occupied: bool = False):
+    """The occupied region of a map (as :class:`OccupancyDistanceField` defines it: the union of
+    the closed boxes of the OCCUPIED cells, and of the UNKNOWN ones with
+    ``unknown_is_occupied``) as an :class:`~ptm_drake.geometry.ObstacleSet` of boxes with
+    safe distance ``inflation``: the same valid states and segments as the grid checkers
+    (both exact), answered by the compiled obstacle kernels, which the planners' compiled
+    loops can call (docs/benchmarking.md, "Map import")."""
+    from ptm_drake.geometry import ObstacleSet
+
+    occ = _check_map(occupancy, grid)
+    infl = float(inflation)
+    if not (infl >= 0 and math.isfinite(infl)):
+        raise ValueError(f"inflation must be a finite number >= 0, got {inflation}")
+    blocked = occ == OCCUPIED
+    if unknown_is_occupied:
+        blocked |= occ == UNKNOWN
+    lo, hi = blocked_cell_boxes(blocked)
+    lower, h = np.asarray(grid.lower, dtype=float), float(grid.resolution)
+    return ObstacleSet.from_arrays(occ.ndim, lowers=lower + lo * h, uppers=lower + hi * h, safe_distance=infl)
 
 
 def first_blocked_index(points, field: OccupancyDistanceField, inflation: float, *,

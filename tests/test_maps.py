@@ -298,24 +298,74 @@ def test_map_problem_validity_on_cell_boundaries():
     np.testing.assert_array_equal(safe.validity.is_valid(np.array([[3.29, 1.5], [3.31, 1.5]])), [False, True])
 
 
+@pytest.mark.parametrize("name", ["arena", "random-32-32-20", "room-32-32-4"])
+@pytest.mark.parametrize("safe", [0.0, 0.3])
+def test_box_and_field_checkers_agree(name, safe):
+    """The default checker (blocked cells merged into boxes, compiled obstacle kernels) and the
+    distance field's give the same verdicts on points and segments, including points on
+    cell boundaries and segments grazing corners."""
+    grid_map = load_movingai_map(DATA / f"{name}.map")
+    free = np.argwhere(grid_map.occupancy == FREE) + 0.5
+    boxes = map_problem(grid_map, start=free[0], goal=free[-1], safe_distance=safe)
+    field = map_problem(grid_map, start=free[0], goal=free[-1], safe_distance=safe, checker="field")
+    assert type(boxes.validity).__name__ == "ObstacleValidityChecker"
+    assert type(field.validity).__name__ == "GridValidityChecker"
+    rng = np.random.default_rng(7)
+    lattice = rng.integers(0, 2 * np.asarray(grid_map.occupancy.shape) + 1, (4000, 2)) / 2.0  # faces and corners
+    points = np.vstack([rng.uniform(grid_map.lower, grid_map.upper, (4000, 2)), lattice, lattice + safe])
+    np.testing.assert_array_equal(boxes.validity.is_valid(points), field.validity.is_valid(points))
+    a = points[boxes.validity.is_valid(points)]
+    b = np.clip(a + rng.normal(0.0, 3.0, a.shape), grid_map.lower, grid_map.upper)
+    ok = boxes.validity.is_valid(b)
+    a, b = a[ok], b[ok]
+    verdicts = boxes.motion.check_motions(a, b)
+    assert verdicts.sum() >= 100 and (~verdicts).sum() >= 100  # both answers are exercised
+    np.testing.assert_array_equal(verdicts, field.motion.check_motions(a, b))
+
+
+def test_blocked_cell_boxes_cover_exactly_the_blocked_cells():
+    from ptm_drake.occupancy import blocked_cell_boxes
+
+    rng = np.random.default_rng(3)
+    for shape in [(1, 1), (13, 17), (40, 3), (7, 8, 9)]:
+        for density in (0.0, 0.2, 0.7, 1.0):
+            blocked = rng.random(shape) < density
+            lo, hi = blocked_cell_boxes(blocked)
+            cover = np.zeros(shape, dtype=int)
+            for l, h in zip(lo, hi):
+                assert np.all(l < h)
+                cover[tuple(slice(x, y) for x, y in zip(l, h))] += 1
+            np.testing.assert_array_equal(cover, blocked.astype(int))  # disjoint, exact union
+    full = blocked_cell_boxes(np.ones((5, 6), bool))
+    assert full[0].tolist() == [[0, 0]] and full[1].tolist() == [[5, 6]]
+
+
+def test_map_problem_rejects_an_unknown_checker():
+    grid_map = load_movingai_map(DATA / "arena.map")
+    with pytest.raises(MapError, match=r"checker: must be one of boxes, field, got 'grid'"):
+        map_problem(grid_map, start=(3.5, 1.5), goal=(19.5, 1.5), checker="grid")
+
+
+@pytest.mark.parametrize("checker", ["boxes", "field"])
 @pytest.mark.parametrize("start, goal, key, reason", [
     ((2.5, 1.5), (3.5, 1.5), "start", "(2.5, 1.5) lies in a blocked cell (2, 1)"),
     ((3.5, 1.5), (3.0, 1.5), "goal", "(3, 1.5) lies on the boundary of a blocked cell"),
     ((3.5, 1.5), (60.0, 1.5), "goal", "lies outside the map [0, 49] x [0, 49]"),
     ((3.5, 1.5), (1.0,), "goal", "expected two finite numbers"),
 ])
-def test_map_problem_rejects_bad_start_and_goal(start, goal, key, reason):
+def test_map_problem_rejects_bad_start_and_goal(start, goal, key, reason, checker):
     grid_map = load_movingai_map(DATA / "arena.map")
     with pytest.raises(MapError) as err:
-        map_problem(grid_map, start=start, goal=goal)
+        map_problem(grid_map, start=start, goal=goal, checker=checker)
     assert err.value.key == key and reason in err.value.reason
     assert str(err.value).startswith(f"{grid_map.source}: {key}: ")
 
 
-def test_map_problem_rejects_points_near_walls():
+@pytest.mark.parametrize("checker", ["boxes", "field"])
+def test_map_problem_rejects_points_near_walls(checker):
     grid_map = load_movingai_map(DATA / "arena.map")
     with pytest.raises(MapError, match=r"start: \(3.5, 1.5\) is within safe_distance 0.6 of a blocked cell"):
-        map_problem(grid_map, start=(3.5, 1.5), goal=(24.5, 24.5), safe_distance=0.6)
+        map_problem(grid_map, start=(3.5, 1.5), goal=(24.5, 24.5), safe_distance=0.6, checker=checker)
 
 
 def test_query_problem_checks_the_map_size():

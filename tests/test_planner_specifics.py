@@ -61,6 +61,17 @@ def test_irpa_deploys_sensors_itself_when_the_problem_has_none():
     assert result.success and result.extra["sensors"] == 7
 
 
+def test_irpa_deploys_no_sensors_for_a_free_straight_line():
+    problem = build_problem(load_scenario("paper-2d"))
+    problem.sensors = None
+    problem.goal = problem.start + np.array([2.0, 0.0])  # a free straight segment
+    assert problem.validity.is_valid(problem.goal)[0] and problem.motion.check_motion(problem.start, problem.goal)
+    result = IRPA(rng=np.random.default_rng(0), options=IRPAOptions(auto_sensor_count=7)).solve(problem, TimeLimit(10.0))
+    assert result.success and len(result.path) == 2 and result.extra["sensors"] == 0
+    # start, goal, the segment and the solution's check: not the deployment's grid of checks
+    assert result.collision_checks == 4
+
+
 def test_irpa_without_sensors_returns_the_tree_path():
     result, _ = _irpa(IRPAOptions(use_sensors=False))
     assert result.success

@@ -271,10 +271,15 @@ def problem_for(spec: SceneSpec):
         q = spec.params
         p = _map_problem(spec.kind, q["map"], tuple(q["start"]), tuple(q["goal"]), float(q["safe_distance"]),
                          float(q["goal_tolerance"]))
-        field_, inflation = p.validity.field, p.validity.inflation
-        return Problem(p.space, GridValidityChecker(field_, p.space, inflation=inflation),
-                       GridMotionValidator(field_, p.space, inflation=inflation), p.start, p.goal, p.goal_tolerance,
-                       sensors=p.sensors, name=spec.name)
+        if isinstance(p.validity, ObstacleValidityChecker):
+            validity = ObstacleValidityChecker(p.space, p.validity.obstacles)
+            motion = ObstacleMotionValidator(p.space, p.validity.obstacles)
+        else:
+            field_, inflation = p.validity.field, p.validity.inflation
+            validity = GridValidityChecker(field_, p.space, inflation=inflation)
+            motion = GridMotionValidator(field_, p.space, inflation=inflation)
+        return Problem(p.space, validity, motion, p.start, p.goal, p.goal_tolerance, sensors=p.sensors,
+                       name=spec.name)
     if spec.factory:
         return _import(spec.factory)(name=spec.name, **spec.params)
     raise ValueError(f"scene {spec.name!r}: unknown kind {spec.kind!r}")

@@ -328,6 +328,10 @@ class IRPA(Planner):
         return False if sensors is None else sensors
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
+        if self.options.goal_connect and problem.motion.check_motion(problem.start, problem.goal):
+            # The straight start-goal segment: no sensor field is deployed for it, as its
+            # refinement cannot shorten a two-point path (arena-b2-0: 1.3 -> 0.5 ms).
+            return _Search(self, problem, progress, None, termination).finish_at(0, with_goal=True)
         sensors = self._sensors(problem, lambda: termination(progress))
         if sensors is False:  # the time ran out while the sensors were being deployed
             tree = Tree(problem.space.dim)
@@ -335,7 +339,7 @@ class IRPA(Planner):
             return SearchOutcome(Status.TIMEOUT, np.zeros((0, problem.space.dim)), [tree], progress.elapsed,
                                  extra={"sensors": 0, "sensor_deployment": "interrupted"})
         search = _Search(self, problem, progress, sensors, termination)
-        outcome = search.direct()
+        outcome = None
         while outcome is None and not termination(progress):
             if progress.iterations:
                 self._notify(progress, search.trees)
@@ -481,12 +485,6 @@ class _Search:
         return self.motion.check_motion(a, b)
 
     # -- the paper's gated iteration: propose, gate, decide, commit ------------------------
-
-    def direct(self) -> SearchOutcome | None:
-        """The straight start-goal segment, when goal connection is on."""
-        if self.o.goal_connect and self.motion.check_motion(self.problem.start, self.goal):
-            return self.finish_at(0, with_goal=True)
-        return None
 
     def gated_iteration(self) -> SearchOutcome | None:
         self.progress.iterations += 1
