@@ -6,7 +6,7 @@
 name: suite
 description: paper maps, traps, mazes, narrow passages, clutter, 3D windows, MovingAI maps
 seed: 11
-runs: 5
+runs: 20
 mode: first_solution
 termination: {time_limit: 3.0}
 scenarios:
