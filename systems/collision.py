@@ -602,6 +602,9 @@ class DrakeMotionValidator(MotionValidator):
     """An uncovered stretch of at most this many gaps is sampled instead of bisected further."""
     _BALL_MEMORY = 256
     """Measured distances kept as balls that bound the distance near them (:meth:`_distance_at`)."""
+    _FIRST_BATCH = 1
+    """Coarse samples in the first batch after the ends and hints (then 2, 4, ...): a segment
+    that collides there stops after one sample instead of four (a batch costs the same per sample)."""
     _HITS = 16
     """Colliding samples remembered: a segment passing near one checks that place first."""
     _HINTS = 4
@@ -796,8 +799,8 @@ class DrakeMotionValidator(MotionValidator):
         # Then the samples nearest to where recent segments collided: the links of a
         # farthest-first search fan out from one origin and mostly hit the same obstacle.
         hints = self._hint_samples(a, d, n)
-        if hints.size:
-            if not self._all_free(a + (hints / n)[:, None] * d):
+        for k in hints.tolist():  # one at a time: the nearest hit's sample usually collides
+            if not self._all_free((a + (k / n) * d)[None]):
                 return False
         if known is not None and coarse.size == order.size:
             return self._sample_stretch(a, d, span, *known)
@@ -805,7 +808,7 @@ class DrakeMotionValidator(MotionValidator):
             rest = coarse[2:][~np.isin(coarse[2:], hints)]  # the hints are checked already
         else:
             rest = coarse[2:]
-        first, chunk = 0, 4
+        first, chunk = 0, self._FIRST_BATCH
         while first < rest.size:
             t = rest[first: first + chunk] / n
             if not self._all_free(a + t[:, None] * d):
@@ -832,16 +835,20 @@ class DrakeMotionValidator(MotionValidator):
 
     def _hint_samples(self, a, d, n) -> np.ndarray:
         """Interior sample indices (of 0..n) nearest to the remembered colliding samples that lie
-        within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``."""
+        within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``,
+        the sample of the hit nearest the segment first."""
         used = self._hits_used
         if not used or n < 2:
             return np.zeros(0, dtype=np.int64)
         h = self._hits[:used]
         dd = float(d @ d)
         t = np.clip((h - a) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(used)
-        near = self._displacement(np.abs(a + t[:, None] * d - h)) < self._HINT_RADIUS
-        k = np.unique(np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64))
-        return k[: self._HINTS]
+        off = self._displacement(np.abs(a + t[:, None] * d - h))
+        near = np.nonzero(off < self._HINT_RADIUS)[0]
+        near = near[np.argsort(off[near], kind="stable")]  # the nearest hit first
+        k = np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64)
+        _, first = np.unique(k, return_index=True)
+        return k[np.sort(first)][: self._HINTS]
 
     def _free_at(self, x) -> bool:
         """The raised-padding check of one configuration, remembered."""
