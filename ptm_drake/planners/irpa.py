@@ -69,7 +69,7 @@ from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
-from ptm_drake.postprocess import refine
+from ptm_drake.postprocess import EXPENSIVE_MIN_GAIN, refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
 from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
@@ -889,13 +889,23 @@ class _Search:
         if sensors is not None and (o.backtracking or o.dead_zone_simplification):
             path, self.extra["refine_lengths"] = self._refine(
                 raw, sensors.covered, backtracking=o.backtracking, dead_zone_simplification=o.dead_zone_simplification)
-            if o.dead_zone_backtracking and o.backtracking:
+            if o.dead_zone_backtracking and o.backtracking and self._last_round_paid(self.extra["refine_lengths"]):
                 # The dead-zone waypoints marked: backtracking from them as from the covered ones.
                 path, self.extra["dead_zone_backtracking_lengths"] = self._refine(
                     path, lambda points: ~sensors.covered(points), backtracking=True, dead_zone_simplification=False)
         self.extra["sensors"] = 0 if sensors is None else len(sensors)
         return SearchOutcome(Status.EXACT_SOLUTION, path, self.trees, search_time, raw_path=raw, extra=self.extra,
                              certified_motions=self.extra["certified_motions"])
+
+    def _last_round_paid(self, lengths: list[float]) -> bool:
+        """Whether refinement's last round gained at least ``EXPENSIVE_MIN_GAIN`` of the length
+        with an expensive validator (always with a cheap one, or when no round ran): the
+        dead-zone backtracking pass is more rounds of refinement, and refine stops after a round
+        that gained less (on the robot, paper-2d base, seeds 0-7, the pass cost 44 ms of a
+        350 ms solve for 0.28 of 55.6; docs/drake.md)."""
+        if not getattr(self.motion, "expensive", False) or len(lengths) < 2:
+            return True
+        return lengths[-2] - lengths[-1] >= EXPENSIVE_MIN_GAIN * lengths[-2]
 
     def _refine(self, path, covered, *, backtracking: bool, dead_zone_simplification: bool):
         """postprocess.refine with IRPA's lengths and the time budget: (path, lengths per round)."""
