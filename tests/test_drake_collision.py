@@ -428,3 +428,35 @@ def test_probed_ends_leave_only_the_middle_to_sample():
     assert probed.motion.samples_checked < plain.motion.samples_checked
     for p, q in zip(a[accepted], b[accepted]):
         assert _dense_path_free(probed, np.stack([p, q]), spacing=0.005)
+
+
+def test_a_segment_near_a_remembered_hit_stops_at_the_nearest_one(base_problem):
+    # Remembered colliding samples are tried one at a time, the one nearest the segment first:
+    # across box_3 (x in [26, 28]) the segment is rejected at that sample, after its two ends,
+    # and the farther hint (in free space near its start) is never checked.
+    motion = base_problem.motion
+    motion._remember_hit(np.array([24.6, 10.4, 0.0]))  # 0.4 m off the segment, in free space
+    motion._remember_hit(np.array([27.0, 10.05, 0.0]))  # inside box_3, 0.05 m off
+    samples = motion.samples_checked
+    assert not motion.check_motion([24.0, 10.0, 0.0], [30.0, 10.0, 0.0])
+    assert motion.samples_checked - samples == 3
+
+
+def test_irpa_on_the_robot_skips_the_dead_zone_pass_after_a_round_that_did_not_pay(paper_2d):
+    # With an expensive validator refinement stops after a round that gained less than
+    # EXPENSIVE_MIN_GAIN, and the dead-zone backtracking pass (more rounds) is not started then;
+    # with a cheap one (the toy map) it still runs. Either path passes the motion validator.
+    from ptm_drake.postprocess import EXPENSIVE_MIN_GAIN
+    from ptm_drake.scenario import build_problem
+    from ptm_drake.systems.scene import make_scenario_drake_problem
+
+    robot = make_scenario_drake_problem("paper-2d", joints="base")
+    result = make_planner("irpa", rng=0).solve(robot, TimeLimit(20.0))
+    assert result.success
+    lengths = result.extra["refine_lengths"]
+    assert len(lengths) >= 2 and lengths[-2] - lengths[-1] < EXPENSIVE_MIN_GAIN * lengths[-2]
+    assert "dead_zone_backtracking_lengths" not in result.extra
+    assert robot.motion.check_motions(result.path[:-1], result.path[1:]).all()
+    toy = build_problem(paper_2d)
+    result = make_planner("irpa", rng=0).solve(toy, TimeLimit(20.0))
+    assert result.success and "dead_zone_backtracking_lengths" in result.extra
