@@ -750,15 +750,14 @@ class DrakeMotionValidator(MotionValidator):
             return False
         a, u, uu = self._accepted_a[:used], self._accepted_u[:used], self._accepted_uu[:used]
         tol2 = (self._ON_SEGMENT / self._unit_bound) ** 2
-        ok = None
-        for p in (c, d):
+        for p in (c, d):  # the segments near c, then which of those are near d too
             w = p - a
             t = np.minimum(np.maximum(np.einsum("kd,kd->k", w, u) / uu, 0.0), 1.0)
             off = w - t[:, None] * u
-            near = np.einsum("kd,kd->k", off, off) <= tol2
-            ok = near if ok is None else ok & near
-            if not ok.any():
+            near = np.flatnonzero(np.einsum("kd,kd->k", off, off) <= tol2)
+            if not near.size:
                 return False
+            a, u, uu = a[near], u[near], uu[near]
         return True
 
     def _free(self, states) -> list[bool]:
@@ -799,12 +798,12 @@ class DrakeMotionValidator(MotionValidator):
         # Then the samples nearest to where recent segments collided: the links of a
         # farthest-first search fan out from one origin and mostly hit the same obstacle.
         hints = self._hint_samples(a, d, n)
-        for k in hints.tolist():  # one at a time: the nearest hit's sample usually collides
+        for k in hints:  # one at a time: the nearest hit's sample usually collides
             if not self._all_free((a + (k / n) * d)[None]):
                 return False
         if known is not None and coarse.size == order.size:
             return self._sample_stretch(a, d, span, *known)
-        if hints.size:
+        if hints:
             rest = coarse[2:][~np.isin(coarse[2:], hints)]  # the hints are checked already
         else:
             rest = coarse[2:]
@@ -833,22 +832,28 @@ class DrakeMotionValidator(MotionValidator):
         self._hit_next = (k + 1) % self._HITS
         self._hits_used = max(self._hits_used, k + 1)
 
-    def _hint_samples(self, a, d, n) -> np.ndarray:
+    def _hint_samples(self, a, d, n) -> list[int]:
         """Interior sample indices (of 0..n) nearest to the remembered colliding samples that lie
         within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``,
         the sample of the hit nearest the segment first."""
         used = self._hits_used
         if not used or n < 2:
-            return np.zeros(0, dtype=np.int64)
+            return []
         h = self._hits[:used]
         dd = float(d @ d)
         t = np.clip((h - a) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(used)
         off = self._displacement(np.abs(a + t[:, None] * d - h))
-        near = np.nonzero(off < self._HINT_RADIUS)[0]
+        near = np.flatnonzero(off < self._HINT_RADIUS)
+        if not near.size:
+            return []
         near = near[np.argsort(off[near], kind="stable")]  # the nearest hit first
-        k = np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64)
-        _, first = np.unique(k, return_index=True)
-        return k[np.sort(first)][: self._HINTS]
+        hints: list[int] = []
+        for k in np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64).tolist():
+            if k not in hints:
+                hints.append(k)
+                if len(hints) == self._HINTS:
+                    break
+        return hints
 
     def _free_at(self, x) -> bool:
         """The raised-padding check of one configuration, remembered."""
