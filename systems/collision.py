@@ -429,6 +429,9 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         every :meth:`clearance_and_inhibition` query of a rigid robot: the motion validator's
         clearance balls reuse them (:func:`robot_validators`)."""
 
+    _SELF_FIRST = 0.1
+    """Influence distance (m) of the first self-distance query of :meth:`_near_values`."""
+
     def _clearance_and_inhibition(self, states, band):
         """IRPA's query, the same values as from :meth:`obstacle_clearances`, without sorting
         pairs into obstacles when none is within the inhibition band (pairs are then just
@@ -470,7 +473,12 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         """(clearance, inhibition) at plant configuration q from the pairs closer than ``near``
         (padded), asked of two clones, robot-environment and robot-robot pairs apart (the
         robot-robot distances need no sorting into obstacles); None when no pair is that close."""
-        rc_self = self._self_distance.CalcRobotClearance(q, near)
+        # The least self distance is nearly always a few centimetres (the folded arm): asked
+        # within _SELF_FIRST first (about 60 instead of 150 us), within ``near`` only when no
+        # pair is that close. The same least distance either way.
+        rc_self = self._self_distance.CalcRobotClearance(q, min(near, self._SELF_FIRST))
+        if not rc_self.size() and near > self._SELF_FIRST:
+            rc_self = self._self_distance.CalcRobotClearance(q, near)
         rc_env = self._env_distance.CalcRobotClearance(q, near)
         d_self = float(np.min(rc_self.distances())) if rc_self.size() else math.inf
         env = np.full(self._n_env, math.inf)
