@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -424,6 +425,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         if self.self_collision:  # IRPA's query near obstacles: the two kinds of pairs apart
             self._env_distance = _environment_only(checker)
             self._self_distance = _robot_only(checker)
+        self._probes: dict[bytes, tuple[float, float]] = {}
         self.distance_listener = None
         """Called as ``(state, d)`` with the least padded robot-environment distance d (m) of
         every :meth:`clearance_and_inhibition` query of a rigid robot: the motion validator's
@@ -446,28 +448,39 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         q = self.subspace.full(states)
         clearance = np.empty(len(q))
         inhibition = np.zeros(len(q))
+        for n in range(len(q)):
+            key = states[n].tobytes() + struct.pack("d", band)
+            values = self._probes.get(key)
+            if values is None:
+                if len(self._probes) >= self._PROBE_MEMORY:
+                    self._probes.clear()
+                values = self._probes[key] = self._probe(states[n], q[n], band)
+            clearance[n], inhibition[n] = values
+        return clearance, inhibition
+
+    _PROBE_MEMORY = 1 << 16
+    """IRPA's probes remembered per state and band: 6-7 % of them repeat one (the goal-biased
+    step from the same node), on every robot problem."""
+
+    def _probe(self, state, q, band) -> tuple[float, float]:
+        """(clearance, inhibition) at one state (plant configuration q): see
+        :meth:`_clearance_and_inhibition`."""
         cap = self.influence_distance
         far = (cap - self.motion_margin) / self.lipschitz >= band
         near = self.motion_margin + self.lipschitz * band  # padded distance below which a pair inhibits
-        near_first = self.self_collision and far and near > 0.0
-        for n in range(len(q)):
-            if near_first:
-                values = self._near_values(q[n], near, band)
-                if values is not None:
-                    clearance[n], inhibition[n] = values
-                    continue
-            rc = self._distance.CalcRobotClearance(q[n], cap)
-            least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
-            if self.distance_listener is not None:
-                self.distance_listener(states[n], least)
-            c = (least - self.motion_margin) / self.lipschitz
-            if far and c >= band:
-                clearance[n] = c
-            else:
-                full = self._columns(rc)
-                clearance[n] = full.min() if full.size else np.inf
-                inhibition[n] = np.maximum(band - full, 0.0).sum()
-        return clearance, inhibition
+        if self.self_collision and far and near > 0.0:
+            values = self._near_values(q, near, band)
+            if values is not None:
+                return values
+        rc = self._distance.CalcRobotClearance(q, cap)
+        least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
+        if self.distance_listener is not None:
+            self.distance_listener(state, least)
+        c = (least - self.motion_margin) / self.lipschitz
+        if far and c >= band:
+            return c, 0.0
+        full = self._columns(rc)
+        return (float(full.min()) if full.size else math.inf), float(np.maximum(band - full, 0.0).sum())
 
     def _near_values(self, q, near, band):
         """(clearance, inhibition) at plant configuration q from the pairs closer than ``near``
