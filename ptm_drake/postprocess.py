@@ -253,7 +253,7 @@ def refine(
                                   collinear_eps)
         else:
             new = _numpy_round(path, spacing, covered, _AcceptedLinks(motion), backtracking,
-                               dead_zone_simplification, collinear_eps)
+                               dead_zone_simplification, collinear_eps, min_gain)
         if new is None:
             break
         lengths.append(path_length(new))
@@ -263,12 +263,13 @@ def refine(
     return path, lengths
 
 
-def _numpy_round(path, spacing, covered, links: _AcceptedLinks, backtracking, dead_zone_simplification, eps):
+def _numpy_round(path, spacing, covered, links: _AcceptedLinks, backtracking, dead_zone_simplification, eps,
+                 min_gain=0.0):
     """One round of :func:`refine` on the numpy route: its path, or None when the round is dropped."""
     dense, vertex_idx = _densify_with_vertices(path, spacing)
     seen = covered(dense) if covered is not None else np.zeros(len(dense), dtype=bool)
     if backtracking:
-        keep_idx = _backtrack_indices(dense, seen, links, vertex_idx)
+        keep_idx = _backtrack_indices(dense, seen, links, vertex_idx, min_gain)
         dense, seen = dense[keep_idx], seen[keep_idx]
     if dead_zone_simplification:
         keep_idx = _dead_zone_indices(dense, ~seen, links)
@@ -338,13 +339,13 @@ def _compiled_round(loop, path, spacing, covered, motion, backtracking, dead_zon
 
 
 def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
-                       vertex_idx: np.ndarray | None = None) -> list[int]:
+                       vertex_idx: np.ndarray | None = None, min_gain: float = 0.0) -> list[int]:
     """Indices kept by backtracking; with ``vertex_idx`` (the resampled path's
     original corners) the farthest reachable point is searched in two stages:
     the farthest reachable corner, then the farthest reachable point on the
     segment after it. That checks a few dozen links per jump instead of every
     later point, and finds the same point unless visibility is lost and
-    regained within one segment."""
+    regained within one segment. ``min_gain``: see :func:`_farthest_reachable_two_stage`."""
     keep = [0]
     i = 0
     n = len(path)
@@ -354,12 +355,19 @@ def _backtrack_indices(path: np.ndarray, marked: np.ndarray, motion: MotionValid
         elif vertex_idx is None:
             i = _farthest_reachable(path, i, motion)
         else:
-            i = _farthest_reachable_two_stage(path, i, motion, vertex_idx)
+            i = _farthest_reachable_two_stage(path, i, motion, vertex_idx, min_gain)
         keep.append(i)
     return keep
 
 
-def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
+def _farthest_reachable_two_stage(path, i, motion, vertex_idx, min_gain: float = 0.0) -> int:
+    """The farthest reachable corner k from point i, then the farthest reachable point on the
+    segment after it. With an expensive validator that second stage bisects, and is skipped when
+    it cannot pay: any point p of the segment c_k -> c_k+1 shortens the path through c_k by at
+    most |i c_k| + |c_k c_k+1| - |i c_k+1| (the triangle inequality), and when that is less than
+    ``min_gain`` of the jump |i c_k| (refine's least worthwhile gain, ``EXPENSIVE_MIN_GAIN``)
+    the jump ends at c_k (robot, IRPA, seeds 0-9: 13 % fewer samples on paper-2d base, median
+    path 55.61 -> 55.56, mean 56.61 -> 56.60; docs/drake.md)."""
     corners = vertex_idx[vertex_idx > i]
     k = _farthest_valid(path[i], path[corners], motion)
     if k is None:
@@ -367,6 +375,10 @@ def _farthest_reachable_two_stage(path, i, motion, vertex_idx) -> int:
     best = int(corners[k])
     if k + 1 < len(corners):
         if getattr(motion, "expensive", False):
+            o, c, c_next = path[i], path[best], path[int(corners[k + 1])]
+            jump = math.dist(o, c)
+            if jump + math.dist(c, c_next) - math.dist(o, c_next) < min_gain * jump:
+                return best
             # The link to corner k is valid and the one to corner k + 1 is not: bisect the
             # points between them (log2 of their number links instead of up to all of them).
             # The same point as the farthest-first scan unless visibility is lost and regained

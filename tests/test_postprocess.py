@@ -308,3 +308,25 @@ def test_the_numpy_rounds_final_check_skips_accepted_links_with_the_same_path(mo
     np.testing.assert_array_equal(path, every_path)
     assert lengths == every_lengths and len(lengths) > 1
     assert 0 < checks < every_checks
+
+
+def test_an_expensive_validator_skips_a_bisection_that_cannot_pay():
+    # From o the farthest reachable corner is c (just past the wall's top corner) and the next
+    # one is hidden behind it; o, c and the next corner are nearly collinear, so no point of the
+    # segment after c can shorten the path through c by min_gain of the jump |o c|: the jump
+    # ends at c. Without min_gain the bisection finds a farther point on that segment.
+    from ptm_drake.postprocess import _backtrack_indices, _densify_with_vertices
+
+    space = RealVectorSpace(np.zeros(2), np.array([30.0, 10.0]))
+    obstacles = ObstacleSet(2, boxes=[Box((4.0, 0.0), (6.0, 6.0))], safe_distance=0.2)
+    path = np.array([[1.0, 6.5], [6.3, 6.3], [25.0, 5.0]])
+    dense, vertex_idx = _densify_with_vertices(path, 0.5)
+    marked = np.ones(len(dense), dtype=bool)
+    motion = _Expensive(space, obstacles)
+    assert motion.check_motion(path[0], path[1]) and not motion.check_motion(path[0], path[2])
+    skipped = _backtrack_indices(dense, marked, motion, vertex_idx, min_gain=0.02)
+    bisected = _backtrack_indices(dense, marked, motion, vertex_idx, min_gain=0.0)
+    assert skipped[1] == vertex_idx[1]
+    assert vertex_idx[1] < bisected[1] < vertex_idx[2]
+    for keep in (skipped, bisected):
+        assert _valid(dense[keep], obstacles)
