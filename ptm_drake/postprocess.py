@@ -149,7 +149,7 @@ def _dead_zone_indices(path: np.ndarray, dead: np.ndarray, motion: MotionValidat
 
 
 def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
-                fractions: tuple[float, ...] = CORNER_FRACTIONS) -> np.ndarray:
+                fractions: tuple[float, ...] = CORNER_FRACTIONS, min_gain: float = 0.0) -> np.ndarray:
     """Replace each marked interior corner V by two points on its edges.
 
     V's neighbours U and W give u = V + f (U - V) and w = V + f (W - V); the
@@ -159,6 +159,11 @@ def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
     obstacle; cutting corners moves the waypoints onto the obstacle boundary.
     With f <= 1/2 the new points of neighbouring corners never cross, so all
     corners are cut at once, with one batched motion query.
+
+    With an expensive validator a corner whose best cut (the largest fraction: the others gain
+    less) would shorten its two half-edges by less than ``min_gain`` of their length is not
+    tried (robot, IRPA, seeds 0-9, min_gain 0.02: 19 % fewer samples on paper-2d base for
+    paths 0.2-0.4 % longer; docs/drake.md).
     """
     n = len(path)
     if n < 3:
@@ -175,7 +180,9 @@ def cut_corners(path: np.ndarray, marked: np.ndarray, motion: MotionValidator,
         # Largest fraction first, one link at a time: the same choice, fewer sampled segments.
         first = np.zeros(k.size, dtype=int)
         cut = np.zeros(k.size, dtype=bool)
-        for j in range(k.size):
+        half_edges = np.linalg.norm(u[0] - v, axis=1) + np.linalg.norm(w[0] - v, axis=1)
+        pays = half_edges - np.linalg.norm(w[0] - u[0], axis=1) >= min_gain * half_edges
+        for j in np.flatnonzero(pays):
             fi = motion.first_valid(u[:, j], w[:, j])
             if fi is not None:
                 first[j], cut[j] = fi, True
@@ -275,7 +282,7 @@ def _numpy_round(path, spacing, covered, links: _AcceptedLinks, backtracking, de
         keep_idx = _dead_zone_indices(dense, ~seen, links)
         dense, seen = dense[keep_idx], seen[keep_idx]
     if backtracking:
-        dense = cut_corners(dense, seen, links)
+        dense = cut_corners(dense, seen, links, min_gain=min_gain)
     new = _drop_collinear(dense, links, eps)
     # A round's pieces of earlier segments were never asked about as such: a round is kept
     # only when the motion validator accepts every segment of its result.

@@ -167,13 +167,16 @@ def test_an_expensive_validator_stops_refining_when_a_round_gains_little(seed):
                       np.array([0.5, 0.5]), np.array([19.5, 19.5]), 0.1)
     raw = make_planner("rrt_connect", rng=rng).solve(problem, TimeLimit(5.0)).path
     sensors = SensorField(rng.uniform(0, 20, (5, 2)), rng.uniform(2, 6, 5))
-    dut, lengths = refine(raw, _Expensive(space, obstacles), covered=sensors.covered)
-    _, lengths_all = refine(raw, _Expensive(space, obstacles), covered=sensors.covered, min_gain=0.0)
+    # min_gain also skips the steps of a round that cannot gain that much (a bisection, a corner
+    # cut): fewer checks, and every round but the last gained at least EXPENSIVE_MIN_GAIN.
+    motion, motion_all = _Expensive(space, obstacles), _Expensive(space, obstacles)
+    dut, lengths = refine(raw, motion, covered=sensors.covered)
+    _, lengths_all = refine(raw, motion_all, covered=sensors.covered, min_gain=0.0)
     assert _valid(dut, obstacles)
     assert len(lengths) <= len(lengths_all)
-    assert lengths == lengths_all[: len(lengths)]  # the same rounds, fewer of them
+    assert motion.motion_checks < motion_all.motion_checks
     gains = -np.diff(lengths) / np.asarray(lengths[:-1])
-    assert np.all(gains[:-1] >= EXPENSIVE_MIN_GAIN)
+    assert np.all(gains[:-1] >= EXPENSIVE_MIN_GAIN) and gains[-1] < EXPENSIVE_MIN_GAIN
 
 
 def _random_world(rng, dim):
@@ -330,3 +333,19 @@ def test_an_expensive_validator_skips_a_bisection_that_cannot_pay():
     assert vertex_idx[1] < bisected[1] < vertex_idx[2]
     for keep in (skipped, bisected):
         assert _valid(dense[keep], obstacles)
+
+
+def test_an_expensive_validator_cuts_only_corners_that_can_pay(wall_world):
+    # A nearly straight corner in free space: its best cut shortens its half-edges by far less
+    # than min_gain of their length, so with min_gain it is not tried (no motion check); the
+    # sharp corner next to it is cut either way.
+    _, obstacles = wall_world
+    motion = _Expensive(RealVectorSpace(np.zeros(2), np.array([10.0, 10.0])), obstacles)
+    path = np.array([[1.0, 8.0], [5.0, 8.05], [9.0, 8.0], [9.0, 9.5]])
+    marked = np.ones(len(path), dtype=bool)
+    dut = cut_corners(path, marked, motion, min_gain=0.02)
+    checks = motion.motion_checks
+    assert np.array_equal(dut[:2], path[:2]) and len(dut) == len(path) + 1  # only (9, 8) is cut
+    assert checks == 1
+    assert len(cut_corners(path, marked, motion)) == len(path) + 2  # both cut without min_gain
+    assert _valid(dut, obstacles)
