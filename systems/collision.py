@@ -419,6 +419,7 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         for k, b in enumerate(bodies):
             self._column[int(b.index())] = k
         self._n_env = len(bodies)
+        self._column_list, self._robot_body_list = self._column.tolist(), self._robot_body.tolist()
         # Least distances without per-pair bookkeeping: with a rigid robot its self pairs are
         # filtered out, else every reported pair counts (the "self" column is a column too).
         self._distance = checker if self.self_collision else _environment_only(checker)
@@ -526,18 +527,19 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         """(M,) clearances from one ``CalcRobotClearance`` result (of the plain checker, or of
         :attr:`_distance`, which reports the same robot-environment pairs)."""
         m = self._n_env + (1 if self.self_collision else 0)
-        out = np.full(m, self.influence_distance)
+        out = [self.influence_distance] * m
         if rc.size():
-            d = np.asarray(rc.distances(), dtype=float).reshape(-1)
-            other = np.array(list(map(int, rc.other_indices())), dtype=np.int64)
-            # A robot-robot pair names a robot body as its other body (cheaper than its type).
-            is_env = ~self._robot_body[other]
-            col = self._column[other]
-            keep = is_env & (col >= 0)
-            np.minimum.at(out, col[keep], d[keep])
-            if self.self_collision and (~is_env).any():
-                out[-1] = min(out[-1], float(d[~is_env].min()))
-        return (out - self.motion_margin) / self.lipschitz
+            # A plain loop: a result holds a dozen or so pairs, too few for numpy to pay.
+            column, robot_body = self._column_list, self._robot_body_list
+            for dist, other in zip(np.asarray(rc.distances(), dtype=float).reshape(-1).tolist(),
+                                   map(int, rc.other_indices())):
+                # A robot-robot pair names a robot body as its other body (cheaper than its type).
+                k = -1 if robot_body[other] else column[other]
+                if k < 0 and robot_body[other] and self.self_collision:
+                    k = m - 1
+                if k >= 0 and dist < out[k]:
+                    out[k] = dist
+        return (np.array(out) - self.motion_margin) / self.lipschitz
 
     def _clearance(self, states) -> np.ndarray:
         """(N,) least clearance in planning-space units; > 0 means no contact within it."""
@@ -712,6 +714,16 @@ class DrakeMotionValidator(MotionValidator):
         """(N,) upper bound on how far any robot point moves along each segment (m)."""
         return self._displacement(np.abs(np.atleast_2d(b) - np.atleast_2d(a)))
 
+    def _span(self, d) -> float:
+        """displacement_bound of one segment a -> a + d, in plain floats (the same sum, in the
+        same order as :meth:`_displacement`'s row product, up to rounding of the last bit)."""
+        w = np.abs(d)
+        out = float(w @ self._rotation_weights)
+        if self._translation.size:
+            t = w[self._translation_slice]
+            out += math.sqrt(float(t @ t))
+        return out
+
     def _displacement(self, w) -> np.ndarray:
         """displacement_bound for absolute coordinate differences w (N, dim)."""
         out = w @ self._rotation_weights
@@ -802,7 +814,7 @@ class DrakeMotionValidator(MotionValidator):
         if a.tobytes() > b.tobytes():
             a, b = b, a
         d = b - a
-        span = float(self.displacement_bound(a, b)[0])  # robot motion (m) along the whole segment
+        span = self._span(d)  # robot motion (m) along the whole segment
         gap = self._gap
         n = max(1, math.ceil(span / gap))
         order = _bisection_order(n)
@@ -862,14 +874,15 @@ class DrakeMotionValidator(MotionValidator):
             return []
         h = self._hits[:used]
         dd = float(d @ d)
-        t = np.clip((h - a) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(used)
+        t = np.minimum(np.maximum((h - a) @ d / dd, 0.0), 1.0) if dd > 0 else np.zeros(used)
         off = self._displacement(np.abs(a + t[:, None] * d - h))
         near = np.flatnonzero(off < self._HINT_RADIUS)
         if not near.size:
             return []
         near = near[np.argsort(off[near], kind="stable")]  # the nearest hit first
         hints: list[int] = []
-        for k in np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64).tolist():
+        for k in np.rint(t[near] * n).astype(np.int64).tolist():
+            k = min(max(k, 1), n - 1)
             if k not in hints:
                 hints.append(k)
                 if len(hints) == self._HINTS:
