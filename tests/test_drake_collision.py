@@ -460,3 +460,28 @@ def test_irpa_on_the_robot_skips_the_dead_zone_pass_after_a_round_that_did_not_p
     toy = build_problem(paper_2d)
     result = make_planner("irpa", rng=0).solve(toy, TimeLimit(20.0))
     assert result.success and "dead_zone_backtracking_lengths" in result.extra
+
+
+def test_a_repeated_probe_asks_no_new_distance_query(base_problem):
+    # IRPA probes the same state again when its goal-biased step from one node repeats: the
+    # answer is remembered per state and band, with the same values.
+    validity = base_problem.validity
+
+    class Counting:
+        def __init__(self, inner):
+            self.inner, self.queries = inner, 0
+
+        def CalcRobotClearance(self, q, influence):
+            self.queries += 1
+            return self.inner.CalcRobotClearance(q, influence)
+
+    validity._distance = counting = Counting(validity._distance)
+    x = np.array([[12.0, 9.0, 0.3], [30.0, 5.0, 1.0]])
+    first = validity.clearance_and_inhibition(x, 1.0)
+    assert counting.queries == 2
+    again = validity.clearance_and_inhibition(x, 1.0)
+    assert counting.queries == 2
+    np.testing.assert_array_equal(first[0], again[0])
+    np.testing.assert_array_equal(first[1], again[1])
+    validity.clearance_and_inhibition(x[:1], 0.5)  # another band: asked again
+    assert counting.queries == 3
