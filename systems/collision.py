@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -418,16 +419,21 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         for k, b in enumerate(bodies):
             self._column[int(b.index())] = k
         self._n_env = len(bodies)
+        self._column_list, self._robot_body_list = self._column.tolist(), self._robot_body.tolist()
         # Least distances without per-pair bookkeeping: with a rigid robot its self pairs are
         # filtered out, else every reported pair counts (the "self" column is a column too).
         self._distance = checker if self.self_collision else _environment_only(checker)
         if self.self_collision:  # IRPA's query near obstacles: the two kinds of pairs apart
             self._env_distance = _environment_only(checker)
             self._self_distance = _robot_only(checker)
+        self._probes: dict[bytes, tuple[float, float]] = {}
         self.distance_listener = None
         """Called as ``(state, d)`` with the least padded robot-environment distance d (m) of
         every :meth:`clearance_and_inhibition` query of a rigid robot: the motion validator's
         clearance balls reuse them (:func:`robot_validators`)."""
+
+    _SELF_FIRST = 0.1
+    """Influence distance (m) of the first self-distance query of :meth:`_near_values`."""
 
     def _clearance_and_inhibition(self, states, band):
         """IRPA's query, the same values as from :meth:`obstacle_clearances`, without sorting
@@ -443,34 +449,50 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         q = self.subspace.full(states)
         clearance = np.empty(len(q))
         inhibition = np.zeros(len(q))
+        for n in range(len(q)):
+            key = states[n].tobytes() + struct.pack("d", band)
+            values = self._probes.get(key)
+            if values is None:
+                if len(self._probes) >= self._PROBE_MEMORY:
+                    self._probes.clear()
+                values = self._probes[key] = self._probe(states[n], q[n], band)
+            clearance[n], inhibition[n] = values
+        return clearance, inhibition
+
+    _PROBE_MEMORY = 1 << 16
+    """IRPA's probes remembered per state and band: 6-7 % of them repeat one (the goal-biased
+    step from the same node), on every robot problem."""
+
+    def _probe(self, state, q, band) -> tuple[float, float]:
+        """(clearance, inhibition) at one state (plant configuration q): see
+        :meth:`_clearance_and_inhibition`."""
         cap = self.influence_distance
         far = (cap - self.motion_margin) / self.lipschitz >= band
         near = self.motion_margin + self.lipschitz * band  # padded distance below which a pair inhibits
-        near_first = self.self_collision and far and near > 0.0
-        for n in range(len(q)):
-            if near_first:
-                values = self._near_values(q[n], near, band)
-                if values is not None:
-                    clearance[n], inhibition[n] = values
-                    continue
-            rc = self._distance.CalcRobotClearance(q[n], cap)
-            least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
-            if self.distance_listener is not None:
-                self.distance_listener(states[n], least)
-            c = (least - self.motion_margin) / self.lipschitz
-            if far and c >= band:
-                clearance[n] = c
-            else:
-                full = self._columns(rc)
-                clearance[n] = full.min() if full.size else np.inf
-                inhibition[n] = np.maximum(band - full, 0.0).sum()
-        return clearance, inhibition
+        if self.self_collision and far and near > 0.0:
+            values = self._near_values(q, near, band)
+            if values is not None:
+                return values
+        rc = self._distance.CalcRobotClearance(q, cap)
+        least = min(float(np.min(rc.distances())), cap) if rc.size() else cap
+        if self.distance_listener is not None:
+            self.distance_listener(state, least)
+        c = (least - self.motion_margin) / self.lipschitz
+        if far and c >= band:
+            return c, 0.0
+        full = self._columns(rc)
+        return (float(full.min()) if full.size else math.inf), float(np.maximum(band - full, 0.0).sum())
 
     def _near_values(self, q, near, band):
         """(clearance, inhibition) at plant configuration q from the pairs closer than ``near``
         (padded), asked of two clones, robot-environment and robot-robot pairs apart (the
         robot-robot distances need no sorting into obstacles); None when no pair is that close."""
-        rc_self = self._self_distance.CalcRobotClearance(q, near)
+        # The least self distance is nearly always a few centimetres (the folded arm): asked
+        # within _SELF_FIRST first (about 60 instead of 150 us), within ``near`` only when no
+        # pair is that close. The same least distance either way.
+        rc_self = self._self_distance.CalcRobotClearance(q, min(near, self._SELF_FIRST))
+        if not rc_self.size() and near > self._SELF_FIRST:
+            rc_self = self._self_distance.CalcRobotClearance(q, near)
         rc_env = self._env_distance.CalcRobotClearance(q, near)
         d_self = float(np.min(rc_self.distances())) if rc_self.size() else math.inf
         env = np.full(self._n_env, math.inf)
@@ -505,18 +527,19 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
         """(M,) clearances from one ``CalcRobotClearance`` result (of the plain checker, or of
         :attr:`_distance`, which reports the same robot-environment pairs)."""
         m = self._n_env + (1 if self.self_collision else 0)
-        out = np.full(m, self.influence_distance)
+        out = [self.influence_distance] * m
         if rc.size():
-            d = np.asarray(rc.distances(), dtype=float).reshape(-1)
-            other = np.array(list(map(int, rc.other_indices())), dtype=np.int64)
-            # A robot-robot pair names a robot body as its other body (cheaper than its type).
-            is_env = ~self._robot_body[other]
-            col = self._column[other]
-            keep = is_env & (col >= 0)
-            np.minimum.at(out, col[keep], d[keep])
-            if self.self_collision and (~is_env).any():
-                out[-1] = min(out[-1], float(d[~is_env].min()))
-        return (out - self.motion_margin) / self.lipschitz
+            # A plain loop: a result holds a dozen or so pairs, too few for numpy to pay.
+            column, robot_body = self._column_list, self._robot_body_list
+            for dist, other in zip(np.asarray(rc.distances(), dtype=float).reshape(-1).tolist(),
+                                   map(int, rc.other_indices())):
+                # A robot-robot pair names a robot body as its other body (cheaper than its type).
+                k = -1 if robot_body[other] else column[other]
+                if k < 0 and robot_body[other] and self.self_collision:
+                    k = m - 1
+                if k >= 0 and dist < out[k]:
+                    out[k] = dist
+        return (np.array(out) - self.motion_margin) / self.lipschitz
 
     def _clearance(self, states) -> np.ndarray:
         """(N,) least clearance in planning-space units; > 0 means no contact within it."""
@@ -602,6 +625,9 @@ class DrakeMotionValidator(MotionValidator):
     """An uncovered stretch of at most this many gaps is sampled instead of bisected further."""
     _BALL_MEMORY = 256
     """Measured distances kept as balls that bound the distance near them (:meth:`_distance_at`)."""
+    _FIRST_BATCH = 1
+    """Coarse samples in the first batch after the ends and hints (then 2, 4, ...): a segment
+    that collides there stops after one sample instead of four (a batch costs the same per sample)."""
     _HITS = 16
     """Colliding samples remembered: a segment passing near one checks that place first."""
     _HINTS = 4
@@ -688,6 +714,16 @@ class DrakeMotionValidator(MotionValidator):
         """(N,) upper bound on how far any robot point moves along each segment (m)."""
         return self._displacement(np.abs(np.atleast_2d(b) - np.atleast_2d(a)))
 
+    def _span(self, d) -> float:
+        """displacement_bound of one segment a -> a + d, in plain floats (the same sum, in the
+        same order as :meth:`_displacement`'s row product, up to rounding of the last bit)."""
+        w = np.abs(d)
+        out = float(w @ self._rotation_weights)
+        if self._translation.size:
+            t = w[self._translation_slice]
+            out += math.sqrt(float(t @ t))
+        return out
+
     def _displacement(self, w) -> np.ndarray:
         """displacement_bound for absolute coordinate differences w (N, dim)."""
         out = w @ self._rotation_weights
@@ -747,15 +783,14 @@ class DrakeMotionValidator(MotionValidator):
             return False
         a, u, uu = self._accepted_a[:used], self._accepted_u[:used], self._accepted_uu[:used]
         tol2 = (self._ON_SEGMENT / self._unit_bound) ** 2
-        ok = None
-        for p in (c, d):
+        for p in (c, d):  # the segments near c, then which of those are near d too
             w = p - a
             t = np.minimum(np.maximum(np.einsum("kd,kd->k", w, u) / uu, 0.0), 1.0)
             off = w - t[:, None] * u
-            near = np.einsum("kd,kd->k", off, off) <= tol2
-            ok = near if ok is None else ok & near
-            if not ok.any():
+            near = np.flatnonzero(np.einsum("kd,kd->k", off, off) <= tol2)
+            if not near.size:
                 return False
+            a, u, uu = a[near], u[near], uu[near]
         return True
 
     def _free(self, states) -> list[bool]:
@@ -779,7 +814,7 @@ class DrakeMotionValidator(MotionValidator):
         if a.tobytes() > b.tobytes():
             a, b = b, a
         d = b - a
-        span = float(self.displacement_bound(a, b)[0])  # robot motion (m) along the whole segment
+        span = self._span(d)  # robot motion (m) along the whole segment
         gap = self._gap
         n = max(1, math.ceil(span / gap))
         order = _bisection_order(n)
@@ -796,16 +831,16 @@ class DrakeMotionValidator(MotionValidator):
         # Then the samples nearest to where recent segments collided: the links of a
         # farthest-first search fan out from one origin and mostly hit the same obstacle.
         hints = self._hint_samples(a, d, n)
-        if hints.size:
-            if not self._all_free(a + (hints / n)[:, None] * d):
+        for k in hints:  # one at a time: the nearest hit's sample usually collides
+            if not self._all_free((a + (k / n) * d)[None]):
                 return False
         if known is not None and coarse.size == order.size:
             return self._sample_stretch(a, d, span, *known)
-        if hints.size:
+        if hints:
             rest = coarse[2:][~np.isin(coarse[2:], hints)]  # the hints are checked already
         else:
             rest = coarse[2:]
-        first, chunk = 0, 4
+        first, chunk = 0, self._FIRST_BATCH
         while first < rest.size:
             t = rest[first: first + chunk] / n
             if not self._all_free(a + t[:, None] * d):
@@ -830,18 +865,29 @@ class DrakeMotionValidator(MotionValidator):
         self._hit_next = (k + 1) % self._HITS
         self._hits_used = max(self._hits_used, k + 1)
 
-    def _hint_samples(self, a, d, n) -> np.ndarray:
+    def _hint_samples(self, a, d, n) -> list[int]:
         """Interior sample indices (of 0..n) nearest to the remembered colliding samples that lie
-        within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``."""
+        within ``_HINT_RADIUS`` m of robot motion of the segment a -> a + d, at most ``_HINTS``,
+        the sample of the hit nearest the segment first."""
         used = self._hits_used
         if not used or n < 2:
-            return np.zeros(0, dtype=np.int64)
+            return []
         h = self._hits[:used]
         dd = float(d @ d)
-        t = np.clip((h - a) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(used)
-        near = self._displacement(np.abs(a + t[:, None] * d - h)) < self._HINT_RADIUS
-        k = np.unique(np.clip(np.rint(t[near] * n), 1, n - 1).astype(np.int64))
-        return k[: self._HINTS]
+        t = np.minimum(np.maximum((h - a) @ d / dd, 0.0), 1.0) if dd > 0 else np.zeros(used)
+        off = self._displacement(np.abs(a + t[:, None] * d - h))
+        near = np.flatnonzero(off < self._HINT_RADIUS)
+        if not near.size:
+            return []
+        near = near[np.argsort(off[near], kind="stable")]  # the nearest hit first
+        hints: list[int] = []
+        for k in np.rint(t[near] * n).astype(np.int64).tolist():
+            k = min(max(k, 1), n - 1)
+            if k not in hints:
+                hints.append(k)
+                if len(hints) == self._HINTS:
+                    break
+        return hints
 
     def _free_at(self, x) -> bool:
         """The raised-padding check of one configuration, remembered."""
