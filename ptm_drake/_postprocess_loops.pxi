@@ -13,8 +13,8 @@
 #   the round's final check skips the segments this round already asked about and stops at
 #   the first rejected one. Every segment tested is counted (MotionLoop.checks).
 # * greedy_cover: sensors.deploy_greedy's gains and greedy loop on exact integer counts
-#   (row prefix sums and difference rows instead of FFT convolutions; the reference's
-#   rounded convolutions are these integers).
+#   (row prefix sums for the initial gains, second-difference rows for each sensor's update,
+#   instead of FFT convolutions; the reference's rounded convolutions are these integers).
 
 from libc.math cimport ceil
 
@@ -315,8 +315,8 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         raise ValueError("greedy_cover: shapes")
     cdef Py_ssize_t row_len = padded[nd - 1], n_rows = 1, N, r, x, c, k, t, q, rq, xq, best_row, lo, hi
     cdef Py_ssize_t p1 = padded[1] if nd == 3 else 1, h0 = half[0], h1 = half[1] if nd == 3 else 0
-    cdef Py_ssize_t hl = half[nd - 1], n_spans = span_rows.shape[0], n_disc = 0, i0, i1, r0, r1, a0, b0, a1, b1
-    cdef int64_t unavailable = -(<int64_t>1 << 60), running, left = 0
+    cdef Py_ssize_t xa, xb, hl = half[nd - 1], n_spans = span_rows.shape[0], n_disc = 0, i0, i1, r0, r1, a0, b0, a1, b1
+    cdef int64_t unavailable = -(<int64_t>1 << 60), running, slope, left = 0
     for k in range(nd - 1):
         n_rows *= <Py_ssize_t>padded[k]
     N = n_rows * row_len
@@ -326,26 +326,31 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         n_disc += 2 * span_widths[k] + 1
     uncovered_arr = np.empty(N, dtype=np.uint8)
     score_arr = np.full(N, unavailable, dtype=np.int64)
-    prefix_arr = np.zeros((n_rows, row_len + 1), dtype=np.int64)
+    steps_arr = np.zeros((n_rows, row_len + 2), dtype=np.int64)
     row_max_arr = np.empty(n_rows, dtype=np.int64)
     cdef unsigned char[::1] uncovered = uncovered_arr
     cdef int64_t[::1] score = score_arr
-    cdef int64_t[:, ::1] prefix = prefix_arr  # row prefix sums of the free cells, then difference rows
+    cdef int64_t[:, ::1] steps = steps_arr  # second-difference rows of the gains' updates
     cdef int64_t[::1] row_max = row_max_arr
+    # The initial gains on 32-bit counts (a prefix sum is at most a row's length, a gain at
+    # most the padded grid's cells, < 2^31 within MAX_GRID_CELLS): half the memory traffic
+    # and twice the SIMD lanes of 64-bit ones, the same integers.
+    counts_arr = np.zeros((n_rows, row_len + 1), dtype=np.int32)
+    cdef int32_t[:, ::1] counts = counts_arr  # row prefix sums of the free cells
     for c in range(N):
         uncovered[c] = free_cells[c]
     for r in range(n_rows):
         for x in range(row_len):
-            prefix[r, x + 1] = prefix[r, x] + free_cells[r * row_len + x]
-        left += prefix[r, row_len]
+            counts[r, x + 1] = counts[r, x] + free_cells[r * row_len + x]
+        left += counts[r, row_len]
     # The gain of a free cell: the free cells in the disc around it, summed span by span over
     # whole rows (contiguous reads) for the cells of the unpadded grid.
-    gain_arr = np.zeros(N, dtype=np.int64)
-    cdef int64_t[::1] gains = gain_arr
+    gain_arr = np.zeros(N, dtype=np.int32)
+    cdef int32_t[::1] gains = gain_arr
     cdef Py_ssize_t n0 = <Py_ssize_t>padded[0] - 2 * h0, n1 = p1 - 2 * h1, lo_x = hl, hi_x = row_len - hl
-    cdef int64_t w_k
-    cdef int64_t* out_row
-    cdef const int64_t* span_row
+    cdef Py_ssize_t w_k
+    cdef int32_t* out_row
+    cdef const int32_t* span_row
     # Row by row, every span into the same output row (it stays in the L1 cache; spans
     # outermost streamed the whole gain array once per span: 1.99 -> 1.82 ms on a 45^3 padded grid).
     for i0 in range(h0, h0 + n0):
@@ -354,13 +359,12 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
             out_row = &gains[r * row_len]
             for k in range(n_spans):
                 w_k = span_widths[k]
-                span_row = &prefix[r + span_rows[k], 0]
+                span_row = &counts[r + span_rows[k], 0]
                 for x in range(lo_x, hi_x):
                     out_row[x] += span_row[x + w_k + 1] - span_row[x - w_k]
     for c in range(N):
         if free_cells[c]:
             score[c] = gains[c]
-    prefix_arr[:] = 0
     for r in range(n_rows):
         row_max[r] = unavailable
         for x in range(row_len):
@@ -397,31 +401,45 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         chosen.append(c)
         score[c] = unavailable
         r, x = c // row_len, c % row_len
-        # The newly covered cells leave the gain of every cell whose disc holds them: -1 on
-        # the spans around each, as difference rows.
+        # The newly covered cells leave the gain of every cell whose disc holds them. A run
+        # xa..xb of them in a row takes 1 from the cells xa - w .. xb + w of the row at each
+        # span's offset: a box per span in the rows' first differences, which the run writes
+        # as four entries of their second differences (it wrote two entries per cell and
+        # span: in free space a sensor's 515 cells made 83k writes, their 81 runs make 26k).
         for k in range(n_spans):
             rq = r + span_rows[k]
-            for xq in range(x - span_widths[k], x + span_widths[k] + 1):
-                q = rq * row_len + xq
-                if not uncovered[q]:
+            xq = x - span_widths[k]
+            while xq <= x + span_widths[k]:
+                if not uncovered[rq * row_len + xq]:
+                    xq += 1
                     continue
-                uncovered[q] = False
-                left -= 1
+                xa = xq
+                while xq <= x + span_widths[k] and uncovered[rq * row_len + xq]:
+                    uncovered[rq * row_len + xq] = False
+                    xq += 1
+                xb = xq - 1
+                left -= xb - xa + 1
                 for t in range(n_spans):
-                    prefix[rq + span_rows[t], xq - span_widths[t]] -= 1
-                    prefix[rq + span_rows[t], xq + span_widths[t] + 1] += 1
+                    # -1 on xa - w .. xb - w and +1 on xa + w + 1 .. xb + w + 1 (first differences)
+                    w_k = span_widths[t]
+                    steps[rq + span_rows[t], xa - w_k] -= 1
+                    steps[rq + span_rows[t], xb - w_k + 1] += 1
+                    steps[rq + span_rows[t], xa + w_k + 1] += 1
+                    steps[rq + span_rows[t], xb + w_k + 2] -= 1
         # Every changed score lies within twice the disc's half width of the sensor.
         i0, i1 = r // p1, r % p1
         a0, b0 = max(i0 - 2 * h0, 0), min(i0 + 2 * h0 + 1, <Py_ssize_t>padded[0])
         a1, b1 = max(i1 - 2 * h1, 0), min(i1 + 2 * h1 + 1, p1)
-        lo, hi = max(x - 2 * hl, 0), min(x + 2 * hl + 1, row_len)
+        lo, hi = max(x - 2 * hl, 0), min(x + 2 * hl + 2, row_len + 1)
         for r0 in range(a0, b0):
             for r1 in range(a1, b1):
                 rq = r0 * p1 + r1
+                slope = 0
                 running = 0
                 for xq in range(lo, hi + 1):
-                    running += prefix[rq, xq]
-                    prefix[rq, xq] = 0
+                    slope += steps[rq, xq]
+                    steps[rq, xq] = 0
+                    running += slope
                     if xq < row_len:
                         score[rq * row_len + xq] += running  # running: minus the newly covered cells
                 row_max[rq] = unavailable
