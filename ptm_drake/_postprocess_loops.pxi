@@ -303,6 +303,16 @@ def covered_points(positions, radii, points):
     return out_arr
 
 
+_cover_workspaces = []
+"""Spare workspaces of greedy_cover (int64 buffers). A call takes one and gives it back, so
+repeated deployments work in memory the process has touched already: the 2.3 MB of a 45^3
+padded grid, fresh, were ~400 page faults, ~1.3 ms of CPU on the bench machine (more than
+the initial gains)."""
+_COVER_WORKSPACES_KEPT = 2
+_COVER_WORKSPACE_WORDS = 1 << 23
+"""Workspaces up to 64 MiB are kept (a larger grid allocates its own each time)."""
+
+
 def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, const int64_t[::1] span_rows,
                  const int64_t[::1] span_widths, Py_ssize_t count, should_stop=None):
     """sensors.deploy_greedy's choice of cells, as flat indices into the padded grid
@@ -310,6 +320,44 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     grid's free cells ``free_cells`` with at least ``half`` empty cells around them). The disc
     is the union of the spans: row r + span_rows[s], columns x - span_widths[s] .. x +
     span_widths[s]. None when ``should_stop()`` said stop (asked between sensors)."""
+    if len(padded) not in (2, 3):
+        raise ValueError("greedy_cover: shapes")
+    cdef Py_ssize_t row_len = padded[len(padded) - 1], n_rows = 1, k
+    for k in range(len(padded) - 1):
+        n_rows *= <Py_ssize_t>padded[k]
+    words = _cover_words(n_rows, row_len)
+    workspace = _cover_workspaces.pop() if _cover_workspaces else None  # atomic under the GIL
+    if workspace is None or workspace.shape[0] < words:
+        workspace = np.empty(words, dtype=np.int64)
+    try:
+        return _greedy_cover(free_cells, padded, half, span_rows, span_widths, count, should_stop, workspace)
+    finally:
+        if workspace.shape[0] <= _COVER_WORKSPACE_WORDS and len(_cover_workspaces) < _COVER_WORKSPACES_KEPT:
+            _cover_workspaces.append(workspace)
+
+
+cdef Py_ssize_t _cover_words(Py_ssize_t n_rows, Py_ssize_t row_len) noexcept:
+    """int64 words of greedy_cover's arrays (in the order _cover_arrays carves them)."""
+    cdef Py_ssize_t n = n_rows * row_len
+    return n + n_rows * (row_len + 2) + n_rows + 2 * ((n_rows * (row_len + 1) + 1) // 2) + (n + 7) // 8
+
+
+def _cover_arrays(workspace, Py_ssize_t n_rows, Py_ssize_t row_len):
+    """(score, steps, row_max, counts, gains, uncovered) as views of ``workspace``."""
+    cdef Py_ssize_t n = n_rows * row_len, at = 0, half_words = (n_rows * (row_len + 1) + 1) // 2
+    out = []
+    for words, dtype, size in ((n, np.int64, n), (n_rows * (row_len + 2), np.int64, n_rows * (row_len + 2)),
+                               (n_rows, np.int64, n_rows), (half_words, np.int32, n_rows * (row_len + 1)),
+                               (half_words, np.int32, n_rows * (row_len + 1)), ((n + 7) // 8, np.uint8, n)):
+        out.append(workspace[at:at + words].view(dtype)[:size])
+        at += words
+    return out
+
+
+cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half,
+                          const int64_t[::1] span_rows, const int64_t[::1] span_widths, Py_ssize_t count,
+                          should_stop, workspace):
+    """greedy_cover in ``workspace`` (at least _cover_words int64 words)."""
     cdef int nd = len(padded)
     if nd not in (2, 3) or len(half) != nd or span_rows.shape[0] != span_widths.shape[0]:
         raise ValueError("greedy_cover: shapes")
@@ -324,47 +372,52 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         raise ValueError("greedy_cover: free_cells size")
     for k in range(n_spans):
         n_disc += 2 * span_widths[k] + 1
-    uncovered_arr = np.empty(N, dtype=np.uint8)
-    score_arr = np.full(N, unavailable, dtype=np.int64)
-    steps_arr = np.zeros((n_rows, row_len + 2), dtype=np.int64)
-    row_max_arr = np.empty(n_rows, dtype=np.int64)
+    score_arr, steps_flat, row_max_arr, counts_flat, gain_arr, uncovered_arr = _cover_arrays(workspace, n_rows, row_len)
+    score_arr.fill(unavailable)
+    steps_flat.fill(0)
+    counts_flat.fill(0)
+    gain_arr.fill(0)
     cdef unsigned char[::1] uncovered = uncovered_arr
     cdef int64_t[::1] score = score_arr
-    cdef int64_t[:, ::1] steps = steps_arr  # second-difference rows of the gains' updates
+    cdef int64_t[:, ::1] steps = steps_flat.reshape(n_rows, row_len + 2)  # second-difference rows of the gains' updates
     cdef int64_t[::1] row_max = row_max_arr
     # The initial gains on 32-bit counts (a prefix sum is at most a row's length, a gain at
     # most the padded grid's cells, < 2^31 within MAX_GRID_CELLS): half the memory traffic
     # and twice the SIMD lanes of 64-bit ones, the same integers.
-    counts_arr = np.zeros((n_rows, row_len + 1), dtype=np.int32)
-    cdef int32_t[:, ::1] counts = counts_arr  # row prefix sums of the free cells
+    cdef int32_t[:, ::1] counts = counts_flat.reshape(n_rows, row_len + 1)  # row prefix sums of the free cells
     for c in range(N):
         uncovered[c] = free_cells[c]
     for r in range(n_rows):
         for x in range(row_len):
             counts[r, x + 1] = counts[r, x] + free_cells[r * row_len + x]
         left += counts[r, row_len]
-    # The gain of a free cell: the free cells in the disc around it, summed span by span over
-    # whole rows (contiguous reads) for the cells of the unpadded grid.
-    gain_arr = np.zeros(N, dtype=np.int32)
-    cdef int32_t[::1] gains = gain_arr
+    # The gain of a free cell: the free cells in the disc around it, summed span by span, a
+    # plane of the outer axis at a time: every span into the same output plane (it stays in
+    # the L1 cache), the plane's inner rows as one run of memory as wide as the prefix rows,
+    # so the inner loop is long enough to vectorise (the columns between the rows' inner
+    # cells get sums across rows, which no cell reads). Row by row, every span into one
+    # output row, took 2.7 ms on clutter-3d-350's 45^3 padded grid; spans outermost over the
+    # whole grid 1.99 -> 1.82 ms on 64-bit counts.
     cdef Py_ssize_t n0 = <Py_ssize_t>padded[0] - 2 * h0, n1 = p1 - 2 * h1, lo_x = hl, hi_x = row_len - hl
-    cdef Py_ssize_t w_k
-    cdef int32_t* out_row
-    cdef const int32_t* span_row
-    # Row by row, every span into the same output row (it stays in the L1 cache; spans
-    # outermost streamed the whole gain array once per span: 1.99 -> 1.82 ms on a 45^3 padded grid).
+    cdef Py_ssize_t wide = row_len + 1, run = (n1 - 1) * wide + hi_x - lo_x, j, base, w_k
+    cdef int32_t[::1] gains = gain_arr  # rows as wide as the prefix rows
+    cdef const int32_t* flat = &counts[0, 0]
+    cdef int32_t* out
+    cdef const int32_t* ends
+    cdef const int32_t* starts
     for i0 in range(h0, h0 + n0):
-        for i1 in range(h1, h1 + n1):
-            r = i0 * p1 + i1
-            out_row = &gains[r * row_len]
-            for k in range(n_spans):
-                w_k = span_widths[k]
-                span_row = &counts[r + span_rows[k], 0]
-                for x in range(lo_x, hi_x):
-                    out_row[x] += span_row[x + w_k + 1] - span_row[x - w_k]
-    for c in range(N):
-        if free_cells[c]:
-            score[c] = gains[c]
+        base = (i0 * p1 + h1) * wide + lo_x
+        out = &gains[base]
+        for k in range(n_spans):
+            w_k = span_widths[k]
+            ends = flat + base + span_rows[k] * wide + w_k + 1
+            starts = flat + base + span_rows[k] * wide - w_k
+            for j in range(run):
+                out[j] += ends[j] - starts[j]
+    for r in range(n_rows):
+        for x in range(row_len):
+            if free_cells[r * row_len + x]:
+                score[r * row_len + x] = gains[r * wide + x]
     for r in range(n_rows):
         row_max[r] = unavailable
         for x in range(row_len):
