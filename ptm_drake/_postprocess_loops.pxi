@@ -373,9 +373,7 @@ cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tup
     for k in range(n_spans):
         n_disc += 2 * span_widths[k] + 1
     score_arr, steps_flat, row_max_arr, counts_flat, gain_arr, uncovered_arr = _cover_arrays(workspace, n_rows, row_len)
-    score_arr.fill(unavailable)
     steps_flat.fill(0)
-    counts_flat.fill(0)
     gain_arr.fill(0)
     cdef unsigned char[::1] uncovered = uncovered_arr
     cdef int64_t[::1] score = score_arr
@@ -385,11 +383,11 @@ cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tup
     # most the padded grid's cells, < 2^31 within MAX_GRID_CELLS): half the memory traffic
     # and twice the SIMD lanes of 64-bit ones, the same integers.
     cdef int32_t[:, ::1] counts = counts_flat.reshape(n_rows, row_len + 1)  # row prefix sums of the free cells
-    for c in range(N):
-        uncovered[c] = free_cells[c]
     for r in range(n_rows):
+        counts[r, 0] = 0
         for x in range(row_len):
             counts[r, x + 1] = counts[r, x] + free_cells[r * row_len + x]
+            uncovered[r * row_len + x] = free_cells[r * row_len + x]
         left += counts[r, row_len]
     # The gain of a free cell: the free cells in the disc around it, summed span by span, a
     # plane of the outer axis at a time: every span into the same output plane (it stays in
@@ -415,14 +413,12 @@ cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tup
             for j in range(run):
                 out[j] += ends[j] - starts[j]
     for r in range(n_rows):
-        for x in range(row_len):
-            if free_cells[r * row_len + x]:
-                score[r * row_len + x] = gains[r * wide + x]
-    for r in range(n_rows):
         row_max[r] = unavailable
         for x in range(row_len):
-            if score[r * row_len + x] > row_max[r]:
-                row_max[r] = score[r * row_len + x]
+            c = r * row_len + x
+            score[c] = gains[r * wide + x] if free_cells[c] else unavailable
+            if score[c] > row_max[r]:
+                row_max[r] = score[c]
     chosen = []
     if n_disc == 1:  # a disc of one cell: every free cell gains 1, so they go in index order
         for c in range(N):

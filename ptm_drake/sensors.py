@@ -19,6 +19,7 @@ the number of sensors.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -353,20 +354,14 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     count = int(count)
     if count <= 0 or not grid.free.any():
         return SensorField(np.zeros((0, dim)), np.zeros(0))
-    h = float(grid.resolution)
-    kernel = _disc_kernel(radius, h, dim, grid.shape)
-    # Work in at least 2D (a 1D grid is one row), on the grid padded by the kernel's half
-    # width: a disc around any cell stays inside the array, so flat offsets never wrap.
+    kern, half, padded, strides, spans = _disc_layout(float(radius), float(grid.resolution), tuple(grid.shape))
     free0 = grid.free if dim > 1 else grid.free[None, :]
-    kern = kernel if dim > 1 else kernel[None, :]
     shape = np.asarray(free0.shape, dtype=np.int64)
-    half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
-    padded = tuple(int(n) for n in shape + 2 * half)
     inner = tuple(slice(int(k), int(k + n)) for k, n in zip(half, shape))
-    strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
     free = np.zeros(padded, dtype=bool)
     free[inner] = free0
-    spans = _disc_spans(kern, half, padded) if COMPILED_DEPLOYMENT and _greedy_cover is not None else None
+    if not (COMPILED_DEPLOYMENT and _greedy_cover is not None):
+        spans = None
     if spans is not None:
         chosen = _greedy_cover(free.ravel().view(np.uint8), padded, tuple(int(k) for k in half), *spans,
                                count, should_stop)
@@ -429,6 +424,26 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
         rows = tuple(slice(max(int(k - 2 * r), 0), int(k + 2 * r + 1)) for k, r in zip(centre[:-1], half[:-1]))
         row_max[rows] = score_grid[rows].max(axis=-1)
     return _field(chosen, padded, half, grid, dim, radius)
+
+
+@functools.lru_cache(maxsize=32)
+def _disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
+    """(kernel, half widths, padded shape, flat strides, spans) of the disc on a grid of
+    ``shape`` for deploy_greedy, the kernel at least 2D (a 1D grid is one row) and the
+    grid padded by the kernel's half width (a disc around any cell stays inside the array,
+    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes. Cached, read-only:
+    the same for every deployment on one scene, and ~0.5 ms of numpy set-up in 3D."""
+    dim = len(shape)
+    kernel = _disc_kernel(radius, resolution, dim, shape)
+    kern = kernel if dim > 1 else kernel[None, :]
+    lifted = shape if dim > 1 else (1,) + shape
+    half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
+    padded = tuple(int(n) for n in np.asarray(lifted, dtype=np.int64) + 2 * half)
+    strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
+    spans = _disc_spans(kern, half, padded)
+    for a in (kern, half, strides) + (() if spans is None else spans):
+        a.setflags(write=False)
+    return kern, half, padded, strides, spans
 
 
 def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:
