@@ -326,7 +326,10 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     for k in range(len(padded) - 1):
         n_rows *= <Py_ssize_t>padded[k]
     words = _cover_words(n_rows, row_len)
-    workspace = _cover_workspaces.pop() if _cover_workspaces else None  # atomic under the GIL
+    try:
+        workspace = _cover_workspaces.pop()  # one call under the GIL: no other thread gets it too
+    except IndexError:
+        workspace = None
     if workspace is None or workspace.shape[0] < words:
         workspace = np.empty(words, dtype=np.int64)
     try:
