@@ -435,6 +435,21 @@ def test_compiled_deployment_stops_when_told():
 
 
 @needs_kernels
+def test_compiled_deployments_in_a_reused_workspace_are_the_numpy_routes():
+    # greedy_cover keeps its arrays between calls: a later grid, smaller, larger or of
+    # another shape, must not see what an earlier one left there (a stopped one included).
+    rng = np.random.default_rng(5)
+    grids = [OccupancyGrid(np.zeros(len(shape)), 1.0, shape, rng.random(shape) < density)
+             for shape, density in (((30, 30, 30), 0.6), ((9, 14, 11), 0.8), ((40, 25), 0.5),
+                                    ((30, 30, 30), 0.9), ((12, 31, 7), 0.4))]
+    expected = [_both_routes(lambda g=g: deploy_greedy(g, 12, 3.2))[0] for g in grids]
+    for _ in range(2):
+        assert deploy_greedy(grids[0], 12, 3.2, should_stop=lambda: True) is None
+        for grid, numpy_route in zip(grids, expected):
+            np.testing.assert_array_equal(deploy_greedy(grid, 12, 3.2).positions, numpy_route.positions)
+
+
+@needs_kernels
 @settings(max_examples=60, deadline=None)
 @given(dim=st.integers(1, 3), sensors=st.integers(1, 12), points=st.integers(2, 50), seed=st.integers(0, 2**32 - 1))
 def test_compiled_coverage_of_many_points_is_the_numpy_routes(dim, sensors, points, seed):
