@@ -58,17 +58,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import math
-import threading
 import types
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from ptm_drake.config import ConfigError
-from ptm_drake.geometry import ObstacleSet, _geometry_kernels
+from ptm_drake.geometry import _geometry_kernels
 from ptm_drake.learning.features import LABELS, branch_sequence, expansion_features
 from ptm_drake.planners import compiled
 from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSampler, resolve_length, resolve_range, check_options
@@ -133,13 +130,6 @@ class IRPAOptions:
     the size that tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and
     auto_sensor_radius / 5 (at most 1/16 of the longest extent); an explicit one needing more than
     ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused when planning."""
-    reuse_deployment: bool = True
-    """Reuse an automatic deployment made for the same obstacles, bounds, count, radius and
-    resolution earlier in this process (the sensors belong to the environment, not to the
-    query: docs/irpa.md, "Visual-sensor deployment"). The same sensors either way; a reused
-    deployment costs no time but counts its grid's state checks again. Only for an
-    ObstacleValidityChecker of an ObstacleSet (exactly those types), whose answers are its
-    bounds' and obstacles'. Off: every solve deploys."""
     backtracking: bool = True
     """Path-marking backtracking from sensor-marked waypoints."""
     dead_zone_simplification: bool = True
@@ -189,7 +179,7 @@ class IRPAOptions:
                                  f"got {getattr(self, name)!r}")
         if self.step_min is not None and self.step_max is not None and self.step_min > self.step_max:
             raise ValueError(f"IRPAOptions.step_min ({self.step_min!r}) must be at most step_max ({self.step_max!r})")
-        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", reuse_deployment="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
+        check_options(self, stall_iterations="count", step="length", goal_bias="fraction", adaptive_step="flag", step_min="length", step_max="length", equilibrium_gain="nonnegative", certify="flag", gating="flag", inhibition_band="nonnegative", inhibition_weight="nonnegative", max_rejections="count0", barrier_marks="flag", barrier_radius="nonnegative", goal_connect="flag", use_sensors="flag", auto_sensor_count="count", auto_sensor_radius="length", auto_sensor_resolution="length", backtracking="flag", dead_zone_backtracking="flag", dead_zone_simplification="flag", dead_end_failures="count", backtrack_step="length", refine_tolerance="nonnegative", max_refine_rounds="count0", screen_theta="fraction", screen_batch="count", screen_max_rejections="count0")
 
     def resolve(self, space) -> "IRPAOptions":
         """These options with every length that is None made concrete for ``space``: the
@@ -295,62 +285,6 @@ class _NodeRecords:
         self.size = k + 1
 
 
-class _DeploymentCache:
-    """The last few automatic deployments, by :func:`_deployment_key` (thread-safe, LRU)."""
-
-    def __init__(self, size: int):
-        self.size = size
-        self._items: OrderedDict = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, key):
-        if key is None:
-            return None
-        with self._lock:
-            value = self._items.get(key)
-            if value is not None:
-                self._items.move_to_end(key)
-            return value
-
-    def put(self, key, value) -> None:
-        with self._lock:
-            self._items[key] = value
-            self._items.move_to_end(key)
-            while len(self._items) > self.size:
-                self._items.popitem(last=False)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
-
-
-_DEPLOYMENTS = _DeploymentCache(8)
-"""Automatic deployments kept for reuse (``IRPAOptions.reuse_deployment``): 8 environments."""
-
-
-def _deployment_key(problem: Problem, count: int, radius: float, resolution: float | None):
-    """Everything an automatic deployment depends on, or None when it cannot be told.
-
-    The grid is the validity of its cell centres, and an ObstacleValidityChecker of an
-    ObstacleSet (exactly those types: a subclass may answer its own way) answers from its
-    bounds and its obstacles alone; the grid's cells follow the problem's bounds, the
-    radius and the resolution, the greedy loop the grid, count and radius. The key holds
-    the SHA-256 of the obstacles' and bounds' bytes (with their shapes), not the arrays,
-    so a large set costs 32 bytes to keep."""
-    validity = problem.validity
-    if type(validity) is not ObstacleValidityChecker or type(validity.obstacles) is not ObstacleSet:
-        return None
-    obstacles = validity.obstacles
-    digest = hashlib.sha256()
-    for a in (obstacles.centers, obstacles.radii, obstacles.lowers, obstacles.uppers, validity.space.lower,
-              validity.space.upper, problem.space.lower, problem.space.upper):
-        a = np.ascontiguousarray(a, dtype=float)
-        digest.update(repr(a.shape).encode())
-        digest.update(a.tobytes())
-    return (digest.digest(), obstacles.dim, float(obstacles.safe_distance), int(count), float(radius),
-            None if resolution is None else float(resolution))
-
-
 class IRPA(Planner):
     name = "irpa"
 
@@ -384,22 +318,6 @@ class IRPA(Planner):
         # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
         # option: ~0.17 ms in the timed solve).
         radius = resolve_length(o.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
-        key = _deployment_key(problem, o.auto_sensor_count, radius, o.auto_sensor_resolution) if o.reuse_deployment else None
-        reused = _DEPLOYMENTS.get(key)
-        if reused is not None:
-            sensors, grid_checks = reused
-            # Counted as if deployed: a run's checks do not depend on what ran before it.
-            problem.validity.state_checks += grid_checks
-            return sensors
-        checks0 = problem.validity.state_checks
-        sensors = self._deploy(problem, radius, should_stop)
-        if sensors is not False and key is not None:
-            _DEPLOYMENTS.put(key, (sensors, problem.validity.state_checks - checks0))
-        return sensors
-
-    def _deploy(self, problem: Problem, radius: float, should_stop) -> SensorField | bool:
-        """A greedy deployment on the problem's occupancy grid; False when ``should_stop`` ended it."""
-        o = self.options
         try:
             grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
                                   o.auto_sensor_resolution, radius=radius, should_stop=should_stop)
