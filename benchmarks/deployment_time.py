@@ -1,7 +1,6 @@
 """IRPA's automatic sensor deployment on the suite's 3D scenes: CPU of the grid and of the greedy loop.
 
-What one cold IRPA solve pays before it searches (a problem without sensors; a later solve
-of the same environment reuses the deployment, IRPAOptions.reuse_deployment): the
+What every IRPA solve of a problem without sensors pays before it searches: the
 occupancy grid (``occupancy_grid``: the cell centres' validity, one lattice query) and
 ``deploy_greedy`` (the compiled ``greedy_cover`` and its numpy set-up), with IRPA's default
 count (12) and radius (5 u), each repeated and timed with ``time.thread_time``; the first

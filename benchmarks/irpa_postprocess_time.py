@@ -4,10 +4,8 @@ Both routes run in this process, interleaved per seed (the order alternating), s
 load falls on both alike: the numpy routes are ``postprocess.COMPILED = False`` and
 ``sensors.COMPILED_DEPLOYMENT = False`` (the code before the compiled routes), the compiled
 ones the defaults. Each run is a fresh problem and ``make_planner("irpa",
-rng=np.random.default_rng(seed), options=IRPAOptions(reuse_deployment=False)).solve(problem,
-TimeLimit(5.0))`` (every solve deploys its sensors on its own route: a reused deployment
-would be the other route's); the first of two passes over the seeds warms up and is not
-counted.
+rng=np.random.default_rng(seed)).solve(problem, TimeLimit(5.0))``; the first of two passes
+over the seeds warms up and is not counted.
 
     python -m benchmarks.irpa_postprocess_time                                     # paper-2d, seeds 0-39
     python -m benchmarks.irpa_postprocess_time --scenario ptm_drake/bench/suite/bugtrap-cup.yaml --seeds 20
@@ -29,7 +27,7 @@ import numpy as np
 
 import ptm_drake.planners.irpa as irpa_module
 from ptm_drake import postprocess, sensors
-from ptm_drake.planners import IRPAOptions, make_planner
+from ptm_drake.planners import make_planner
 from ptm_drake.problem import TimeLimit
 from ptm_drake.scenario import build_problem, load_scenario
 
@@ -53,7 +51,7 @@ def _solve(scenario, seed: int, compiled: bool, refine: _Timed, deploy: _Timed):
     postprocess.COMPILED = sensors.COMPILED_DEPLOYMENT = compiled
     n_refine, n_deploy = len(refine.times), len(deploy.times)
     problem = build_problem(scenario)
-    planner = make_planner("irpa", rng=np.random.default_rng(seed), options=IRPAOptions(reuse_deployment=False))
+    planner = make_planner("irpa", rng=np.random.default_rng(seed))
     t0 = time.thread_time()
     result = planner.solve(problem, TimeLimit(5.0))
     cpu = time.thread_time() - t0
