@@ -19,7 +19,6 @@ the number of sensors.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -426,24 +425,19 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     return _field(chosen, padded, half, grid, dim, radius)
 
 
-@functools.lru_cache(maxsize=32)
 def _disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
     """(kernel, half widths, padded shape, flat strides, spans) of the disc on a grid of
     ``shape`` for deploy_greedy, the kernel at least 2D (a 1D grid is one row) and the
     grid padded by the kernel's half width (a disc around any cell stays inside the array,
-    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes. Cached, read-only:
-    the same for every deployment on one scene, and ~0.5 ms of numpy set-up in 3D."""
+    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes."""
     dim = len(shape)
     kernel = _disc_kernel(radius, resolution, dim, shape)
     kern = kernel if dim > 1 else kernel[None, :]
     lifted = shape if dim > 1 else (1,) + shape
     half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
     padded = tuple(int(n) for n in np.asarray(lifted, dtype=np.int64) + 2 * half)
-    strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
-    spans = _disc_spans(kern, half, padded)
-    for a in (kern, half, strides) + (() if spans is None else spans):
-        a.setflags(write=False)
-    return kern, half, padded, strides, spans
+    strides = np.array([math.prod(padded[a + 1:]) for a in range(len(padded))], dtype=np.int64)
+    return kern, half, padded, strides, _disc_spans(kern, half, padded)
 
 
 def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:
@@ -468,7 +462,7 @@ def _disc_spans(kern: np.ndarray, half: np.ndarray, padded: tuple[int, ...]):
     run = np.abs(np.arange(kern.shape[-1]) - half[-1])[None, :] <= widths[:, None]
     if not np.array_equal(run, lead[rows]):
         raise AssertionError("a disc row is not a centred run of cells")
-    row_strides = np.array([int(np.prod(padded[a + 1:-1])) for a in range(kern.ndim - 1)], dtype=np.int64)
+    row_strides = np.array([math.prod(padded[a + 1:-1]) for a in range(kern.ndim - 1)], dtype=np.int64)
     offsets = (np.stack(np.unravel_index(rows, kern.shape[:-1]), axis=1) - half[:-1]) @ row_strides
     return np.ascontiguousarray(offsets, dtype=np.int64), np.ascontiguousarray(widths, dtype=np.int64)
 
