@@ -531,16 +531,23 @@ cdef void lattice_free(const Scene* s, const double* coords, const int64_t* n, u
     """out[cell] = 0 for the lattice points (coordinates increasing along each axis, all axes
     concatenated in coords, last axis fastest in out) within d_safe of an obstacle. Obstacle
     by obstacle, over the points inside its inflated box only: the same point_dist <= d_safe
-    as point_free, each point measured only against the obstacles whose box holds it."""
+    as point_free, each point measured only against the obstacles whose box holds it. The
+    squares of the leading axes are summed once per row of the box, in point_sphere's and
+    point_box's order, and the row's points add the last axis's square (the same sums as
+    point_dist; measured point by point, the odometer's index arithmetic cost about half of
+    clutter-3d-350's 1.2 ms)."""
     cdef int64_t lo[MAXD]
     cdef int64_t hi[MAXD]
     cdef int64_t idx[MAXD]
     cdef int64_t stride[MAXD]
     cdef const double* axis[MAXD]
-    cdef double p[MAXD]
-    cdef int64_t cell, off = 0
-    cdef int i, j, d = s.dim
-    cdef bint empty
+    cdef int64_t cell, k, off = 0
+    cdef int i, j, d = s.dim, last = s.dim - 1
+    cdef bint empty, sphere
+    cdef double lead, diff, x, r = 0.0
+    cdef const double* c = s.centers
+    cdef const double* blo = s.lowers
+    cdef const double* bhi = s.uppers
     for i in range(d):
         axis[i] = coords + off
         off += n[i]
@@ -558,14 +565,33 @@ cdef void lattice_free(const Scene* s, const double* coords, const int64_t* n, u
             if lo[i] > hi[i]:
                 empty = True
             idx[i] = lo[i]
+        sphere = j < s.ns
+        if sphere:
+            c = s.centers + j * d
+            r = s.radii[j]
+        else:
+            blo = s.lowers + (j - s.ns) * d
+            bhi = s.uppers + (j - s.ns) * d
         while not empty:
             cell = 0
-            for i in range(d):
-                p[i] = axis[i][idx[i]]
+            lead = 0.0
+            for i in range(last):
                 cell += idx[i] * stride[i]
-            if out[cell] and point_dist(s, j, p) <= s.safe:
-                out[cell] = 0
-            i = d - 1
+                x = axis[i][idx[i]]
+                diff = x - c[i] if sphere else max(max(blo[i] - x, x - bhi[i]), 0.0)
+                lead += diff * diff
+            for k in range(lo[last], hi[last] + 1):
+                if out[cell + k]:
+                    x = axis[last][k]
+                    if sphere:
+                        diff = x - c[last]
+                        if max(sqrt(lead + diff * diff) - r, 0.0) <= s.safe:
+                            out[cell + k] = 0
+                    else:
+                        diff = max(max(blo[last] - x, x - bhi[last]), 0.0)
+                        if sqrt(lead + diff * diff) <= s.safe:
+                            out[cell + k] = 0
+            i = last - 1  # the next row: the leading axes' odometer
             while i >= 0:
                 idx[i] += 1
                 if idx[i] <= hi[i]:
