@@ -304,13 +304,15 @@ def covered_points(positions, radii, points):
 
 
 _cover_workspaces = []
-"""Spare workspaces of greedy_cover (int64 buffers). A call takes one and gives it back, so
-repeated deployments work in memory the process has touched already: the 2.3 MB of a 45^3
-padded grid, fresh, were ~400 page faults, ~1.3 ms of CPU on the bench machine (more than
-the initial gains)."""
+"""Spare workspaces of greedy_cover (int64 buffers): scratch memory only, every call
+initialises what it reads and computes its deployment anew. A call takes one and gives it
+back, so repeated deployments work in memory the process has touched already: the 2.3 MB of
+a 45^3 padded grid, fresh, were ~400 page faults, ~1.3 ms of CPU on the bench machine (more
+than the initial gains)."""
 _COVER_WORKSPACES_KEPT = 2
-_COVER_WORKSPACE_WORDS = 1 << 23
-"""Workspaces up to 64 MiB are kept (a larger grid allocates its own each time)."""
+_COVER_WORKSPACE_WORDS = 1 << 21
+"""Workspaces up to 16 MiB are kept (the automatic 3D grid's largest, 64^3 cells with a disc
+of 5 cells, padded, needs ~8.4 MB); a larger grid allocates its own each time."""
 
 
 def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, const int64_t[::1] span_rows,
@@ -342,16 +344,16 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
 cdef Py_ssize_t _cover_words(Py_ssize_t n_rows, Py_ssize_t row_len) noexcept:
     """int64 words of greedy_cover's arrays (in the order _cover_arrays carves them)."""
     cdef Py_ssize_t n = n_rows * row_len
-    return n + n_rows * (row_len + 2) + n_rows + 2 * ((n_rows * (row_len + 1) + 1) // 2) + (n + 7) // 8
+    return n + n_rows * (row_len + 2) + n_rows + (n_rows * (row_len + 1) + 1) // 2 + (n + 7) // 8
 
 
 def _cover_arrays(workspace, Py_ssize_t n_rows, Py_ssize_t row_len):
-    """(score, steps, row_max, counts, gains, uncovered) as views of ``workspace``."""
+    """(score, steps, row_max, counts, uncovered) as views of ``workspace``."""
     cdef Py_ssize_t n = n_rows * row_len, at = 0, half_words = (n_rows * (row_len + 1) + 1) // 2
     out = []
     for words, dtype, size in ((n, np.int64, n), (n_rows * (row_len + 2), np.int64, n_rows * (row_len + 2)),
                                (n_rows, np.int64, n_rows), (half_words, np.int32, n_rows * (row_len + 1)),
-                               (half_words, np.int32, n_rows * (row_len + 1)), ((n + 7) // 8, np.uint8, n)):
+                               ((n + 7) // 8, np.uint8, n)):
         out.append(workspace[at:at + words].view(dtype)[:size])
         at += words
     return out
@@ -375,9 +377,8 @@ cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tup
         raise ValueError("greedy_cover: free_cells size")
     for k in range(n_spans):
         n_disc += 2 * span_widths[k] + 1
-    score_arr, steps_flat, row_max_arr, counts_flat, gain_arr, uncovered_arr = _cover_arrays(workspace, n_rows, row_len)
+    score_arr, steps_flat, row_max_arr, counts_flat, uncovered_arr = _cover_arrays(workspace, n_rows, row_len)
     steps_flat.fill(0)
-    gain_arr.fill(0)
     cdef unsigned char[::1] uncovered = uncovered_arr
     cdef int64_t[::1] score = score_arr
     cdef int64_t[:, ::1] steps = steps_flat.reshape(n_rows, row_len + 2)  # second-difference rows of the gains' updates
@@ -393,35 +394,38 @@ cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tup
             uncovered[r * row_len + x] = free_cells[r * row_len + x]
         left += counts[r, row_len]
     # The gain of a free cell: the free cells in the disc around it, summed span by span, a
-    # plane of the outer axis at a time: every span into the same output plane (it stays in
-    # the L1 cache), the plane's inner rows as one run of memory as wide as the prefix rows,
-    # so the inner loop is long enough to vectorise (the columns between the rows' inner
-    # cells get sums across rows, which no cell reads). Row by row, every span into one
-    # output row, took 2.7 ms on clutter-3d-350's 45^3 padded grid; spans outermost over the
-    # whole grid 1.99 -> 1.82 ms on 64-bit counts.
+    # plane of the outer axis at a time into a plane buffer (it stays in the L1 cache), the
+    # plane's inner rows as one run of memory as wide as the prefix rows, so the inner loop is
+    # long enough to vectorise (the columns between the rows' inner cells get sums across
+    # rows, which no cell reads); then the plane's free cells take their scores. Row by row,
+    # every span into one output row, took 2.7 ms on clutter-3d-350's 45^3 padded grid; spans
+    # outermost over the whole grid 1.99 -> 1.82 ms on 64-bit counts.
     cdef Py_ssize_t n0 = <Py_ssize_t>padded[0] - 2 * h0, n1 = p1 - 2 * h1, lo_x = hl, hi_x = row_len - hl
-    cdef Py_ssize_t wide = row_len + 1, run = (n1 - 1) * wide + hi_x - lo_x, j, base, w_k
-    cdef int32_t[::1] gains = gain_arr  # rows as wide as the prefix rows
+    cdef Py_ssize_t wide = row_len + 1, run = (n1 - 1) * wide + hi_x - lo_x, j, base, w_k, m
+    plane_arr = np.empty(max(run, 1), dtype=np.int32)
+    cdef int32_t[::1] plane = plane_arr
     cdef const int32_t* flat = &counts[0, 0]
-    cdef int32_t* out
     cdef const int32_t* ends
     cdef const int32_t* starts
+    score_arr.fill(unavailable)
+    row_max_arr.fill(unavailable)
     for i0 in range(h0, h0 + n0):
         base = (i0 * p1 + h1) * wide + lo_x
-        out = &gains[base]
+        plane_arr.fill(0)
         for k in range(n_spans):
             w_k = span_widths[k]
             ends = flat + base + span_rows[k] * wide + w_k + 1
             starts = flat + base + span_rows[k] * wide - w_k
             for j in range(run):
-                out[j] += ends[j] - starts[j]
-    for r in range(n_rows):
-        row_max[r] = unavailable
-        for x in range(row_len):
-            c = r * row_len + x
-            score[c] = gains[r * wide + x] if free_cells[c] else unavailable
-            if score[c] > row_max[r]:
-                row_max[r] = score[c]
+                plane[j] += ends[j] - starts[j]
+        for m in range(n1):
+            r = i0 * p1 + h1 + m
+            for x in range(lo_x, hi_x):
+                c = r * row_len + x
+                if free_cells[c]:
+                    score[c] = plane[m * wide + x - lo_x]
+                    if score[c] > row_max[r]:
+                        row_max[r] = score[c]
     chosen = []
     if n_disc == 1:  # a disc of one cell: every free cell gains 1, so they go in index order
         for c in range(N):
