@@ -13,8 +13,8 @@
 #   the round's final check skips the segments this round already asked about and stops at
 #   the first rejected one. Every segment tested is counted (MotionLoop.checks).
 # * greedy_cover: sensors.deploy_greedy's gains and greedy loop on exact integer counts
-#   (row prefix sums and difference rows instead of FFT convolutions; the reference's
-#   rounded convolutions are these integers).
+#   (row prefix sums for the initial gains, second-difference rows for each sensor's update,
+#   instead of FFT convolutions; the reference's rounded convolutions are these integers).
 
 from libc.math cimport ceil
 
@@ -303,6 +303,18 @@ def covered_points(positions, radii, points):
     return out_arr
 
 
+_cover_workspaces = []
+"""Spare workspaces of greedy_cover (int64 buffers): scratch memory only, every call
+initialises what it reads and computes its deployment anew. A call takes one and gives it
+back, so repeated deployments work in memory the process has touched already: the 2.3 MB of
+a 45^3 padded grid, fresh, were ~400 page faults, ~1.3 ms of CPU on the bench machine (more
+than the initial gains)."""
+_COVER_WORKSPACES_KEPT = 2
+_COVER_WORKSPACE_WORDS = 1 << 21
+"""Workspaces up to 16 MiB are kept (the automatic 3D grid's largest, 64^3 cells with a disc
+of 5 cells, padded, needs ~8.4 MB); a larger grid allocates its own each time."""
+
+
 def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, const int64_t[::1] span_rows,
                  const int64_t[::1] span_widths, Py_ssize_t count, should_stop=None):
     """sensors.deploy_greedy's choice of cells, as flat indices into the padded grid
@@ -310,13 +322,54 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
     grid's free cells ``free_cells`` with at least ``half`` empty cells around them). The disc
     is the union of the spans: row r + span_rows[s], columns x - span_widths[s] .. x +
     span_widths[s]. None when ``should_stop()`` said stop (asked between sensors)."""
+    if len(padded) not in (2, 3):
+        raise ValueError("greedy_cover: shapes")
+    cdef Py_ssize_t row_len = padded[len(padded) - 1], n_rows = 1, k
+    for k in range(len(padded) - 1):
+        n_rows *= <Py_ssize_t>padded[k]
+    words = _cover_words(n_rows, row_len)
+    try:
+        workspace = _cover_workspaces.pop()  # one call under the GIL: no other thread gets it too
+    except IndexError:
+        workspace = None
+    if workspace is None or workspace.shape[0] < words:
+        workspace = np.empty(words, dtype=np.int64)
+    try:
+        return _greedy_cover(free_cells, padded, half, span_rows, span_widths, count, should_stop, workspace)
+    finally:
+        if workspace.shape[0] <= _COVER_WORKSPACE_WORDS and len(_cover_workspaces) < _COVER_WORKSPACES_KEPT:
+            _cover_workspaces.append(workspace)
+
+
+cdef Py_ssize_t _cover_words(Py_ssize_t n_rows, Py_ssize_t row_len) noexcept:
+    """int64 words of greedy_cover's arrays (in the order _cover_arrays carves them)."""
+    cdef Py_ssize_t n = n_rows * row_len
+    return n + n_rows * (row_len + 2) + n_rows + (n_rows * (row_len + 1) + 1) // 2 + (n + 7) // 8
+
+
+def _cover_arrays(workspace, Py_ssize_t n_rows, Py_ssize_t row_len):
+    """(score, steps, row_max, counts, uncovered) as views of ``workspace``."""
+    cdef Py_ssize_t n = n_rows * row_len, at = 0, half_words = (n_rows * (row_len + 1) + 1) // 2
+    out = []
+    for words, dtype, size in ((n, np.int64, n), (n_rows * (row_len + 2), np.int64, n_rows * (row_len + 2)),
+                               (n_rows, np.int64, n_rows), (half_words, np.int32, n_rows * (row_len + 1)),
+                               ((n + 7) // 8, np.uint8, n)):
+        out.append(workspace[at:at + words].view(dtype)[:size])
+        at += words
+    return out
+
+
+cdef object _greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half,
+                          const int64_t[::1] span_rows, const int64_t[::1] span_widths, Py_ssize_t count,
+                          should_stop, workspace):
+    """greedy_cover in ``workspace`` (at least _cover_words int64 words)."""
     cdef int nd = len(padded)
     if nd not in (2, 3) or len(half) != nd or span_rows.shape[0] != span_widths.shape[0]:
         raise ValueError("greedy_cover: shapes")
     cdef Py_ssize_t row_len = padded[nd - 1], n_rows = 1, N, r, x, c, k, t, q, rq, xq, best_row, lo, hi
     cdef Py_ssize_t p1 = padded[1] if nd == 3 else 1, h0 = half[0], h1 = half[1] if nd == 3 else 0
-    cdef Py_ssize_t hl = half[nd - 1], n_spans = span_rows.shape[0], n_disc = 0, i0, i1, r0, r1, a0, b0, a1, b1
-    cdef int64_t unavailable = -(<int64_t>1 << 60), running, left = 0
+    cdef Py_ssize_t xa, xb, hl = half[nd - 1], n_spans = span_rows.shape[0], n_disc = 0, i0, i1, r0, r1, a0, b0, a1, b1
+    cdef int64_t unavailable = -(<int64_t>1 << 60), running, slope, left = 0
     for k in range(nd - 1):
         n_rows *= <Py_ssize_t>padded[k]
     N = n_rows * row_len
@@ -324,48 +377,55 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         raise ValueError("greedy_cover: free_cells size")
     for k in range(n_spans):
         n_disc += 2 * span_widths[k] + 1
-    uncovered_arr = np.empty(N, dtype=np.uint8)
-    score_arr = np.full(N, unavailable, dtype=np.int64)
-    prefix_arr = np.zeros((n_rows, row_len + 1), dtype=np.int64)
-    row_max_arr = np.empty(n_rows, dtype=np.int64)
+    score_arr, steps_flat, row_max_arr, counts_flat, uncovered_arr = _cover_arrays(workspace, n_rows, row_len)
+    steps_flat.fill(0)
     cdef unsigned char[::1] uncovered = uncovered_arr
     cdef int64_t[::1] score = score_arr
-    cdef int64_t[:, ::1] prefix = prefix_arr  # row prefix sums of the free cells, then difference rows
+    cdef int64_t[:, ::1] steps = steps_flat.reshape(n_rows, row_len + 2)  # second-difference rows of the gains' updates
     cdef int64_t[::1] row_max = row_max_arr
-    for c in range(N):
-        uncovered[c] = free_cells[c]
+    # The initial gains on 32-bit counts (a prefix sum is at most a row's length, a gain at
+    # most the padded grid's cells, < 2^31 within MAX_GRID_CELLS): half the memory traffic
+    # and twice the SIMD lanes of 64-bit ones, the same integers.
+    cdef int32_t[:, ::1] counts = counts_flat.reshape(n_rows, row_len + 1)  # row prefix sums of the free cells
     for r in range(n_rows):
+        counts[r, 0] = 0
         for x in range(row_len):
-            prefix[r, x + 1] = prefix[r, x] + free_cells[r * row_len + x]
-        left += prefix[r, row_len]
-    # The gain of a free cell: the free cells in the disc around it, summed span by span over
-    # whole rows (contiguous reads) for the cells of the unpadded grid.
-    gain_arr = np.zeros(N, dtype=np.int64)
-    cdef int64_t[::1] gains = gain_arr
+            counts[r, x + 1] = counts[r, x] + free_cells[r * row_len + x]
+            uncovered[r * row_len + x] = free_cells[r * row_len + x]
+        left += counts[r, row_len]
+    # The gain of a free cell: the free cells in the disc around it, summed span by span, a
+    # plane of the outer axis at a time into a plane buffer (it stays in the L1 cache), the
+    # plane's inner rows as one run of memory as wide as the prefix rows, so the inner loop is
+    # long enough to vectorise (the columns between the rows' inner cells get sums across
+    # rows, which no cell reads); then the plane's free cells take their scores. Row by row,
+    # every span into one output row, took 2.7 ms on clutter-3d-350's 45^3 padded grid; spans
+    # outermost over the whole grid 1.99 -> 1.82 ms on 64-bit counts.
     cdef Py_ssize_t n0 = <Py_ssize_t>padded[0] - 2 * h0, n1 = p1 - 2 * h1, lo_x = hl, hi_x = row_len - hl
-    cdef int64_t w_k
-    cdef int64_t* out_row
-    cdef const int64_t* span_row
-    # Row by row, every span into the same output row (it stays in the L1 cache; spans
-    # outermost streamed the whole gain array once per span: 1.99 -> 1.82 ms on a 45^3 padded grid).
+    cdef Py_ssize_t wide = row_len + 1, run = (n1 - 1) * wide + hi_x - lo_x, j, base, w_k, m
+    plane_arr = np.empty(max(run, 1), dtype=np.int32)
+    cdef int32_t[::1] plane = plane_arr
+    cdef const int32_t* flat = &counts[0, 0]
+    cdef const int32_t* ends
+    cdef const int32_t* starts
+    score_arr.fill(unavailable)
+    row_max_arr.fill(unavailable)
     for i0 in range(h0, h0 + n0):
-        for i1 in range(h1, h1 + n1):
-            r = i0 * p1 + i1
-            out_row = &gains[r * row_len]
-            for k in range(n_spans):
-                w_k = span_widths[k]
-                span_row = &prefix[r + span_rows[k], 0]
-                for x in range(lo_x, hi_x):
-                    out_row[x] += span_row[x + w_k + 1] - span_row[x - w_k]
-    for c in range(N):
-        if free_cells[c]:
-            score[c] = gains[c]
-    prefix_arr[:] = 0
-    for r in range(n_rows):
-        row_max[r] = unavailable
-        for x in range(row_len):
-            if score[r * row_len + x] > row_max[r]:
-                row_max[r] = score[r * row_len + x]
+        base = (i0 * p1 + h1) * wide + lo_x
+        plane_arr.fill(0)
+        for k in range(n_spans):
+            w_k = span_widths[k]
+            ends = flat + base + span_rows[k] * wide + w_k + 1
+            starts = flat + base + span_rows[k] * wide - w_k
+            for j in range(run):
+                plane[j] += ends[j] - starts[j]
+        for m in range(n1):
+            r = i0 * p1 + h1 + m
+            for x in range(lo_x, hi_x):
+                c = r * row_len + x
+                if free_cells[c]:
+                    score[c] = plane[m * wide + x - lo_x]
+                    if score[c] > row_max[r]:
+                        row_max[r] = score[c]
     chosen = []
     if n_disc == 1:  # a disc of one cell: every free cell gains 1, so they go in index order
         for c in range(N):
@@ -397,31 +457,45 @@ def greedy_cover(const unsigned char[::1] free_cells, tuple padded, tuple half, 
         chosen.append(c)
         score[c] = unavailable
         r, x = c // row_len, c % row_len
-        # The newly covered cells leave the gain of every cell whose disc holds them: -1 on
-        # the spans around each, as difference rows.
+        # The newly covered cells leave the gain of every cell whose disc holds them. A run
+        # xa..xb of them in a row takes 1 from the cells xa - w .. xb + w of the row at each
+        # span's offset: a box per span in the rows' first differences, which the run writes
+        # as four entries of their second differences (it wrote two entries per cell and
+        # span: in free space a sensor's 515 cells made 83k writes, their 81 runs make 26k).
         for k in range(n_spans):
             rq = r + span_rows[k]
-            for xq in range(x - span_widths[k], x + span_widths[k] + 1):
-                q = rq * row_len + xq
-                if not uncovered[q]:
+            xq = x - span_widths[k]
+            while xq <= x + span_widths[k]:
+                if not uncovered[rq * row_len + xq]:
+                    xq += 1
                     continue
-                uncovered[q] = False
-                left -= 1
+                xa = xq
+                while xq <= x + span_widths[k] and uncovered[rq * row_len + xq]:
+                    uncovered[rq * row_len + xq] = False
+                    xq += 1
+                xb = xq - 1
+                left -= xb - xa + 1
                 for t in range(n_spans):
-                    prefix[rq + span_rows[t], xq - span_widths[t]] -= 1
-                    prefix[rq + span_rows[t], xq + span_widths[t] + 1] += 1
+                    # -1 on xa - w .. xb - w and +1 on xa + w + 1 .. xb + w + 1 (first differences)
+                    w_k = span_widths[t]
+                    steps[rq + span_rows[t], xa - w_k] -= 1
+                    steps[rq + span_rows[t], xb - w_k + 1] += 1
+                    steps[rq + span_rows[t], xa + w_k + 1] += 1
+                    steps[rq + span_rows[t], xb + w_k + 2] -= 1
         # Every changed score lies within twice the disc's half width of the sensor.
         i0, i1 = r // p1, r % p1
         a0, b0 = max(i0 - 2 * h0, 0), min(i0 + 2 * h0 + 1, <Py_ssize_t>padded[0])
         a1, b1 = max(i1 - 2 * h1, 0), min(i1 + 2 * h1 + 1, p1)
-        lo, hi = max(x - 2 * hl, 0), min(x + 2 * hl + 1, row_len)
+        lo, hi = max(x - 2 * hl, 0), min(x + 2 * hl + 2, row_len + 1)
         for r0 in range(a0, b0):
             for r1 in range(a1, b1):
                 rq = r0 * p1 + r1
+                slope = 0
                 running = 0
                 for xq in range(lo, hi + 1):
-                    running += prefix[rq, xq]
-                    prefix[rq, xq] = 0
+                    slope += steps[rq, xq]
+                    steps[rq, xq] = 0
+                    running += slope
                     if xq < row_len:
                         score[rq * row_len + xq] += running  # running: minus the newly covered cells
                 row_max[rq] = unavailable

@@ -353,20 +353,14 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     count = int(count)
     if count <= 0 or not grid.free.any():
         return SensorField(np.zeros((0, dim)), np.zeros(0))
-    h = float(grid.resolution)
-    kernel = _disc_kernel(radius, h, dim, grid.shape)
-    # Work in at least 2D (a 1D grid is one row), on the grid padded by the kernel's half
-    # width: a disc around any cell stays inside the array, so flat offsets never wrap.
+    kern, half, padded, strides, spans = _disc_layout(float(radius), float(grid.resolution), tuple(grid.shape))
     free0 = grid.free if dim > 1 else grid.free[None, :]
-    kern = kernel if dim > 1 else kernel[None, :]
     shape = np.asarray(free0.shape, dtype=np.int64)
-    half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
-    padded = tuple(int(n) for n in shape + 2 * half)
     inner = tuple(slice(int(k), int(k + n)) for k, n in zip(half, shape))
-    strides = np.array([int(np.prod(padded[a + 1:])) for a in range(len(padded))], dtype=np.int64)
     free = np.zeros(padded, dtype=bool)
     free[inner] = free0
-    spans = _disc_spans(kern, half, padded) if COMPILED_DEPLOYMENT and _greedy_cover is not None else None
+    if not (COMPILED_DEPLOYMENT and _greedy_cover is not None):
+        spans = None
     if spans is not None:
         chosen = _greedy_cover(free.ravel().view(np.uint8), padded, tuple(int(k) for k in half), *spans,
                                count, should_stop)
@@ -431,6 +425,21 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     return _field(chosen, padded, half, grid, dim, radius)
 
 
+def _disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
+    """(kernel, half widths, padded shape, flat strides, spans) of the disc on a grid of
+    ``shape`` for deploy_greedy, the kernel at least 2D (a 1D grid is one row) and the
+    grid padded by the kernel's half width (a disc around any cell stays inside the array,
+    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes."""
+    dim = len(shape)
+    kernel = _disc_kernel(radius, resolution, dim, shape)
+    kern = kernel if dim > 1 else kernel[None, :]
+    lifted = shape if dim > 1 else (1,) + shape
+    half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
+    padded = tuple(int(n) for n in np.asarray(lifted, dtype=np.int64) + 2 * half)
+    strides = np.array([math.prod(padded[a + 1:]) for a in range(len(padded))], dtype=np.int64)
+    return kern, half, padded, strides, _disc_spans(kern, half, padded)
+
+
 def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:
     """The sensors on the ``chosen`` cells (flat indices into the padded grid)."""
     cells = np.stack(np.unravel_index(np.asarray(chosen, dtype=np.int64), padded), axis=1) - half
@@ -453,7 +462,7 @@ def _disc_spans(kern: np.ndarray, half: np.ndarray, padded: tuple[int, ...]):
     run = np.abs(np.arange(kern.shape[-1]) - half[-1])[None, :] <= widths[:, None]
     if not np.array_equal(run, lead[rows]):
         raise AssertionError("a disc row is not a centred run of cells")
-    row_strides = np.array([int(np.prod(padded[a + 1:-1])) for a in range(kern.ndim - 1)], dtype=np.int64)
+    row_strides = np.array([math.prod(padded[a + 1:-1]) for a in range(kern.ndim - 1)], dtype=np.int64)
     offsets = (np.stack(np.unravel_index(rows, kern.shape[:-1]), axis=1) - half[:-1]) @ row_strides
     return np.ascontiguousarray(offsets, dtype=np.int64), np.ascontiguousarray(widths, dtype=np.int64)
 
