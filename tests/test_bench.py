@@ -313,3 +313,16 @@ def test_the_bundled_suite_loads_with_its_references():
     assert by_name["window-3d"].reference_length is None  # no 3D reference
     assert all(s.reference_length for s in dut.scenes if s.kind == "movingai")
     assert "extended_rrt" not in {p.name for p in dut.planners}  # single-query runs: it is Goal-bias RRT
+
+
+def test_map_scenes_give_every_planner_the_compiled_box_checker_with_fresh_counters(tmp_path):
+    from ptm_drake.bench.scenes import problem_for
+    from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker
+
+    exp = load_experiment(_write(tmp_path, SMALL))
+    spec = next(s for s in exp.scenes if s.kind == "movingai")
+    first, second = problem_for(spec), problem_for(spec)
+    assert type(first.validity) is ObstacleValidityChecker and type(first.motion) is ObstacleMotionValidator
+    assert first.validity.obstacles is second.validity.obstacles  # one box set per map, built once
+    first.validity.is_valid(first.start)
+    assert first.checks == 1 and second.checks == 0
