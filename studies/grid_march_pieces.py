@@ -1,7 +1,7 @@
 """How long a piece the grid motion validator should decide by one exact test.
 
 Records every batch of segments IRPA asks GridMotionValidator on two MovingAI scenes of
-the bundled suite (arena-b12-0, random-32-32-20-b6-0; the suite's seeds, 5 runs each),
+the bundled suite, planned on the distance field (``map_problem(checker="field")``) (arena-b12-0, random-32-32-20-b6-0; the suite's seeds, 5 runs each),
 then replays them through ptm_drake.occupancy._march with each piece length of
 ``--cells``, interleaved over ``--repeats`` rounds, and prints the CPU time per length and
 whether every answer equals the 1-cell march's.
@@ -20,10 +20,19 @@ import numpy as np
 from ptm_drake import occupancy
 from ptm_drake.bench.experiment import load_experiment
 from ptm_drake.bench.runner import RunSpec, _planner, _termination, run_seed
-from ptm_drake.bench.scenes import problem_for
+from ptm_drake.maps import load_movingai_map, map_problem
 
 SUITE = Path(occupancy.__file__).parent / "bench" / "suite" / "suite.yaml"
 SCENES = ("arena-b12-0", "random-32-32-20-b6-0")
+
+
+def field_problem(scene):
+    """The scene's map problem on the distance field (map_problem's checker="field"; the bench
+    plans on the blocked cells as boxes, which never ask GridMotionValidator)."""
+    q = scene.params
+    return map_problem(load_movingai_map(q["map"]), start=q["start"], goal=q["goal"],
+                       safe_distance=float(q["safe_distance"]), goal_tolerance=float(q["goal_tolerance"]),
+                       name=scene.name, checker="field")
 
 
 def recorded_queries(runs: int) -> list[tuple]:
@@ -44,7 +53,7 @@ def recorded_queries(runs: int) -> list[tuple]:
                 spec = RunSpec(experiment.name, scene, irpa.name, irpa.label, irpa.options, irpa.explicit, run,
                                run_seed(experiment.seed, scene.name, irpa.label, run), experiment.mode,
                                experiment.time_limit, None)
-                _planner(spec)[0].solve(problem_for(scene), _termination(spec))
+                _planner(spec)[0].solve(field_problem(scene), _termination(spec))
     finally:
         occupancy.GridMotionValidator._check_motions = original
     return calls
