@@ -603,26 +603,46 @@ class GridMotionValidator(MotionValidator):
 def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation: float,
                       goal_tolerance: float = 0.5, bounds=None, sensors: SensorField | None = None,
                       unknown_is_occupied: bool = False, name: str = "grid",
-                      max_distance: float | None = None) -> Problem:
+                      max_distance: float | None = None, checker: str = "field") -> Problem:
     """A :class:`Problem` on the occupancy map.
 
     ``bounds``: None (the grid box), a RealVectorSpace, or a (d, 2) array of
     [low, high] rows. ``inflation`` = robot radius + d_safe.
+
+    ``checker``: ``"field"`` plans on the map's :class:`OccupancyDistanceField`
+    (:class:`GridValidityChecker`, :class:`GridMotionValidator`; distances
+    beyond ``max_distance`` reported as ``max_distance``); ``"boxes"`` on the
+    occupied cells merged into boxes (:func:`cell_obstacle_set`), answered by
+    the compiled obstacle kernels that the planners' compiled loops call: the
+    same valid states and segments up to rounding, exact clearances with no
+    cap (``max_distance`` is then unused), 20-200x cheaper per segment.
     """
-    field = OccupancyDistanceField(occupancy, grid, unknown_is_occupied=unknown_is_occupied,
-                                   max_distance=max_distance)
+    if checker not in MAP_PROBLEM_CHECKERS:
+        raise ValueError(f"checker must be one of {', '.join(MAP_PROBLEM_CHECKERS)}, got {checker!r}")
+    occ = _check_map(occupancy, grid)
     if bounds is None:
-        space = RealVectorSpace(field.lower, field.upper)
+        space = RealVectorSpace(grid.lower, grid.lower + np.asarray(grid.shape) * grid.resolution)
     elif isinstance(bounds, RealVectorSpace):
         space = bounds
     else:
         b = np.asarray(bounds, dtype=float)
-        if b.shape != (field.dim, 2):
-            raise ValueError(f"bounds must be a RealVectorSpace or a ({field.dim}, 2) array, got shape {b.shape}")
+        if b.shape != (occ.ndim, 2):
+            raise ValueError(f"bounds must be a RealVectorSpace or a ({occ.ndim}, 2) array, got shape {b.shape}")
         space = RealVectorSpace(b[:, 0], b[:, 1])
-    validity = GridValidityChecker(field, space, inflation=inflation)
-    motion = GridMotionValidator(field, space, inflation=inflation)
+    if checker == "boxes":
+        from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker
+
+        obstacles = cell_obstacle_set(occ, grid, inflation=inflation, unknown_is_occupied=unknown_is_occupied)
+        validity, motion = ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles)
+    else:
+        field = OccupancyDistanceField(occ, grid, unknown_is_occupied=unknown_is_occupied,
+                                       max_distance=max_distance)
+        validity = GridValidityChecker(field, space, inflation=inflation)
+        motion = GridMotionValidator(field, space, inflation=inflation)
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors, name=name)
+
+
+MAP_PROBLEM_CHECKERS = ("field", "boxes")
 
 
 def blocked_cell_boxes(blocked) -> tuple[np.ndarray, np.ndarray]:

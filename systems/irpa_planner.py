@@ -49,6 +49,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, Nume
 
 from ptm_drake.governor import scaled_limits, scaled_step_max
 from ptm_drake.occupancy import (
+    MAP_PROBLEM_CHECKERS,
     GridValidityChecker,
     OccupancyDistanceField,
     first_blocked_index,
@@ -145,6 +146,11 @@ class IrpaPlannerConfig:
     planner's clearances (IRPA's safety radius) saturate there. The exact search costs
     grow with its square."""
     unknown_is_occupied: bool = False
+    map_checker: str = "boxes"
+    """The planner's validity checker on the map (``make_grid_problem``'s ``checker``):
+    ``"field"``, the map's distance field (clearances saturate at ``field_cap``), or
+    ``"boxes"``, the occupied cells merged into boxes on the compiled obstacle kernels (the
+    same verdicts up to rounding, exact clearances, and the planners' compiled loops)."""
     z_band: tuple[float, float] = (0.0, 1.0)
     """Height band of a 3D map that the ground robot occupies (m)."""
     simplify: bool = False
@@ -169,6 +175,9 @@ class IrpaPlannerConfig:
             raise ValueError("IrpaPlannerConfig.max_iterations must be an integer >= 1")
         if self.safe_distance < 0 or self.check_slack < 0 or self.plan_margin < 0 or self.deviation_limit <= 0:
             raise ValueError("IrpaPlannerConfig: safe_distance, check_slack must be >= 0, deviation_limit > 0")
+        if self.map_checker not in MAP_PROBLEM_CHECKERS:
+            raise ValueError(f"IrpaPlannerConfig.map_checker must be one of {', '.join(MAP_PROBLEM_CHECKERS)}, "
+                             f"got {self.map_checker!r}")
         parse_options(self.planner, dict(self.planner_options))  # fails early on a bad name or option
 
     @property
@@ -528,7 +537,8 @@ class IrpaPlannerSystem(LeafSystem):
                 occupancy, grid2, start=start, goal=np.clip(goal, lower, upper), inflation=inflation,
                 bounds=np.column_stack([lower, upper]),
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
-                sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop")
+                sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop",
+                checker=cfg.map_checker)
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
             options = self._options if options is None else options
             result = make_planner(cfg.planner, rng=rng, options=options).solve(problem, self._termination())

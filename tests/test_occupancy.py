@@ -351,3 +351,40 @@ def test_motion_answers_do_not_depend_on_the_exact_piece_length(dim, monkeypatch
     assert 0 < exact.sum() < n  # both verdicts occur
     for cells, got in answers.items():
         assert np.array_equal(got, exact), cells
+
+
+@pytest.mark.parametrize("unknown_is_occupied", [False, True])
+def test_grid_problem_box_and_field_checkers_agree(unknown_is_occupied):
+    """make_grid_problem's two checkers (the closed loop's planner uses "boxes") give the same
+    verdicts on points and segments of a map with UNKNOWN cells, in planning bounds inside the
+    grid, and the same clearances below the field's cap."""
+    rng = np.random.default_rng(11)
+    grid = OccupancyGrid(np.array([-2.0, 1.0]), 0.25, (48, 32), np.ones((48, 32), dtype=bool))
+    occ = rng.choice(np.array([FREE, OCCUPIED, UNKNOWN], dtype=np.int8), size=grid.shape, p=[0.8, 0.12, 0.08])
+    bounds = np.array([[-1.5, 9.5], [1.5, 8.5]])
+    kwargs = dict(start=(0.0, 2.0), goal=(8.0, 7.0), inflation=0.3, bounds=bounds,
+                  unknown_is_occupied=unknown_is_occupied, max_distance=3.0)
+    boxes = make_grid_problem(occ, grid, checker="boxes", **kwargs)
+    field = make_grid_problem(occ, grid, **kwargs)
+    assert type(boxes.validity).__name__ == "ObstacleValidityChecker"
+    assert type(field.validity).__name__ == "GridValidityChecker"
+    lattice = rng.integers(0, 2 * np.asarray(grid.shape) + 1, (3000, 2)) * 0.125 + grid.lower  # faces, corners
+    points = np.vstack([rng.uniform(bounds[:, 0] - 0.5, bounds[:, 1] + 0.5, (3000, 2)), lattice, lattice + 0.3])
+    valid = boxes.validity.is_valid(points)
+    np.testing.assert_array_equal(valid, field.validity.is_valid(points))
+    a = points[valid]
+    b = np.clip(a + rng.normal(0.0, 1.0, a.shape), bounds[:, 0], bounds[:, 1])
+    a, b = a[boxes.validity.is_valid(b)], b[boxes.validity.is_valid(b)]
+    verdicts = boxes.motion.check_motions(a, b)
+    assert verdicts.sum() >= 30 and (~verdicts).sum() >= 30  # both answers are exercised
+    np.testing.assert_array_equal(verdicts, field.motion.check_motions(a, b))
+    c_boxes, c_field = boxes.validity.clearance(a), field.validity.clearance(a)
+    below = c_field < 3.0 - 0.3 - 1e-9
+    np.testing.assert_allclose(c_boxes[below], c_field[below], atol=1e-9)
+
+
+def test_grid_problem_refuses_an_unknown_checker():
+    grid = OccupancyGrid(np.zeros(2), 1.0, (4, 4), np.ones((4, 4), dtype=bool))
+    with pytest.raises(ValueError, match="checker must be one of field, boxes, got 'voxels'"):
+        make_grid_problem(np.zeros((4, 4), np.int8), grid, start=(0.5, 0.5), goal=(3.5, 3.5), inflation=0.1,
+                          checker="voxels")
