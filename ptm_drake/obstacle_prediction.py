@@ -139,6 +139,31 @@ class ObstaclePrediction:
             out = np.minimum(out, d - grow)
         return out
 
+    def line_clearance(self, points, now: float, min_speed: float = 0.05) -> np.ndarray:
+        """Distance (N,) of each (x, y) point to the nearest live track's line of motion (the
+        line through its centre along its velocity, both ways: obstacles bounce back along
+        it) minus the footprint's half width across that line; inf where no live track moves
+        faster than ``min_speed`` (m/s). A point this far clear is off every moving obstacle's
+        track: a robot may wait there however the obstacle goes on along it."""
+        p = np.atleast_2d(np.asarray(points, float))[:, :2]
+        out = np.full(len(p), np.inf)
+        for k in self.live(now):
+            v = np.asarray(k.velocity, float)[:2]
+            speed = float(np.linalg.norm(v))
+            if not speed > min_speed:
+                continue
+            footprint = _footprint(k.shape, np.asarray(k.position, float)[None, :], self.z_band)
+            kind, centre, size = footprint
+            normal = np.array([-v[1], v[0]]) / speed
+            if kind == "disc":
+                half = float(size[0])
+            else:
+                half = float(abs(size[0, 0] * normal[0]) + abs(size[0, 1] * normal[1]))
+            if not math.isfinite(half) or half < -1e8:
+                continue  # it misses the robot's height band
+            out = np.minimum(out, np.abs((p - centre[0]) @ normal) - half)
+        return out
+
 
 def _footprint(shape, centres: np.ndarray, z_band):
     """("disc", (N, 2) centres, (N,) radii) or ("rect", (N, 2) centres, (N, 2) half sizes) of the

@@ -222,8 +222,11 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     the planning bounds and nowhere nearer the map's occupied cells than min(inflation, the
     robot's distance now) (it may not drive into a static obstacle, and may leave the cells a
     moving obstacle covers now). Of those that keep the full inflation from every predicted
-    footprint over ``YIELD_LOOKAHEAD`` horizons (waiting at their end), the one ending nearest
-    the goal; if none does, the one keeping the most."""
+    footprint over ``YIELD_LOOKAHEAD`` horizons (waiting at their end), those ending off every
+    moving obstacle's track first (:meth:`ObstaclePrediction.line_clearance` at least the
+    inflation: a robot waiting there is clear however long the obstacle goes on, where a wait
+    beside the predicted sweep is clear only for the look-ahead), then the one ending nearest
+    the goal; if none keeps the inflation, the one keeping the most."""
     from ptm_drake.trajectory import BaseTrajectory
 
     cfg = planner._config
@@ -248,7 +251,8 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
                                     start_heading=float(pose[2]), max_deviation=0.0)
         kept = least_clearance(prediction, trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         clear = kept >= cfg.inflation
-        key = (clear, -float(np.linalg.norm(end - goal)) if clear else kept)
+        off_track = bool(prediction.line_clearance(end, now)[0] >= cfg.inflation)
+        key = (clear, off_track, -float(np.linalg.norm(end - goal))) if clear else (clear, kept)
         if best_key is None or key > best_key:
             best, best_key = (trajectory, kept, max(need, 1e-3)), key
     return best

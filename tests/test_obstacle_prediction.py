@@ -66,6 +66,23 @@ def test_a_sphere_above_the_robots_band_has_no_footprint():
     assert near.footprint_clearance([[2.0, 0.0]], 0.0, 0.0)[0] == pytest.approx(2.0 - np.sqrt(0.51))
 
 
+def test_line_clearance_is_the_distance_off_a_moving_obstacles_track():
+    """Distance to the line a track moves along (both ways) minus its half width across it; a
+    track at rest, or one above the robot's band, has no track."""
+    disc = Track(0, Sphere((2.0, 0.0), 0.5), (2.0, 0.0), (0.0, 1.0), 0.0, 2)
+    box = Track(1, Box((0.0, 4.0), (2.0, 4.6)), (1.0, 4.3), (-0.8, 0.0), 0.0, 2)
+    prediction = ObstaclePrediction(tracks=(disc, box), growth=0.0)
+    points = np.array([[3.5, 100.0], [2.2, -50.0], [-40.0, 2.3], [-40.0, 4.5], [0.9, 1.8]])
+    np.testing.assert_allclose(prediction.line_clearance(points, 0.0), [1.0, -0.3, 1.7, -0.1, 0.6])
+    at_rest = dataclasses.replace(disc, velocity=(0.0, 0.01))
+    assert np.isinf(ObstaclePrediction(tracks=(at_rest,)).line_clearance([[2.0, 0.0]], 0.0)[0])
+    high = Track(0, Sphere((2.0, 0.0, 3.0), 0.5), (2.0, 0.0, 3.0), (0.0, 1.0, 0.0), 0.0, 2)
+    above = ObstaclePrediction(tracks=(high,), z_band=(0.0, 1.0))
+    assert np.isinf(above.line_clearance([[2.0, 0.0]], 0.0)[0])
+    stale = ObstaclePrediction(time=5.0, tracks=(disc,), max_age=1.0)
+    assert np.isinf(stale.line_clearance([[2.0, 0.0]], 5.0)[0])
+
+
 def _straight(y=2.0, length=8.0):
     return BaseTrajectory(np.array([[0.0, y], [length, y]]), DdrLimits(), start_heading=0.0)
 
@@ -245,6 +262,8 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     # No closer to the walls than the robot was.
     field = OccupancyDistanceField(occupancy, grid)
     _, points = state.trajectory.sample(0.05)
+    # It waits off the disc's track, not just beside its sweep over the look-ahead.
+    assert prediction.line_clearance(points[-1], 0.0)[0] >= dut._config.inflation
     assert field.distance(points).min() >= min(0.65, float(field.distance(np.array([[1.0, 3.0]]))[0])) - 0.03
     # The map's cells of the obstacle do not replan it ("blocked"); after replan_interval it goes on.
     blocked = occupancy.copy()
