@@ -154,6 +154,40 @@ def scene_data(spec: SceneSpec, seed: int) -> dict:
     }
 
 
+def static_passage(spec: SceneSpec, seed: int, spacing: float = 0.02) -> bool:
+    """Is there a path from start to goal for the planner's robot disc (its radius: the
+    carried robot's envelope, at least the planner's ``robot_radius``) keeping the scene's
+    d_safe from the exact static obstacles that meet its height band (the moving obstacles
+    ignored)? On a lattice of ``spacing`` (8-connected points farther than the inflation from
+    every obstacle, inside the room less the radius). A scene without one cannot be solved
+    by a loop that keeps d_safe; the summary reports it apart."""
+    from scipy.ndimage import label
+
+    from ptm_drake.systems.mobile_manipulation import robot_envelope
+
+    data = scene_data(spec, seed)
+    config = base_config(spec, 1.0)
+    radius, height = robot_envelope(config.arm_pose)
+    radius = max(config.planner.robot_radius, radius)
+    safe = float(data["safe_distance"])
+    top = height + safe  # the planner's band (systems/closed_loop.py): (0, height + d_safe)
+    axes = [np.arange(radius, extent - radius + 1e-9, spacing) for extent in ROOM[:2]]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    distance = np.full(points.shape[:2], np.inf)
+    for o in data["obstacles"]:
+        if o["min"][2] >= top or o["max"][2] <= 0.0:
+            continue
+        lo, hi = np.asarray(o["min"][:2], float), np.asarray(o["max"][:2], float)
+        gap = np.maximum(np.maximum(lo - points, points - hi), 0.0)
+        distance = np.minimum(distance, np.linalg.norm(gap, axis=-1))
+    labels, _ = label(distance > radius + safe, structure=np.ones((3, 3), dtype=bool))
+
+    def at(p):
+        return labels[tuple(int(round((c - radius) / spacing)) for c in p[:2])]
+
+    return bool(at(START) != 0 and at(START) == at(GOAL))
+
+
 def make_scene(spec: SceneSpec, seed: int):
     from ptm_drake.scenario import parse_scenario
 
@@ -280,12 +314,8 @@ def summary_rows(records: list[dict], variants) -> list[dict]:
     return rows
 
 
-def summary_markdown(rows: list[dict], command: str, scenes: int | None = None) -> str:
+def _table(rows: list[dict]) -> list[str]:
     lines = [
-        "# Closed-loop benchmark", "", f"`{command}`", "",
-        *([f"{scenes} scenes that every variant ran.", ""] if scenes is not None else []),
-        "Success: reached the goal without a collision (Drake signed distance >= 0 throughout). "
-        "Medians over the runs; time to goal over the runs that reached it.", "",
         "| variant | runs | success | collisions | collisions, crossings >= 0.6 m/s | least signed distance (m) "
         "| median least signed distance (m) | time to goal (s) | replans | real-time factor |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -295,6 +325,33 @@ def summary_markdown(rows: list[dict], command: str, scenes: int | None = None) 
             f"| {r['variant']} | {r['runs']} | {r['reached']}/{r['runs']} ({100 * r['reached'] / r['runs']:.0f} %) "
             f"| {r['collisions']} | {r['fast_crossing_collisions']}/{r['fast_crossing_runs']} | {r['least_sd']:.3f} "
             f"| {r['median_least_sd']:.3f} | {r['time_to_goal']:.1f} | {r['replans']:.0f} | {r['rtf']:.2f} |")
+    return lines
+
+
+def summary_markdown(rows: list[dict], command: str, scenes: int | None = None,
+                     without_passage: tuple[int, ...] = (), passage_rows: list[dict] | None = None) -> str:
+    """The summary page: ``rows`` over every scene; with ``without_passage`` (the scenes that
+    :func:`static_passage` says no loop keeping d_safe can solve) ``passage_rows`` over the others."""
+    text = _summary_all(rows, command, scenes)
+    if not without_passage:
+        return text
+    lines = [
+        "", (f"Scene {without_passage[0]} has" if len(without_passage) == 1 else
+             f"Scenes {', '.join(map(str, without_passage))} have") + " no passage for the robot's disc + d_safe "
+        "between the exact static obstacles (`static_passage`); over the other scenes:", "",
+        *_table(passage_rows or []),
+    ]
+    return text + "\n".join(lines) + "\n"
+
+
+def _summary_all(rows: list[dict], command: str, scenes: int | None = None) -> str:
+    lines = [
+        "# Closed-loop benchmark", "", f"`{command}`", "",
+        *([f"{scenes} scenes that every variant ran.", ""] if scenes is not None else []),
+        "Success: reached the goal without a collision (Drake signed distance >= 0 throughout). "
+        "Medians over the runs; time to goal over the runs that reached it.", "",
+        *_table(rows),
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -379,8 +436,10 @@ def main(argv=None) -> int:
                                if r["scene"] < args.scenes and r["variant"] in args.variants], args.variants)
     # (a --start process summarises what its file holds; merge the files and --resume to summarise all)
     command = "python -m studies.closed_loop_benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
-    scenes = len({r["scene"] for r in records})
-    text = summary_markdown(summary_rows(records, args.variants), command.strip(), scenes)
+    ran = sorted({r["scene"] for r in records})
+    without = tuple(i for i in ran if not static_passage(scene_spec(i), args.seed))
+    text = summary_markdown(summary_rows(records, args.variants), command.strip(), len(ran), without,
+                            summary_rows([r for r in records if r["scene"] not in without], args.variants))
     _atomic_write(args.out / "summary.md", text)
     plot_summary(records, args.variants, args.out / "summary.png")
     print(text)

@@ -99,3 +99,25 @@ def test_the_summary_keeps_only_scenes_every_variant_ran():
     kept = clb.complete_scenes(records, ["full", "reactive"])
     assert [(r["scene"], r["variant"]) for r in kept] == [(0, "full"), (0, "reactive")]
     assert "1 scenes that every variant ran." in clb.summary_markdown(clb.summary_rows(kept, ["full"]), "x", 1)
+
+
+@pytest.mark.parametrize("gap, beam_z, passage", [(1.4, None, True), (1.2, None, False), (1.2, 1.5, True)])
+def test_static_passage_needs_the_robots_disc_plus_d_safe(monkeypatch, gap, beam_z, passage):
+    """A wall across the room with one gap: the folded robot (radius 0.45 m, d_safe 0.2 m) passes a
+    gap wider than 1.3 m only; a wall above its height band does not block it."""
+    spec = clb.SceneSpec(index=0, crossing_speed=0.3, clutter=0, crossers=0, beam=False)
+    z0, z1 = (0.0, 1.5) if beam_z is None else (beam_z, beam_z + 0.2)
+    wall = [{"type": "box", "min": [7.0, 0.0, z0], "max": [7.5, 5.0 - gap / 2, z1]},
+            {"type": "box", "min": [7.0, 5.0 + gap / 2, z0], "max": [7.5, 10.0, z1]}]
+    data = dict(clb.scene_data(spec, 0), obstacles=wall)
+    monkeypatch.setattr(clb, "scene_data", lambda s, seed: data)
+    assert clb.static_passage(spec, 0) is passage
+
+
+def test_the_summary_reports_the_scenes_without_a_passage_apart():
+    records = [_record("full", 0), _record("full", 1, reached=False, time_to_goal=None)]
+    rows = clb.summary_rows(records, ["full"])
+    kept = clb.summary_rows([r for r in records if r["scene"] != 1], ["full"])
+    text = clb.summary_markdown(rows, "x", 2, (1,), kept)
+    assert "| full | 2 | 1/2 (50 %) |" in text
+    assert "Scene 1 has no passage" in text and "| full | 1 | 1/1 (100 %) |" in text
