@@ -142,9 +142,10 @@ class IrpaPlannerConfig:
     """Replan when the base is farther than this (m) from its reference."""
     goal_tolerance: float = 0.3
     field_cap: float = 3.0
-    """Distances on the map are exact up to this (m), beyond it reported as this: the
-    planner's clearances (IRPA's safety radius) saturate there. The exact search costs
-    grow with its square."""
+    """Distances on the map's distance field are exact up to this (m), beyond it reported as
+    this (the replan checks, the corridor test, the refinement; with ``map_checker`` "field"
+    also the planner's clearances, IRPA's safety radius). The exact search costs grow with its
+    square."""
     unknown_is_occupied: bool = False
     map_checker: str = "boxes"
     """The planner's validity checker on the map (``make_grid_problem``'s ``checker``):
