@@ -152,15 +152,12 @@ class ObstaclePrediction:
             speed = float(np.linalg.norm(v))
             if not speed > min_speed:
                 continue
-            footprint = _footprint(k.shape, np.asarray(k.position, float)[None, :], self.z_band)
-            kind, centre, size = footprint
+            kind, centre, size = _footprint(k.shape, np.asarray(k.position, float)[None, :], self.z_band)
             normal = np.array([-v[1], v[0]]) / speed
-            if kind == "disc":
-                half = float(size[0])
-            else:
-                half = float(abs(size[0, 0] * normal[0]) + abs(size[0, 1] * normal[1]))
-            if not math.isfinite(half) or half < -1e8:
-                continue  # it misses the robot's height band
+            half = float(size[0]) if kind == "disc" else float(size[0] @ np.abs(normal))
+            # (_footprint marks a shape that misses the band with a radius -inf or half sizes -1e9.)
+            if not half > -1e8:
+                continue
             out = np.minimum(out, np.abs((p - centre[0]) @ normal) - half)
         return out
 

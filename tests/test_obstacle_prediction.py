@@ -79,6 +79,8 @@ def test_line_clearance_is_the_distance_off_a_moving_obstacles_track():
     high = Track(0, Sphere((2.0, 0.0, 3.0), 0.5), (2.0, 0.0, 3.0), (0.0, 1.0, 0.0), 0.0, 2)
     above = ObstaclePrediction(tracks=(high,), z_band=(0.0, 1.0))
     assert np.isinf(above.line_clearance([[2.0, 0.0]], 0.0)[0])
+    shelf = Track(1, Box((0.0, 4.0, 2.0), (2.0, 4.6, 2.2)), (1.0, 4.3, 2.1), (-0.8, 0.0, 0.0), 0.0, 2)
+    assert np.isinf(ObstaclePrediction(tracks=(shelf,), z_band=(0.0, 1.0)).line_clearance([[1.0, 4.3]], 0.0)[0])
     stale = ObstaclePrediction(time=5.0, tracks=(disc,), max_age=1.0)
     assert np.isinf(stale.line_clearance([[2.0, 0.0]], 5.0)[0])
 
