@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ptm_drake.config import ConfigError, parse_yaml, short
-from ptm_drake.occupancy import cell_obstacle_set, make_grid_problem
+from ptm_drake.occupancy import MAP_CHECKERS, cell_obstacle_set, make_grid_problem
 from ptm_drake.problem import Problem
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker, RealVectorSpace
@@ -522,12 +522,6 @@ def _why_invalid(grid_map: GridMap, p: np.ndarray, distance: float, safe_distanc
     if distance <= 0:
         return f"{_fmt(p)} lies on the boundary of a blocked cell"
     return f"{_fmt(p)} is within safe_distance {safe_distance:g} of a blocked cell (distance {distance:.6g})"
-
-
-MAP_CHECKERS = ("boxes", "field")
-"""How :func:`map_problem` answers validity: ``"boxes"`` (the blocked cells merged into boxes,
-an ObstacleValidityChecker and ObstacleMotionValidator on the compiled obstacle kernels) or
-``"field"`` (the exact distance field's GridValidityChecker and GridMotionValidator)."""
 
 
 def map_problem(grid_map: GridMap, *, start, goal, safe_distance: float = 0.0, goal_tolerance: float = 0.5,

@@ -600,6 +600,14 @@ class GridMotionValidator(MotionValidator):
         return out
 
 
+MAP_CHECKERS = ("boxes", "field")
+"""How a problem on a map answers validity (:func:`make_grid_problem`,
+:func:`ptm_drake.maps.map_problem`): ``"boxes"`` (the blocked cells merged into boxes,
+:func:`cell_obstacle_set`: an ObstacleValidityChecker and ObstacleMotionValidator on the
+compiled obstacle kernels) or ``"field"`` (the exact distance field's GridValidityChecker and
+GridMotionValidator)."""
+
+
 def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation: float,
                       goal_tolerance: float = 0.5, bounds=None, sensors: SensorField | None = None,
                       unknown_is_occupied: bool = False, name: str = "grid",
@@ -617,8 +625,8 @@ def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation:
     same valid states and segments up to rounding, exact clearances with no
     cap (``max_distance`` is then unused), 20-200x cheaper per segment.
     """
-    if checker not in MAP_PROBLEM_CHECKERS:
-        raise ValueError(f"checker must be one of {', '.join(MAP_PROBLEM_CHECKERS)}, got {checker!r}")
+    if checker not in MAP_CHECKERS:
+        raise ValueError(f"checker must be one of {', '.join(MAP_CHECKERS)}, got {checker!r}")
     occ = _check_map(occupancy, grid)
     if bounds is None:
         space = RealVectorSpace(grid.lower, grid.lower + np.asarray(grid.shape) * grid.resolution)
@@ -640,9 +648,6 @@ def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation:
         validity = GridValidityChecker(field, space, inflation=inflation)
         motion = GridMotionValidator(field, space, inflation=inflation)
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors, name=name)
-
-
-MAP_PROBLEM_CHECKERS = ("field", "boxes")
 
 
 def blocked_cell_boxes(blocked) -> tuple[np.ndarray, np.ndarray]:

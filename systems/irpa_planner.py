@@ -49,7 +49,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem, Nume
 
 from ptm_drake.governor import scaled_limits, scaled_step_max
 from ptm_drake.occupancy import (
-    MAP_PROBLEM_CHECKERS,
+    MAP_CHECKERS,
     GridValidityChecker,
     OccupancyDistanceField,
     first_blocked_index,
@@ -176,8 +176,8 @@ class IrpaPlannerConfig:
             raise ValueError("IrpaPlannerConfig.max_iterations must be an integer >= 1")
         if self.safe_distance < 0 or self.check_slack < 0 or self.plan_margin < 0 or self.deviation_limit <= 0:
             raise ValueError("IrpaPlannerConfig: safe_distance, check_slack must be >= 0, deviation_limit > 0")
-        if self.map_checker not in MAP_PROBLEM_CHECKERS:
-            raise ValueError(f"IrpaPlannerConfig.map_checker must be one of {', '.join(MAP_PROBLEM_CHECKERS)}, "
+        if self.map_checker not in MAP_CHECKERS:
+            raise ValueError(f"IrpaPlannerConfig.map_checker must be one of {', '.join(MAP_CHECKERS)}, "
                              f"got {self.map_checker!r}")
         parse_options(self.planner, dict(self.planner_options))  # fails early on a bad name or option
 

@@ -129,7 +129,7 @@ def test_bad_config_is_rejected_with_the_field_named():
         IrpaPlannerConfig(time_limit=float("inf"))
     with pytest.raises(ValueError, match="no option"):
         IrpaPlannerConfig(planner_options=(("stepp", 0.2),))
-    with pytest.raises(ValueError, match="map_checker must be one of field, boxes, got 'grid'"):
+    with pytest.raises(ValueError, match="map_checker must be one of boxes, field, got 'grid'"):
         IrpaPlannerConfig(map_checker="grid")
     with pytest.raises(ValueError, match="map_resolution"):
         SimulationConfig(map_resolution=-1.0)

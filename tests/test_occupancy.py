@@ -385,6 +385,6 @@ def test_grid_problem_box_and_field_checkers_agree(unknown_is_occupied):
 
 def test_grid_problem_refuses_an_unknown_checker():
     grid = OccupancyGrid(np.zeros(2), 1.0, (4, 4), np.ones((4, 4), dtype=bool))
-    with pytest.raises(ValueError, match="checker must be one of field, boxes, got 'voxels'"):
+    with pytest.raises(ValueError, match="checker must be one of boxes, field, got 'voxels'"):
         make_grid_problem(np.zeros((4, 4), np.int8), grid, start=(0.5, 0.5), goal=(3.5, 3.5), inflation=0.1,
                           checker="voxels")
