@@ -163,14 +163,12 @@ def static_passage(spec: SceneSpec, seed: int, spacing: float = 0.02) -> bool:
     by a loop that keeps d_safe; the summary reports it apart."""
     from scipy.ndimage import label
 
-    from ptm_drake.systems.mobile_manipulation import robot_envelope
+    from ptm_drake.systems.closed_loop import planner_config
 
     data = scene_data(spec, seed)
-    config = base_config(spec, 1.0)
-    radius, height = robot_envelope(config.arm_pose)
-    radius = max(config.planner.robot_radius, radius)
     safe = float(data["safe_distance"])
-    top = height + safe  # the planner's band (systems/closed_loop.py): (0, height + d_safe)
+    planner = planner_config(base_config(spec, 1.0), safe)
+    radius, top = planner.robot_radius, planner.z_band[1]
     axes = [np.arange(radius, extent - radius + 1e-9, spacing) for extent in ROOM[:2]]
     points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     distance = np.full(points.shape[:2], np.inf)
@@ -332,19 +330,6 @@ def summary_markdown(rows: list[dict], command: str, scenes: int | None = None,
                      without_passage: tuple[int, ...] = (), passage_rows: list[dict] | None = None) -> str:
     """The summary page: ``rows`` over every scene; with ``without_passage`` (the scenes that
     :func:`static_passage` says no loop keeping d_safe can solve) ``passage_rows`` over the others."""
-    text = _summary_all(rows, command, scenes)
-    if not without_passage:
-        return text
-    lines = [
-        "", (f"Scene {without_passage[0]} has" if len(without_passage) == 1 else
-             f"Scenes {', '.join(map(str, without_passage))} have") + " no passage for the robot's disc + d_safe "
-        "between the exact static obstacles (`static_passage`); over the other scenes:", "",
-        *_table(passage_rows or []),
-    ]
-    return text + "\n".join(lines) + "\n"
-
-
-def _summary_all(rows: list[dict], command: str, scenes: int | None = None) -> str:
     lines = [
         "# Closed-loop benchmark", "", f"`{command}`", "",
         *([f"{scenes} scenes that every variant ran.", ""] if scenes is not None else []),
@@ -352,6 +337,11 @@ def _summary_all(rows: list[dict], command: str, scenes: int | None = None) -> s
         "Medians over the runs; time to goal over the runs that reached it.", "",
         *_table(rows),
     ]
+    if without_passage:
+        which = (f"Scene {without_passage[0]} has" if len(without_passage) == 1 else
+                 f"Scenes {', '.join(map(str, without_passage))} have")
+        lines += ["", f"{which} no passage for the robot's disc + d_safe between the exact static obstacles "
+                      "(`static_passage`); over the other scenes:", "", *_table(passage_rows or [])]
     return "\n".join(lines) + "\n"
 
 

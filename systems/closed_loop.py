@@ -434,15 +434,20 @@ def _add_sensor_map(builder, scenario: Scenario, config: SimulationConfig, resol
     return sensors, grid, sensor_map, sensor_pose
 
 
+def planner_config(config: SimulationConfig, safe_distance: float) -> IrpaPlannerConfig:
+    """The loop's planner config: the run's seed, the scenario's d_safe, and the footprint
+    radius and height band of the robot carrying its arm (``config.arm_pose``)."""
+    radius, height = robot_envelope(config.arm_pose)
+    return dataclasses.replace(config.planner, seed=config.seed, safe_distance=safe_distance,
+                               robot_radius=max(config.planner.robot_radius, radius),
+                               z_band=(0.0, height + safe_distance))
+
+
 def _add_planner(builder, scenario: Scenario, config: SimulationConfig, *, grid, sensors, obstacles, sensor_map,
                  sensor_pose, control, start_pose):
     """IrpaPlannerSystem (and, with ``predict_obstacles``, its obstacle tracker) driving the robot's
     references: (planner, its config, tracker or None)."""
-    # The run's seed, the scenario's d_safe, and the footprint and height band of the robot carrying its arm.
-    radius, height = robot_envelope(config.arm_pose)
-    planner_cfg = dataclasses.replace(config.planner, seed=config.seed, safe_distance=scenario.safe_distance,
-                                      robot_radius=max(config.planner.robot_radius, radius),
-                                      z_band=(0.0, height + scenario.safe_distance))
+    planner_cfg = planner_config(config, scenario.safe_distance)
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=np.asarray(scenario.goal, float)[:2], config=planner_cfg, sensors=sensors,
         arm_configuration=carried_arm(config.arm_pose), start_pose=start_pose, **_clock_kwargs(config),
