@@ -50,7 +50,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["DdrLimits", "BaseTrajectory", "SurfaceQuery"]
+__all__ = ["DdrLimits", "BaseTrajectory", "DelayedTrajectory", "SurfaceQuery"]
 
 
 class SurfaceQuery(Protocol):
@@ -485,3 +485,45 @@ class BaseTrajectory:
         bounds = {"v": lim.v_max, "omega": lim.omega_max, "a_tan": lim.a_max, "a_lat": lim.a_lat_max,
                   "wheel_speed": lim.wheel_speed_max}
         return all(m[key] <= bounds[key] * (1.0 + rtol) + 1e-12 for key in bounds)
+
+
+class DelayedTrajectory:
+    """``trajectory`` started ``delay`` seconds late: the base stands at its start pose, at
+    rest, until then. The path is the trajectory's, only the timing changes (a
+    path-velocity decomposition's wait: the robot lets a moving obstacle pass before it
+    drives the path). Geometry queries (:meth:`sample`, :attr:`length`, ...) are the
+    trajectory's; time queries are shifted."""
+
+    def __init__(self, trajectory: BaseTrajectory, delay: float):
+        if not (math.isfinite(delay) and delay >= 0):
+            raise ValueError(f"delay must be a finite number >= 0, got {delay!r}")
+        self.trajectory = trajectory
+        self.delay = float(delay)
+        self.duration = self.delay + trajectory.duration
+
+    def __deepcopy__(self, memo):
+        return self  # immutable, as BaseTrajectory
+
+    def __getattr__(self, name):
+        if name == "trajectory":  # not set yet (copy/pickle): no recursion through __getattr__
+            raise AttributeError(name)
+        return getattr(self.trajectory, name)
+
+    def s_at(self, t) -> np.ndarray:
+        return self.trajectory.s_at(np.maximum(np.asarray(t, dtype=float) - self.delay, 0.0))
+
+    def at(self, t):
+        t = np.asarray(t, dtype=float)
+        x, y, th, v, omega = self.trajectory.at(np.maximum(t - self.delay, 0.0))
+        waiting = t < self.delay
+        return x, y, th, np.where(waiting, 0.0, v), np.where(waiting, 0.0, omega)
+
+    def at_scalar(self, t: float) -> tuple[float, float, float, float, float]:
+        t = float(t)
+        if t < self.delay:
+            x, y, th, _, _ = self.trajectory.at_scalar(0.0)
+            return x, y, th, 0.0, 0.0
+        return self.trajectory.at_scalar(t - self.delay)
+
+    def points_after(self, t: float, spacing: float) -> np.ndarray:
+        return self.trajectory.points_after(max(float(t) - self.delay, 0.0), spacing)

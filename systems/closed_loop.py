@@ -451,7 +451,11 @@ def _add_planner(builder, scenario: Scenario, config: SimulationConfig, *, grid,
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=np.asarray(scenario.goal, float)[:2], config=planner_cfg, sensors=sensors,
         arm_configuration=carried_arm(config.arm_pose), start_pose=start_pose, **_clock_kwargs(config),
-        prediction=config.obstacle_prediction if config.predict_obstacles else None))
+        prediction=config.obstacle_prediction if config.predict_obstacles else None,
+        # What the robot knows to be static: the sensor map's prior (cells a moving obstacle covers
+        # can then be told from a static obstacle's, to weigh waiting for it against a detour).
+        static_map=_known_map(scenario, grid, 0.5 * grid.resolution * math.sqrt(scenario.dim))
+        if config.known_map and config.predict_obstacles else None))
     tracker = None
     if config.predict_obstacles:
         from ptm_drake.systems.obstacle_predictor import add_obstacle_tracker

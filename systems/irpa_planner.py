@@ -58,7 +58,7 @@ from ptm_drake.occupancy import (
 )
 from ptm_drake.planners import make_planner, parse_options
 from ptm_drake.problem import IterationLimit, TimeLimit
-from ptm_drake.sensors import OccupancyGrid, SensorField
+from ptm_drake.sensors import OCCUPIED, OccupancyGrid, SensorField
 from ptm_drake.simplify import simplify_path
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
@@ -318,12 +318,16 @@ class IrpaPlannerSystem(LeafSystem):
     parametrisation against the predicted footprints over the horizon and
     replans before a predicted conflict (reason ``"predicted_conflict"``), and
     replans plan around the predicted sweep (:func:`~ptm_drake.systems.obstacle_predictor.plan_against_prediction`).
-    Without it the system is the reactive planner, port for port.
+    Without it the system is the reactive planner, port for port. ``static_map`` (an int8 map
+    on ``grid``, OCCUPIED where a static obstacle is known: the sensor map's prior) lets such
+    a replan tell the moving obstacles' cells from the static ones, so it can also weigh
+    waiting for a moving obstacle to pass against a detour around it.
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
                  sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
-                 start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0, prediction=None):
+                 start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0, prediction=None,
+                 static_map=None):
         super().__init__()
         self._grid = grid
         self._prediction = prediction
@@ -375,6 +379,13 @@ class IrpaPlannerSystem(LeafSystem):
         self._planar_sensors = None
         if sensors is not None:
             self._planar_sensors = SensorField(sensors.positions[:, :2], sensors.radii)
+        self._static_footprint = None
+        """Bool footprint map of the known static obstacles (``static_map``), or None."""
+        if static_map is not None:
+            static_map = np.asarray(static_map)
+            if static_map.shape != tuple(grid.shape):
+                raise ValueError(f"static_map must have the grid's shape {tuple(grid.shape)}, got {static_map.shape}")
+            self._static_footprint = self._footprint(static_map.astype(np.int8))[0] == OCCUPIED
 
     # ------------------------------------------------------------------ helpers
 

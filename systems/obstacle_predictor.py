@@ -31,7 +31,7 @@ from ptm_drake.obstacle_prediction import (
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
 __all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction", "predicted_conflict",
-           "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES",
+           "yield_trajectory", "yield_ended", "yield_age", "wait_option", "plan_around_prediction", "YIELD_DIRECTIONS", "YIELD_DISTANCES",
            "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
@@ -168,12 +168,99 @@ def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
 
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
                             pose, speed, occupancy, field_, grid2, reason, goal, **limits):
-    """The planner's replan with the prediction: plan around the obstacles' predicted sweep
-    (``swept_horizons`` in turn) and take the first plan that keeps the full inflation and
-    has no predicted conflict over ``horizon``, checked along its time parametrisation;
-    else the plan on the sensor map alone (the reactive plan), marked "conflict" when it
-    has one. The PlanEvent's ``prediction`` says which ("swept@H", "clear", "conflict").
-    ``limits``: the governor's scaled limits, passed to every plan as to the reactive one."""
+    """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
+    robot at rest, against waiting for the moving obstacles to pass (:func:`wait_option`): the
+    wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
+    or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s)."""
+    out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
+                                 reason, goal, **limits)
+    static = getattr(planner, "_static_footprint", None)
+    if static is None or abs(speed) > WAIT_MAX_SPEED or not prediction.live(now):
+        return out
+    label = out.events[-1].prediction if out.events else ""
+    planned = out.trajectory is not None and (label == "clear" or label.startswith("swept@"))
+    v_max = planner._config.limits.v_max if "limits" not in limits else limits["limits"].v_max
+    if planned and out.trajectory.duration <= float(np.linalg.norm(goal - pose[:2])) / v_max + WAIT_GAIN:
+        return out  # no wait can beat it
+    wait = wait_option(planner, config, prediction, s, now, pose, occupancy, grid2, static, reason, goal, **limits)
+    if wait is None or (planned and wait[0].trajectory.duration + WAIT_GAIN > out.trajectory.duration):
+        return out
+    return _tag(wait[0], f"wait@{wait[1]:g}", prediction, now, config.horizon)
+
+
+WAIT_MAX_SPEED = 0.35
+"""m/s: a robot slower than this may wait where it stands (it stops within v^2 / (2 a_max),
+0.12 m at the default limits; a yield's move is often still ending at its resume)."""
+WAIT_MAX = 8.0
+"""Longest wait (s) for the moving obstacles to pass that a replan considers."""
+WAIT_STEP = 0.5
+"""Waits tried: 0, WAIT_STEP, ..., WAIT_MAX (s)."""
+WAIT_CROSSING = 6.0
+"""s: a wait is checked against the prediction until the robot has crossed the moving obstacles'
+lanes, but over at most this much of its driving."""
+WAIT_GAIN = 1.0
+"""A wait is taken over a conflict-free plan only when it reaches the goal this much (s) sooner."""
+
+
+def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now, pose, occupancy,
+                grid2, static, reason, goal, **limits):
+    """Waiting where the robot stands for the moving obstacles to pass, then driving the plan
+    made as if they were gone: (the planner state following it, the wait in s), or None.
+
+    The pass plan is planned on the map with the cells the live tracks covered over the last
+    half second set FREE, except the known static obstacles' (``static``, the footprint of the
+    sensor map's prior); the wait is the shortest of 0, ``WAIT_STEP``, ... ``WAIT_MAX`` s after
+    which standing, then driving it (a
+    :class:`~ptm_drake.trajectory.DelayedTrajectory`), keeps the full inflation from every
+    predicted footprint over the wait plus ``horizon``. Its status is "yield": the map's cells
+    of the obstacles it waits for do not replan it, and after ``replan_interval`` the next
+    plan weighs it again."""
+    from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.sensors import FREE
+    from ptm_drake.trajectory import DelayedTrajectory
+
+    cfg = planner._config
+    lag = 0.5  # s: the sensor map's cells of a moving obstacle trail it (its period, the cell margin)
+    margin = 0.5 * grid2.resolution * np.sqrt(2.0)
+    moving = rasterize_obstacles(swept_footprints(prediction, now - lag, lag, config.check_step), grid2, margin)
+    clear = moving & ~static & (occupancy == OCCUPIED)
+    if not clear.any():
+        return None  # the moving obstacles block nothing on the map: the plan is the pass plan
+    occ = np.where(clear, FREE, occupancy).astype(np.int8)
+    field2 = OccupancyDistanceField(occ, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
+                                    max_distance=max(cfg.field_cap, cfg.inflation + 0.5))
+    passed = planner._plan(s, now, pose, 0.0, occ, field2, grid2, reason, goal, **limits)
+    if passed.trajectory is None or passed.inflation < cfg.inflation:
+        return None
+    # Checked over the wait and until the robot has crossed the moving obstacles' lanes (at least
+    # the horizon, at most WAIT_CROSSING s of driving: the constant-velocity prediction decays).
+    crossing = min(max(config.horizon, _lane_exit_time(prediction, passed.trajectory, now, cfg.inflation,
+                                                       config.check_step)), WAIT_CROSSING)
+    for delay in np.arange(0.0, WAIT_MAX + 1e-9, WAIT_STEP):
+        delayed = DelayedTrajectory(passed.trajectory, float(delay))
+        if least_clearance(prediction, delayed, now, now, delay + crossing, config.check_step) >= cfg.inflation:
+            event = dataclasses.replace(passed.events[-1], status="yield")
+            return dataclasses.replace(passed, trajectory=delayed, events=passed.events[:-1] + (event,)), float(delay)
+    return None
+
+
+def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, inflation: float, step: float) -> float:
+    """When (s after its start) ``trajectory`` last comes within ``inflation`` of a live
+    track's line of motion (:meth:`ObstaclePrediction.line_clearance`); 0 if never."""
+    times = np.arange(0.0, trajectory.duration + step, step)
+    x, y, *_ = trajectory.at(times)
+    on = prediction.line_clearance(np.column_stack([x, y]), now) < inflation
+    return float(times[on].max()) + step if on.any() else 0.0
+
+
+def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
+                           pose, speed, occupancy, field_, grid2, reason, goal, **limits):
+    """Plan around the obstacles' predicted sweep (``swept_horizons`` in turn) and take the
+    first plan that keeps the full inflation and has no predicted conflict over ``horizon``,
+    checked along its time parametrisation; else the plan on the sensor map alone (the
+    reactive plan), marked "conflict" when it has one, or a yield out of the sweep when that
+    keeps more. The PlanEvent's ``prediction`` says which ("swept@H", "clear", "conflict",
+    "yield"). ``limits``: the governor's scaled limits, passed to every plan as to the reactive one."""
     from ptm_drake.occupancy import OccupancyDistanceField
 
     cfg = planner._config

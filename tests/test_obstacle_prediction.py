@@ -279,3 +279,69 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     simulator.AdvanceTo(1.3)
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.events[-1].reason == "resume" and state.events[-1].status == "exact_solution"
+
+
+def _wall_with_two_gaps():
+    """A 10 x 10 m map, 0.1 m cells: a wall at x in [4, 4.4] with a gap at y in [2, 4] (the
+    direct route from (2.6, 3) to the goal (9, 3)) and one at y in [8, 10] (a detour)."""
+    grid = OccupancyGrid(np.zeros(2), 0.1, (100, 100), np.ones((100, 100), dtype=bool))
+    static = np.full(grid.shape, FREE, dtype=np.int8)
+    static[40:44, :20] = 1
+    static[40:44, 40:80] = 1
+    return grid, static
+
+
+def _plan_with_a_disc_in_the_gap(static_map):
+    from ptm_drake.systems.irpa_planner import IrpaPlannerConfig, IrpaPlannerSystem
+
+    grid, static = _wall_with_two_gaps()
+    cfg = ObstaclePredictionConfig()
+    dut = IrpaPlannerSystem(grid=grid, goal=[9.0, 3.0], config=IrpaPlannerConfig(max_iterations=5000),
+                            sensors=SensorField(np.zeros((0, 2)), np.zeros(0)), start_pose=(2.6, 3.0, 0.0),
+                            prediction=cfg, static_map=static if static_map else None)
+    # A disc of 0.5 m in the direct gap, leaving it upwards at 0.4 m/s; the map has its cells.
+    disc = Track(0, Sphere((4.2, 3.0), 0.5), (4.2, 3.0), (0.0, 0.4), 0.0, 3)
+    prediction = ObstaclePrediction(time=0.0, tracks=(disc,), growth=0.0)
+    occupancy = static.copy()
+    centres = grid.centers().reshape(*grid.shape, 2)
+    occupancy[np.linalg.norm(centres - [4.2, 3.0], axis=-1) <= 0.5 + 0.08] = 1
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
+    dut.GetInputPort("base_state").FixValue(context, [2.6, 3.0, 0.0, 0.0, 0.0, 0.0])
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.05)
+    return dut, cfg, prediction, dut.GetOutputPort("planner_state").Eval(context)
+
+
+def test_the_robot_waits_for_a_moving_obstacle_to_leave_the_gap_rather_than_detour():
+    from ptm_drake.obstacle_prediction import least_clearance
+    from ptm_drake.systems.obstacle_predictor import WAIT_GAIN
+
+    dut, cfg, prediction, waited = _plan_with_a_disc_in_the_gap(static_map=True)
+    event = waited.events[-1]
+    assert event.prediction.startswith("wait@") and event.status == "yield"
+    delay = waited.trajectory.delay
+    assert delay == float(event.prediction[len("wait@"):]) and delay > 0
+    route = np.asarray(event.route)
+    assert route[:, 1].max() < 4.0  # through the direct gap
+    x, y, _, v, _ = waited.trajectory.at(np.linspace(0.0, delay, 5, endpoint=False))
+    assert np.allclose(x, 2.6) and np.allclose(y, 3.0) and not v.any()  # standing while it waits
+    # Clear of the disc until the robot is through its lane, not only over the horizon.
+    kept = least_clearance(prediction, waited.trajectory, waited.t0, waited.t0, waited.trajectory.duration,
+                           cfg.check_step)
+    assert kept >= dut._config.inflation
+    # Without knowing which cells are static the planner cannot tell the disc's from the wall's:
+    # it detours through the far gap, which the wait beats by more than WAIT_GAIN.
+    _, _, _, detoured = _plan_with_a_disc_in_the_gap(static_map=False)
+    assert not detoured.events[-1].prediction.startswith("wait@")
+    assert np.asarray(detoured.events[-1].route)[:, 1].max() > 7.5
+    assert waited.trajectory.duration + WAIT_GAIN <= detoured.trajectory.duration
+
+
+def test_a_static_map_of_the_wrong_shape_is_refused():
+    from ptm_drake.systems.irpa_planner import IrpaPlannerSystem
+
+    grid, static = _wall_with_two_gaps()
+    with pytest.raises(ValueError, match="static_map"):
+        IrpaPlannerSystem(grid=grid, goal=[9.0, 3.0], static_map=static[:50])

@@ -215,3 +215,28 @@ def test_every_turn_in_place_happens_at_a_vertex_and_the_duration_is_finite(seed
     x, y, _, _, _ = traj.at(spin_starts)
     for p in np.column_stack([x, y]):
         assert np.linalg.norm(pts - p, axis=1).min() < 1e-9
+
+
+def test_a_delayed_trajectory_stands_at_its_start_then_runs_the_trajectory_late():
+    from ptm_drake.trajectory import DelayedTrajectory
+
+    base = BaseTrajectory([[0.0, 0.0], [2.0, 0.0], [2.0, 1.5]], DdrLimits(), start_heading=0.5)
+    late = DelayedTrajectory(base, 2.5)
+    assert late.duration == pytest.approx(2.5 + base.duration)
+    assert late.length == base.length and late.max_curvature == base.max_curvature  # the same path
+    waiting = np.linspace(0.0, 2.5, 11, endpoint=False)
+    x, y, th, v, omega = late.at(waiting)
+    start = base.at(0.0)
+    assert np.allclose(x, start[0]) and np.allclose(y, start[1]) and np.allclose(th, start[2])
+    assert not v.any() and not omega.any()  # at rest while it waits (the base's spin comes after)
+    t = np.linspace(0.0, base.duration + 1.0, 57)
+    for got, want in zip(late.at(t + 2.5), base.at(t)):
+        assert np.allclose(got, want)
+    for tt in (0.3, 2.5, 3.7, 2.5 + base.duration + 0.5):
+        assert np.allclose(late.at_scalar(tt), [c[0] for c in late.at(np.array([tt]))])
+    assert np.allclose(late.s_at(np.array([1.0, 2.5 + 1.0])), [0.0, base.s_at(1.0)])
+    assert np.allclose(late.points_after(1.0, 0.1), base.points_after(0.0, 0.1))
+    assert np.allclose(late.points_after(3.5, 0.1), base.points_after(1.0, 0.1))
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="delay"):
+            DelayedTrajectory(base, bad)
