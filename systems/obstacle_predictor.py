@@ -169,12 +169,12 @@ def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
                             pose, speed, occupancy, field_, grid2, reason, goal, **limits):
     """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
-    robot at rest, against waiting for the moving obstacles to pass (:func:`wait_option`): the
+    robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving obstacles to pass (:func:`wait_option`): the
     wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
     or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s)."""
     out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
                                  reason, goal, **limits)
-    static = getattr(planner, "_static_footprint", None)
+    static = planner._static_footprint
     if static is None or abs(speed) > WAIT_MAX_SPEED or not prediction.live(now):
         return out
     label = out.events[-1].prediction if out.events else ""
@@ -212,7 +212,8 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     sensor map's prior); the wait is the shortest of 0, ``WAIT_STEP``, ... ``WAIT_MAX`` s after
     which standing, then driving it (a
     :class:`~ptm_drake.trajectory.DelayedTrajectory`), keeps the full inflation from every
-    predicted footprint over the wait plus ``horizon``. Its status is "yield": the map's cells
+    predicted footprint over the wait and until the robot has crossed the live tracks' lanes
+    (at least ``horizon``, at most ``WAIT_CROSSING`` s of driving). Its status is "yield": the map's cells
     of the obstacles it waits for do not replan it, and after ``replan_interval`` the next
     plan weighs it again."""
     from ptm_drake.occupancy import OccupancyDistanceField
