@@ -235,8 +235,7 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
         return None
     # Checked over the wait and until the robot has crossed the moving obstacles' lanes (at least
     # the horizon, at most WAIT_CROSSING s of driving: the constant-velocity prediction decays).
-    crossing = min(max(config.horizon, _lane_exit_time(prediction, passed.trajectory, now, cfg.inflation,
-                                                       config.check_step)), WAIT_CROSSING)
+    crossing = _lane_window(prediction, passed.trajectory, now, cfg, config)
     for delay in np.arange(0.0, WAIT_MAX + 1e-9, WAIT_STEP):
         delayed = DelayedTrajectory(passed.trajectory, float(delay))
         if least_clearance(prediction, delayed, now, now, delay + crossing, config.check_step) >= cfg.inflation:
@@ -252,6 +251,14 @@ def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, infl
     x, y, *_ = trajectory.at(times)
     on = prediction.line_clearance(np.column_stack([x, y]), now) < inflation
     return float(times[on].max()) + step if on.any() else 0.0
+
+
+def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, cfg, config: ObstaclePredictionConfig) -> float:
+    """How long (s) of ``trajectory`` a plan is checked against the prediction before it is
+    taken: until the robot has crossed the live tracks' lanes (:func:`_lane_exit_time`), at
+    least ``horizon`` and at most ``WAIT_CROSSING``."""
+    exit_time = _lane_exit_time(prediction, trajectory, now, cfg.inflation, config.check_step)
+    return min(max(config.horizon, exit_time), WAIT_CROSSING)
 
 
 def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
@@ -277,12 +284,14 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
         out = planner._plan(s, now, pose, speed, occ, field2, grid2, reason, goal, **limits)
         if out.trajectory is None or out.inflation < cfg.inflation:
             continue
-        if first_conflict(prediction, out.trajectory, now, now, config.horizon, config.check_step,
-                          cfg.inflation) is None:
+        if first_conflict(prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg,
+                                                                            config),
+                          config.check_step, cfg.inflation) is None:
             return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
     out = planner._plan(s, now, pose, speed, occupancy, field_, grid2, reason, goal, **limits)
-    if out.trajectory is not None and first_conflict(prediction, out.trajectory, now, now, config.horizon,
-                                                     config.check_step, cfg.inflation) is None:
+    if out.trajectory is not None and first_conflict(
+            prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg, config),
+            config.check_step, cfg.inflation) is None:
         return _tag(out, "clear", prediction, now, config.horizon)
     if live:
         # No conflict-free plan to the goal: get out of the predicted sweep and wait there (the
