@@ -174,7 +174,17 @@ def test_the_planner_replans_before_a_predicted_conflict_and_its_new_plan_is_cle
     simulator.AdvanceTo(0.3)
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.replans == 2
-    assert state.events[-1].reason == "predicted_conflict" and state.events[-1].prediction.startswith("swept@")
+    # A plan around the sweep is taken only if it has no predicted conflict until the robot has
+    # crossed the disc's lane; else (as here, the disc coming down across every way round) a yield.
+    from ptm_drake.systems.obstacle_predictor import _lane_window
+
+    event = state.events[-1]
+    assert event.reason == "predicted_conflict" and (
+        event.prediction in ("yield", "clear") or event.prediction.startswith("swept@"))
+    if event.prediction != "yield":
+        window = _lane_window(prediction, state.trajectory, state.t0, dut._config, cfg)
+        assert first_conflict(prediction, state.trajectory, state.t0, state.t0, window, cfg.check_step,
+                              dut._config.inflation) is None
     assert len(state.events[-1].predicted_tracks) == 1  # what the Meshcat page draws: 0, 0.5, ..., 3 s ahead
     assert np.allclose(state.events[-1].predicted_tracks[0][-1], crossing.centre_at([state.events[-1].time + 3.0])[0], atol=1e-3)
     # The new plan, checked along its time parametrisation, keeps clear of the predicted disc.
@@ -345,3 +355,35 @@ def test_a_static_map_of_the_wrong_shape_is_refused():
     grid, static = _wall_with_two_gaps()
     with pytest.raises(ValueError, match="static_map"):
         IrpaPlannerSystem(grid=grid, goal=[9.0, 3.0], static_map=static[:50])
+
+
+def test_a_plan_clear_over_the_horizon_that_meets_the_obstacle_in_its_lane_later_is_not_taken():
+    from ptm_drake.obstacle_prediction import least_clearance
+    from ptm_drake.trajectory import BaseTrajectory
+
+    cfg = ObstaclePredictionConfig()  # horizon 1.5 s
+    dut, grid = _planner(cfg)
+    straight = BaseTrajectory(np.array([[1.0, 3.0], [9.0, 3.0]]), dut._config.limits, start_heading=0.0)
+    # A disc coming down the lane x = 3, on the straight route when the robot gets there (~3.2 s).
+    t_cross = float(np.interp(3.0, straight.at(np.linspace(0, 6, 601))[0], np.linspace(0, 6, 601)))
+    disc = Track(0, Sphere((3.0, 3.0 + 0.8 * t_cross), 0.4), (3.0, 3.0 + 0.8 * t_cross), (0.0, -0.8), 0.0, 3)
+    prediction = ObstaclePrediction(time=0.0, tracks=(disc,), growth=0.0)
+    inflation = dut._config.inflation
+    # The straight route is clear over the horizon (what the check alone accepted), not through the lane.
+    assert first_conflict(prediction, straight, 0.0, 0.0, cfg.horizon, cfg.check_step, inflation) is None
+    assert first_conflict(prediction, straight, 0.0, 0.0, 6.0, cfg.check_step, inflation) is not None
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("occupancy_map").FixValue(context, np.full(grid.shape, FREE, dtype=np.int8))
+    dut.GetInputPort("base_state").FixValue(context, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(0.05)
+    state = dut.GetOutputPort("planner_state").Eval(context)
+    event = state.events[-1]
+    if event.prediction == "yield":
+        assert least_clearance(prediction, state.trajectory, state.t0, state.t0, 2 * cfg.horizon,
+                               cfg.check_step) >= inflation
+    else:  # a plan: clear of the disc until it is past the lane (6 s covers it at the robot's speed)
+        assert event.prediction == "clear" or event.prediction.startswith("swept@")
+        assert first_conflict(prediction, state.trajectory, state.t0, state.t0, 6.0, cfg.check_step,
+                              inflation) is None
