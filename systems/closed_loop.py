@@ -378,14 +378,14 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
     obstacles = add_dynamic_obstacles(builder, scene_graph=scene_graph, scenario=scenario,
                                       extrude_height=config.extrude_height,
                                       pose_period=config.obstacle_pose_period)
-    sensors, grid, sensor_map, sensor_pose = _add_sensor_map(builder, scenario, config, resolution, obstacles,
-                                                             control)
+    sensors, grid, sensor_map, sensor_pose, prior = _add_sensor_map(builder, scenario, config, resolution,
+                                                                    obstacles, control)
     goal = np.asarray(scenario.goal, float)[:2]
     start = np.asarray(scenario.start, float)[:2]
     start_pose = (float(start[0]), float(start[1]), float(math.atan2(goal[1] - start[1], goal[0] - start[0])))
     planner, planner_cfg, tracker = _add_planner(builder, scenario, config, grid=grid, sensors=sensors,
-                                                 obstacles=obstacles, sensor_map=sensor_map,
-                                                 sensor_pose=sensor_pose, control=control, start_pose=start_pose)
+                                                 obstacles=obstacles, sensor_map=sensor_map, sensor_pose=sensor_pose,
+                                                 control=control, start_pose=start_pose, prior=prior)
     _add_barrier(builder, config, plant=plant, robot=robot, scene_graph=scene_graph, control=control,
                  obstacles=obstacles)
     distance = builder.AddNamedSystem("robot_obstacle_distance", RobotObstacleDistance(
@@ -412,8 +412,8 @@ def build_closed_loop(scenario: Scenario, *, config: SimulationConfig = Simulati
 
 
 def _add_sensor_map(builder, scenario: Scenario, config: SimulationConfig, resolution: float, obstacles, control):
-    """The deployed sensors, the map's grid, the SensorMapSystem and the onboard sensor's position
-    (None without one)."""
+    """The deployed sensors, the map's grid, the SensorMapSystem, the onboard sensor's position
+    (None without one) and the map's prior (None without ``known_map``)."""
     dim = scenario.dim
     sensors = _deployed_sensors(scenario)
     grid = _grid(scenario, resolution)
@@ -431,7 +431,7 @@ def _add_sensor_map(builder, scenario: Scenario, config: SimulationConfig, resol
         sensor_pose = builder.AddNamedSystem("onboard_sensor_position", _selector(dim, 6, pairs, offset))
         builder.Connect(control.base_state, sensor_pose.get_input_port())
         builder.Connect(sensor_pose.get_output_port(), sensor_map.GetInputPort("sensor_position"))
-    return sensors, grid, sensor_map, sensor_pose
+    return sensors, grid, sensor_map, sensor_pose, prior
 
 
 def planner_config(config: SimulationConfig, safe_distance: float) -> IrpaPlannerConfig:
@@ -444,18 +444,17 @@ def planner_config(config: SimulationConfig, safe_distance: float) -> IrpaPlanne
 
 
 def _add_planner(builder, scenario: Scenario, config: SimulationConfig, *, grid, sensors, obstacles, sensor_map,
-                 sensor_pose, control, start_pose):
+                 sensor_pose, control, start_pose, prior):
     """IrpaPlannerSystem (and, with ``predict_obstacles``, its obstacle tracker) driving the robot's
-    references: (planner, its config, tracker or None)."""
+    references: (planner, its config, tracker or None). ``prior``: the sensor map's prior, what
+    the robot knows to be static (with the prediction, the planner then tells a moving
+    obstacle's cells from a static one's, to weigh waiting for it against a detour)."""
     planner_cfg = planner_config(config, scenario.safe_distance)
     planner = builder.AddNamedSystem("irpa_planner", IrpaPlannerSystem(
         grid=grid, goal=np.asarray(scenario.goal, float)[:2], config=planner_cfg, sensors=sensors,
         arm_configuration=carried_arm(config.arm_pose), start_pose=start_pose, **_clock_kwargs(config),
         prediction=config.obstacle_prediction if config.predict_obstacles else None,
-        # What the robot knows to be static: the sensor map's prior (cells a moving obstacle covers
-        # can then be told from a static obstacle's, to weigh waiting for it against a detour).
-        static_map=_known_map(scenario, grid, 0.5 * grid.resolution * math.sqrt(scenario.dim))
-        if config.known_map and config.predict_obstacles else None))
+        static_map=prior if config.predict_obstacles else None))
     tracker = None
     if config.predict_obstacles:
         from ptm_drake.systems.obstacle_predictor import add_obstacle_tracker

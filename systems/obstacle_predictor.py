@@ -30,9 +30,9 @@ from ptm_drake.obstacle_prediction import (
 )
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
-__all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction", "predicted_conflict",
-           "yield_trajectory", "yield_ended", "yield_age", "wait_option", "plan_around_prediction", "YIELD_DIRECTIONS", "YIELD_DISTANCES",
-           "YIELD_LOOKAHEAD"]
+__all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction",
+           "plan_around_prediction", "predicted_conflict", "wait_option", "yield_trajectory", "yield_ended",
+           "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES", "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
 """Headings (evenly spaced) of the candidate moves of a yield."""
@@ -169,8 +169,8 @@ def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
                             pose, speed, occupancy, field_, grid2, reason, goal, **limits):
     """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
-    robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving obstacles to pass (:func:`wait_option`): the
-    wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
+    robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving
+    obstacles to pass (:func:`wait_option`): the wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
     or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s)."""
     out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
                                  reason, goal, **limits)
@@ -182,7 +182,8 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
     v_max = planner._config.limits.v_max if "limits" not in limits else limits["limits"].v_max
     if planned and out.trajectory.duration <= float(np.linalg.norm(goal - pose[:2])) / v_max + WAIT_GAIN:
         return out  # no wait can beat it
-    wait = wait_option(planner, config, prediction, s, now, pose, occupancy, grid2, static, reason, goal, **limits)
+    wait = wait_option(planner, config, prediction, s, now, pose, occupancy, field_, grid2, static, reason, goal,
+                       **limits)
     if wait is None or (planned and wait[0].trajectory.duration + WAIT_GAIN > out.trajectory.duration):
         return out
     return _tag(wait[0], f"wait@{wait[1]:g}", prediction, now, config.horizon)
@@ -203,7 +204,7 @@ WAIT_GAIN = 1.0
 
 
 def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now, pose, occupancy,
-                grid2, static, reason, goal, **limits):
+                field_, grid2, static, reason, goal, **limits):
     """Waiting where the robot stands for the moving obstacles to pass, then driving the plan
     made as if they were gone: (the planner state following it, the wait in s), or None.
 
@@ -213,10 +214,9 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     which standing, then driving it (a
     :class:`~ptm_drake.trajectory.DelayedTrajectory`), keeps the full inflation from every
     predicted footprint over the wait and until the robot has crossed the live tracks' lanes
-    (at least ``horizon``, at most ``WAIT_CROSSING`` s of driving). Its status is "yield": the map's cells
-    of the obstacles it waits for do not replan it, and after ``replan_interval`` the next
-    plan weighs it again."""
-    from ptm_drake.occupancy import OccupancyDistanceField
+    (at least ``horizon``, at most ``WAIT_CROSSING`` s of driving). Its status is "yield": the
+    map's cells of the obstacles it waits for do not replan it, and after ``replan_interval``
+    the next plan weighs it again."""
     from ptm_drake.sensors import FREE
     from ptm_drake.trajectory import DelayedTrajectory
 
@@ -228,9 +228,8 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     if not clear.any():
         return None  # the moving obstacles block nothing on the map: the plan is the pass plan
     occ = np.where(clear, FREE, occupancy).astype(np.int8)
-    field2 = OccupancyDistanceField(occ, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
-                                    max_distance=max(cfg.field_cap, cfg.inflation + 0.5))
-    passed = planner._plan(s, now, pose, 0.0, occ, field2, grid2, reason, goal, **limits)
+    passed = planner._plan(s, now, pose, 0.0, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
+                           **limits)
     if passed.trajectory is None or passed.inflation < cfg.inflation:
         return None
     # Checked over the wait and until the robot has crossed the moving obstacles' lanes (at least
@@ -242,6 +241,14 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
             event = dataclasses.replace(passed.events[-1], status="yield")
             return dataclasses.replace(passed, trajectory=delayed, events=passed.events[:-1] + (event,)), float(delay)
     return None
+
+
+def _field_like(field_, occupancy, grid2, cfg):
+    """The distance field of a changed footprint map, read as the planner's own ``field_``."""
+    from ptm_drake.occupancy import OccupancyDistanceField
+
+    return OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
+                                  max_distance=field_.max_distance)
 
 
 def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, inflation: float, step: float) -> float:
@@ -269,8 +276,6 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
     reactive plan), marked "conflict" when it has one, or a yield out of the sweep when that
     keeps more. The PlanEvent's ``prediction`` says which ("swept@H", "clear", "conflict",
     "yield"). ``limits``: the governor's scaled limits, passed to every plan as to the reactive one."""
-    from ptm_drake.occupancy import OccupancyDistanceField
-
     cfg = planner._config
     live = prediction.live(now)
     margin = 0.5 * grid2.resolution * np.sqrt(2.0)
@@ -279,9 +284,8 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
         if not swept.any():
             continue
         occ = np.where(swept, OCCUPIED, occupancy).astype(np.int8)
-        field2 = OccupancyDistanceField(occ, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
-                                        max_distance=field_.max_distance)
-        out = planner._plan(s, now, pose, speed, occ, field2, grid2, reason, goal, **limits)
+        out = planner._plan(s, now, pose, speed, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
+                            **limits)
         if out.trajectory is None or out.inflation < cfg.inflation:
             continue
         if first_conflict(prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg,

@@ -240,6 +240,17 @@ def test_the_governor_does_not_stop_in_a_predicted_sweep_but_still_asks_for_a_re
         GovernorParams(swept_scale=1.5)
 
 
+def _first_plan(dut, occupancy, base_state, prediction, until: float):
+    """Run ``dut`` on fixed inputs until ``until``: (context, simulator)."""
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
+    dut.GetInputPort("base_state").FixValue(context, base_state)
+    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
+    simulator = Simulator(dut, context)
+    simulator.AdvanceTo(until)
+    return context, simulator
+
+
 def _yield_planner():
     cfg = ObstaclePredictionConfig(horizon=1.5, swept_horizons=(1.5,), replan_interval=1.0)
     dut, grid = _planner(cfg)
@@ -259,12 +270,7 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     # the corridor within the horizon; the robot can wait out of its way in front of the corridor.
     coming = Track(0, Sphere((3.4, 3.0), 0.5), (3.4, 3.0), (-0.5, 0.0), 0.0, 3)
     prediction = ObstaclePrediction(time=0.0, tracks=(coming,), growth=0.0)
-    context = dut.CreateDefaultContext()
-    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
-    dut.GetInputPort("base_state").FixValue(context, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
-    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
-    simulator = Simulator(dut, context)
-    simulator.AdvanceTo(0.1)
+    context, simulator = _first_plan(dut, occupancy, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0], prediction, 0.1)
     state = dut.GetOutputPort("planner_state").Eval(context)
     event = state.events[-1]
     assert event.status == "yield" and event.prediction == "yield" and state.trajectory is not None
@@ -315,12 +321,7 @@ def _plan_with_a_disc_in_the_gap(static_map):
     occupancy = static.copy()
     centres = grid.centers().reshape(*grid.shape, 2)
     occupancy[np.linalg.norm(centres - [4.2, 3.0], axis=-1) <= 0.5 + 0.08] = 1
-    context = dut.CreateDefaultContext()
-    dut.GetInputPort("occupancy_map").FixValue(context, occupancy)
-    dut.GetInputPort("base_state").FixValue(context, [2.6, 3.0, 0.0, 0.0, 0.0, 0.0])
-    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
-    simulator = Simulator(dut, context)
-    simulator.AdvanceTo(0.05)
+    context, _ = _first_plan(dut, occupancy, [2.6, 3.0, 0.0, 0.0, 0.0, 0.0], prediction, 0.05)
     return dut, cfg, prediction, dut.GetOutputPort("planner_state").Eval(context)
 
 
@@ -372,12 +373,8 @@ def test_a_plan_clear_over_the_horizon_that_meets_the_obstacle_in_its_lane_later
     # The straight route is clear over the horizon (what the check alone accepted), not through the lane.
     assert first_conflict(prediction, straight, 0.0, 0.0, cfg.horizon, cfg.check_step, inflation) is None
     assert first_conflict(prediction, straight, 0.0, 0.0, 6.0, cfg.check_step, inflation) is not None
-    context = dut.CreateDefaultContext()
-    dut.GetInputPort("occupancy_map").FixValue(context, np.full(grid.shape, FREE, dtype=np.int8))
-    dut.GetInputPort("base_state").FixValue(context, [1.0, 3.0, 0.0, 0.0, 0.0, 0.0])
-    dut.GetInputPort("predicted_obstacles").FixValue(context, prediction)
-    simulator = Simulator(dut, context)
-    simulator.AdvanceTo(0.05)
+    context, _ = _first_plan(dut, np.full(grid.shape, FREE, dtype=np.int8), [1.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+                             prediction, 0.05)
     state = dut.GetOutputPort("planner_state").Eval(context)
     event = state.events[-1]
     if event.prediction == "yield":
