@@ -21,7 +21,14 @@ Our reading (docs/simulation.md, "Predicting the moving obstacles"):
   the measurement is exact: the velocity is the last finite difference). A track not seen for ``max_age`` seconds is
   dropped from the prediction (the sensor map keeps its last cells).
   Predicted shapes grow by ``growth`` metres per second of look-ahead (the
-  obstacle may turn: a bounce off a wall, a waypoint corner).
+  obstacle may turn: a waypoint corner, another's path).
+* **Walls.** With the room's bounds known (``reflect_at_bounds``, on), a
+  predicted centre reflects off them as a body bouncing off a wall, its whole
+  extent inside: an obstacle cannot go on through a wall, and the straight
+  prediction put it there (and so missed it coming back). This is the
+  simulated world's own motion rule for its linearly moving obstacles, so for
+  them the prediction is exact; for obstacles that turn elsewhere (waypoint
+  motion, people) it is only the wall.
 * **For a ground robot** in a 3D map a predicted shape counts where it
   meets the robot's height band (``z_band``): a sphere's footprint is the
   disc of its cross-section nearest the band, a box's the rectangle of its
@@ -67,6 +74,9 @@ class ObstaclePredictionConfig:
     """A replan first plans around the obstacles' predicted sweep over each of these
     look-aheads (s) in turn, then, if none gives a conflict-free plan, on the sensor map
     alone (the reactive plan)."""
+    reflect_at_bounds: bool = True
+    """Predicted centres reflect off the room's bounds (module docstring, "Walls"); False:
+    straight on through them."""
 
     def __post_init__(self):
         for name in ("horizon", "check_step", "max_age"):
@@ -94,10 +104,22 @@ class Track:
     """When it was last seen (s)."""
     observations: int = 1
 
-    def centre_at(self, t) -> np.ndarray:
-        """Predicted centres at times t (shape t.shape + (dim,))."""
+    def centre_at(self, t, bounds=None) -> np.ndarray:
+        """Predicted centres at times t (shape t.shape + (dim,)); with ``bounds`` (lower,
+        upper) reflected off them, the shape's whole extent inside (as the environment's
+        bouncing obstacles move)."""
         t = np.asarray(t, float)
-        return np.asarray(self.position)[None, :] + np.asarray(self.velocity)[None, :] * (t.reshape(-1, 1) - self.time)
+        c0 = np.asarray(self.position, float)
+        straight = c0[None, :] + np.asarray(self.velocity, float)[None, :] * (t.reshape(-1, 1) - self.time)
+        if bounds is None:
+            return straight
+        half = _half_extent(self.shape, len(c0))
+        lo = np.minimum(np.asarray(bounds[0], float)[:len(c0)] + half, c0)
+        hi = np.maximum(np.asarray(bounds[1], float)[:len(c0)] - half, c0)
+        span = hi - lo
+        period = np.where(span > 0, 2.0 * span, 1.0)
+        r = np.mod(straight - lo, period)
+        return np.where(span > 0, lo + np.where(r <= span, r, period - r), lo)
 
 
 @dataclass(frozen=True)
@@ -110,9 +132,16 @@ class ObstaclePrediction:
     max_age: float = 1.0
     z_band: tuple[float, float] | None = None
     """The ground robot's height band in a 3D map (None in 2D)."""
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    """(lower, upper) of the room the obstacles move in: predicted centres reflect off its
+    walls (None: they go straight on)."""
 
     def __deepcopy__(self, memo):
         return self  # frozen and immutable: Drake's copies of the abstract state may share it
+
+    def centres(self, track: Track, t) -> np.ndarray:
+        """``track``'s predicted centres at times t, reflected off ``bounds`` when known."""
+        return track.centre_at(t, self.bounds)
 
     def live(self, now: float) -> tuple[Track, ...]:
         """The tracks seen within ``max_age`` of ``now``."""
@@ -126,7 +155,7 @@ class ObstaclePrediction:
         out = np.full(len(p), np.inf)
         grow = self.growth * np.maximum(t - now, 0.0)
         for k in self.live(now):
-            c = k.centre_at(t)
+            c = self.centres(k, t)
             footprint = _footprint(k.shape, c, self.z_band)
             if footprint is None:
                 continue
@@ -160,6 +189,13 @@ class ObstaclePrediction:
                 continue
             out = np.minimum(out, np.abs((p - centre[0]) @ normal) - half)
         return out
+
+
+def _half_extent(shape, dim: int) -> np.ndarray:
+    """Radius or half sizes of ``shape`` per axis (dim,)."""
+    if isinstance(shape, Sphere):
+        return np.full(dim, float(shape.radius))
+    return 0.5 * (np.asarray(shape.upper, float) - np.asarray(shape.lower, float))[:dim]
 
 
 def _footprint(shape, centres: np.ndarray, z_band):
@@ -282,7 +318,7 @@ def swept_footprints(prediction: ObstaclePrediction, now: float, horizon: float,
     spheres, boxes = [], []
     grow = prediction.growth * (times - now)
     for k in prediction.live(now):
-        kind, centre, size = _footprint(k.shape, k.centre_at(times), prediction.z_band)
+        kind, centre, size = _footprint(k.shape, prediction.centres(k, times), prediction.z_band)
         for i in range(len(times)):
             if kind == "disc":
                 if np.isfinite(size[i]) and size[i] > 0:
@@ -299,12 +335,14 @@ def prediction_errors(environment, times, lookaheads, config: ObstaclePrediction
 
     Every moving obstacle is observed every ``period`` over ``times`` (seen
     everywhere: the model's error, not the coverage's); at each update the
-    prediction ``lookaheads`` seconds ahead is compared with the truth.
+    prediction ``lookaheads`` seconds ahead is compared with the truth (reflected off the
+    environment's bounds with ``config.reflect_at_bounds``, as in the closed loop).
     Returns {lookahead: array of centre errors (m)}.
     """
     tracks: tuple[Track, ...] = ()
     errors = {h: [] for h in lookaheads}
     lo, hi = np.asarray(environment.lower, float), np.asarray(environment.upper, float)
+    bounds = (tuple(lo), tuple(hi)) if config.reflect_at_bounds else None
     for now in times:
         seen = {i: d.shape_at(now, lo, hi) for i, d in enumerate(environment.dynamic)}
         tracks = update_tracks(tracks, seen, float(now), config)
@@ -313,5 +351,5 @@ def prediction_errors(environment, times, lookaheads, config: ObstaclePrediction
                 if k.observations < 2:
                     continue
                 truth = environment.dynamic[k.index].center_at(now + h, lo, hi)
-                errors[h].append(float(np.linalg.norm(k.centre_at([now + h])[0] - truth)))
+                errors[h].append(float(np.linalg.norm(k.centre_at([now + h], bounds)[0] - truth)))
     return {h: np.asarray(v) for h, v in errors.items()}

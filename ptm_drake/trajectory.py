@@ -50,7 +50,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["DdrLimits", "BaseTrajectory", "DelayedTrajectory", "SurfaceQuery"]
+__all__ = ["DdrLimits", "BaseTrajectory", "DelayedTrajectory", "ReversedTrajectory", "SurfaceQuery"]
 
 
 class SurfaceQuery(Protocol):
@@ -527,3 +527,84 @@ class DelayedTrajectory:
 
     def points_after(self, t: float, spacing: float) -> np.ndarray:
         return self.trajectory.points_after(max(float(t) - self.delay, 0.0), spacing)
+
+
+class ReversedTrajectory:
+    """The base backing along ``points`` (N >= 2; the first is where it stands or, moving, where
+    it brakes from): the curve and timing of a :class:`BaseTrajectory` for a base whose heading
+    were ``start_heading + pi``, with the heading turned back by pi and v negated (omega is the
+    same: the heading turns alike). A base moving forward at ``start_speed`` first brakes to
+    a stand along its heading (the braking distance v^2 / (2 a_max), a BaseTrajectory of its
+    own), then backs from there to the second point and on. A DDR backs away as it drives forward; a yield that needs the
+    base behind it gets there without a spin of up to pi first (a spin at the default limits
+    takes about 2 s). Arc length runs along the braking and then the backing."""
+
+    def __init__(self, points, limits: DdrLimits, *, start_heading: float, start_speed: float = 0.0,
+                 max_deviation: float = 0.0):
+        heading, speed = float(start_heading), float(start_speed)
+        if not math.isfinite(heading):
+            raise ValueError(f"start_heading must be finite, got {start_heading!r}")
+        if not (math.isfinite(speed) and speed >= 0):
+            raise ValueError(f"start_speed must be a finite number >= 0, got {start_speed!r}")
+        pts = np.array(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
+            raise ValueError(f"points must be (N >= 2, 2), got shape {pts.shape}")
+        self.braking = None
+        speed = min(speed, limits.v_max)
+        if speed > 1e-9:
+            stop = pts[0] + speed * speed / (2.0 * limits.a_max) * np.array([math.cos(heading), math.sin(heading)])
+            self.braking = BaseTrajectory(np.vstack([pts[0], stop]), limits, start_speed=speed, start_heading=heading,
+                                          max_deviation=0.0)
+            pts = np.vstack([stop, pts[1:]])  # backing from where it stands, straight to the next point
+        self.backing = BaseTrajectory(pts, limits, start_speed=0.0, start_heading=heading + math.pi,
+                                      max_deviation=max_deviation)
+        self._t_brake = 0.0 if self.braking is None else self.braking.duration
+        self._s_brake = 0.0 if self.braking is None else self.braking.length
+        self.duration = self._t_brake + self.backing.duration
+        self.length = self._s_brake + self.backing.length
+        self.limits = limits
+        self.start_speed = speed
+        self.curve_points = pts if self.braking is None else np.vstack([self.braking.curve_points[:1], pts])
+
+    def __deepcopy__(self, memo):
+        return self  # immutable, as BaseTrajectory
+
+    @property
+    def max_curvature(self) -> float:
+        return max(self.backing.max_curvature, 0.0 if self.braking is None else self.braking.max_curvature)
+
+    def s_at(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        back = self._s_brake + self.backing.s_at(np.maximum(t - self._t_brake, 0.0))
+        if self.braking is None:
+            return back
+        return np.where(t < self._t_brake, self.braking.s_at(np.minimum(t, self._t_brake)), back)
+
+    def at(self, t):
+        t = np.asarray(t, dtype=float)
+        x, y, th, v, omega = self.backing.at(np.maximum(t - self._t_brake, 0.0))
+        out = (x, y, th - math.pi, -v, omega)
+        if self.braking is None:
+            return out
+        first = self.braking.at(np.minimum(t, self._t_brake))
+        braking = t < self._t_brake
+        return tuple(np.where(braking, a, b) for a, b in zip(first, out))
+
+    def at_scalar(self, t: float) -> tuple[float, float, float, float, float]:
+        t = float(t)
+        if t < self._t_brake:
+            return self.braking.at_scalar(t)
+        x, y, th, v, omega = self.backing.at_scalar(t - self._t_brake)
+        return x, y, th - math.pi, -v, omega
+
+    def sample(self, spacing: float, s_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Arc lengths and points from ``s_from`` to the end (the braking, then the backing)."""
+        s_from = float(s_from)
+        s_back, p_back = self.backing.sample(spacing, max(s_from - self._s_brake, 0.0))
+        if self.braking is None or s_from >= self._s_brake:
+            return s_back + self._s_brake, p_back
+        s_first, p_first = self.braking.sample(spacing, s_from)
+        return (np.concatenate([s_first, s_back[1:] + self._s_brake]), np.vstack([p_first, p_back[1:]]))
+
+    def points_after(self, t: float, spacing: float) -> np.ndarray:
+        return self.sample(spacing, s_from=float(self.s_at(float(t))))[1]

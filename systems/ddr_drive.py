@@ -114,7 +114,9 @@ class DriveConfig:
       implicit PD with Kp = 0); torque saturates at the URDF effort, 20 N m.
 
     Base tracking (Kanayama et al. 1990; robot-frame errors e_x, e_y, e_th):
-    v = v_r cos(e_th) + k_x e_x, omega = omega_r + v_r (k_y e_y + k_th sin(e_th)).
+    v = v_r cos(e_th) + k_x e_x, omega = omega_r + v_r k_y e_y + |v_r| k_th sin(e_th)
+    (the law for a reference driven backwards, v_r < 0, is the forward law of the base
+    turned by pi: the heading term keeps its sign).
 
     * ``k_x`` (1/s), ``k_y`` (1/m^2), ``k_theta`` (1/m); k_theta = 2 sqrt(k_y)
       damps the lateral error critically (natural frequency v_r sqrt(k_y)).
@@ -422,7 +424,7 @@ class DdrBaseController(LeafSystem):
     robot frame, e_x = cos(th) dx + sin(th) dy, e_y = -sin(th) dx + cos(th) dy,
     e_th = wrap(theta_r - theta):
 
-        v = v_r cos(e_th) + k_x e_x,  omega = omega_r + v_r (k_y e_y + k_th sin(e_th)),
+        v = v_r cos(e_th) + k_x e_x,  omega = omega_r + v_r k_y e_y + |v_r| k_th sin(e_th),
 
     then :func:`wheel_speeds` (limit ``wheel_speed_limit``). The command is
     discrete state (zero at start) held between updates, a real
@@ -454,7 +456,8 @@ class DdrBaseController(LeafSystem):
         e_y = -s * dx + c * dy
         e_th = math.remainder(th_r - th, 2.0 * math.pi)
         v = v_r * math.cos(e_th) + cfg.k_x * e_x
-        omega = w_r + v_r * (cfg.k_y * e_y + cfg.k_theta * math.sin(e_th))
+        # Backwards (v_r < 0) the heading error is corrected the same way round: |v_r|.
+        omega = w_r + v_r * cfg.k_y * e_y + abs(v_r) * cfg.k_theta * math.sin(e_th)
         return v, omega
 
     def _update(self, context, discrete_state):

@@ -66,11 +66,13 @@ class ObstacleTrackerSystem(LeafSystem):
     are abstract state; ``predicted_obstacles`` is its state output port (an
     :class:`~ptm_drake.obstacle_prediction.ObstaclePrediction`; no direct
     feedthrough). ``sensor_position`` exists only when ``onboard_radius`` > 0.
+    ``bounds`` (lower, upper), the room's walls, make the prediction reflect off them
+    when ``config.reflect_at_bounds``.
     """
 
     def __init__(self, *, sensors: SensorField, static_spheres: int, static_boxes: int, dim: int,
                  config: ObstaclePredictionConfig = ObstaclePredictionConfig(), period: float = 0.2,
-                 onboard_radius: float = 0.0, z_band: tuple[float, float] | None = None):
+                 onboard_radius: float = 0.0, z_band: tuple[float, float] | None = None, bounds=None):
         super().__init__()
         if not period > 0:
             raise ValueError("period must be > 0")
@@ -80,8 +82,11 @@ class ObstacleTrackerSystem(LeafSystem):
         self._onboard_radius = float(onboard_radius)
         self._obstacles = self.DeclareAbstractInputPort("obstacles", AbstractValue.Make(ObstacleSet(dim)))
         self._position = (self.DeclareVectorInputPort("sensor_position", dim) if self._onboard_radius > 0 else None)
+        walls = None
+        if bounds is not None and config.reflect_at_bounds:
+            walls = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
         initial = ObstaclePrediction(growth=config.growth, max_age=config.max_age,
-                                     z_band=None if z_band is None else tuple(map(float, z_band)))
+                                     z_band=None if z_band is None else tuple(map(float, z_band)), bounds=walls)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_sec=period, offset_sec=0.0, update=self._update)
         self.DeclareStateOutputPort("predicted_obstacles", self._state_index)
@@ -304,7 +309,8 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
             prediction, out.trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         # At the robot's full limits: the governor's limit scale (slower near obstacles) would
         # hold it in the sweep, and the yield is checked against the prediction at its own timing.
-        escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal)
+        escape = yield_trajectory(planner, config, prediction, now, pose, speed, field_, grid2, goal,
+                                  previous_end=_yield_end(s))
         if escape is not None and escape[1] > kept:
             return _tag(_yielded(s, now, reason, *escape[::2]), "yield", prediction, now, config.horizon)
     if out.trajectory is None:
@@ -312,14 +318,24 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
     return _tag(out, "conflict", prediction, now, config.horizon)
 
 
+def _yield_end(s):
+    """Where the yield the robot follows ends (x, y), or None when it follows no yield."""
+    last = s.events[-1] if s.events else None
+    if s.trajectory is None or last is None or last.prediction != "yield":
+        return None
+    return np.asarray(s.trajectory.at_scalar(s.trajectory.duration)[:2], dtype=float)
+
+
 def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, now: float, pose,
-                     speed: float, field_, grid2, goal, limits=None):
+                     speed: float, field_, grid2, goal, limits=None, previous_end=None):
     """The robot's best short move out of the predicted sweep: (trajectory, the least predicted
     clearance it keeps over the horizon, the least map distance it keeps), or None.
 
     Candidates: braking to a stand along the current heading, and straight moves of
     ``YIELD_DISTANCES`` along ``YIELD_DIRECTIONS`` headings (a DDR turns in place first; the
-    trajectory's timing includes the turn), each staying inside
+    trajectory's timing includes the turn; a move behind the robot it backs into, braking
+    first if it moves: a :class:`~ptm_drake.trajectory.ReversedTrajectory`, with the shorter
+    turn), each staying inside
     the planning bounds and nowhere nearer the map's occupied cells than min(inflation, the
     robot's distance now) (it may not drive into a static obstacle, and may leave the cells a
     moving obstacle covers now). Of those that keep the full inflation from every predicted
@@ -327,8 +343,12 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     moving obstacle's track first (:meth:`ObstaclePrediction.line_clearance` at least the
     inflation: a robot waiting there is clear however long the obstacle goes on, where a wait
     beside the predicted sweep is clear only for the look-ahead), then the one ending nearest
-    the goal; if none keeps the inflation, the one keeping the most."""
-    from ptm_drake.trajectory import BaseTrajectory
+    the goal; if none keeps the inflation, the one keeping the most. ``previous_end``, the end of
+    the yield the robot follows, is a candidate too, and among the moves as good (clear and
+    off-track alike) it comes first: a yield that stays clear is driven on, not swapped every
+    ``replan_interval`` for another that needs a turn first (the robot then turned in place
+    from one to the next and never got out of the sweep)."""
+    from ptm_drake.trajectory import BaseTrajectory, ReversedTrajectory
 
     cfg = planner._config
     limits = cfg.limits if limits is None else limits
@@ -340,20 +360,33 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     angles = 2.0 * math.pi * np.arange(YIELD_DIRECTIONS) / YIELD_DIRECTIONS
     # Braking along the current heading (to a stand within 5 cm when at rest) is one candidate.
     braking = max(0.05, speed * speed / (2.0 * limits.a_max))
-    moves = [(braking, float(pose[2]))] + [(length, float(a)) for length in YIELD_DISTANCES for a in angles]
-    for length, a in moves:
+    moves = [(braking, float(pose[2]), False)] + [(length, float(a), False) for length in YIELD_DISTANCES
+                                                   for a in angles]
+    if previous_end is not None:
+        offset = np.asarray(previous_end, float) - pose[:2]
+        if float(np.hypot(*offset)) > 0.05:
+            moves.append((float(np.hypot(*offset)), math.atan2(offset[1], offset[0]), True))
+    for length, a, previous in moves:
         end = pose[:2] + length * np.array([math.cos(a), math.sin(a)])
         if np.any(end < lower) or np.any(end > upper):
             continue
-        samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
+        points = np.vstack([pose[:2], end])
+        if abs(math.remainder(a - float(pose[2]), 2.0 * math.pi)) > 0.5 * math.pi:
+            # Behind the robot: backing needs the shorter turn (its braking stretch is checked too).
+            trajectory = ReversedTrajectory(points, limits, start_heading=float(pose[2]), start_speed=speed)
+            samples = trajectory.sample(0.05)[1]
+        else:
+            trajectory = None
+            samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
         if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
             continue
-        trajectory = BaseTrajectory(np.vstack([pose[:2], end]), limits, start_speed=speed,
-                                    start_heading=float(pose[2]), max_deviation=0.0)
+        if trajectory is None:
+            trajectory = BaseTrajectory(points, limits, start_speed=speed, start_heading=float(pose[2]),
+                                        max_deviation=0.0)
         kept = least_clearance(prediction, trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         clear = kept >= cfg.inflation
         off_track = bool(prediction.line_clearance(end, now)[0] >= cfg.inflation)
-        key = (clear, off_track, -float(np.linalg.norm(end - goal))) if clear else (clear, kept)
+        key = (clear, off_track, previous, -float(np.linalg.norm(end - goal))) if clear else (clear, kept)
         if best_key is None or key > best_key:
             best, best_key = (trajectory, kept, max(need, 1e-3)), key
     return best
@@ -371,7 +404,7 @@ def _yielded(s, now: float, reason: str, trajectory, inflation: float):
 
 def _tag(s, label: str, prediction: ObstaclePrediction, now: float, horizon: float):
     times = now + np.arange(0.0, horizon + 1e-9, 0.5)
-    tracks = tuple(tuple((round(float(x), 3), round(float(y), 3)) for x, y in k.centre_at(times)[:, :2])
+    tracks = tuple(tuple((round(float(x), 3), round(float(y), 3)) for x, y in prediction.centres(k, times)[:, :2])
                    for k in prediction.live(now))
     event = dataclasses.replace(s.events[-1], prediction=label, predicted_tracks=tracks)
     return dataclasses.replace(s, events=s.events[:-1] + (event,))
@@ -384,13 +417,15 @@ def add_obstacle_tracker(builder, *, scenario, sensors: SensorField | None, obst
     ``obstacles`` (a DynamicObstacleGeometry), the onboard sensor's position from
     ``sensor_position_port`` (when ``onboard_radius`` > 0), its prediction into ``planner``'s
     ``predicted_obstacles``."""
-    static = scenario.environment().static
+    environment = scenario.environment()
+    static = environment.static
     dim = scenario.dim
     fixed = sensors if sensors is not None else SensorField(np.zeros((0, dim)), np.zeros(0))
     onboard = onboard_radius if sensor_position_port is not None else 0.0
     tracker = builder.AddNamedSystem("obstacle_tracker", ObstacleTrackerSystem(
         sensors=fixed, static_spheres=len(static.spheres), static_boxes=len(static.boxes), dim=dim, config=config,
-        period=period, onboard_radius=onboard, z_band=z_band if dim == 3 else None))
+        period=period, onboard_radius=onboard, z_band=z_band if dim == 3 else None,
+        bounds=(environment.lower, environment.upper)))
     builder.Connect(obstacles.GetOutputPort("obstacles"), tracker.GetInputPort("obstacles"))
     if onboard > 0:
         builder.Connect(sensor_position_port, tracker.GetInputPort("sensor_position"))

@@ -195,6 +195,20 @@ def test_base_controller_feeds_forward_and_corrects_errors():
     assert wrapped[0] > wrapped[1]
 
 
+def test_base_controller_tracks_a_reference_driven_backwards():
+    """Backing (v_r < 0) along the x axis from a pose 0.1 m off the line and 0.2 rad off its
+    heading: the unicycle under the tracking law comes onto the line, facing +x. (With v_r in
+    the heading term, not |v_r|, the heading error grows while the base backs.)"""
+    dut = DdrBaseController(config=CONFIG)
+    x, y, th, dt = 0.0, 0.1, 0.2, 0.01
+    for k in range(600):
+        t = k * dt
+        reference = np.array([-0.4 * t, 0.0, 0.0, -0.4, 0.0])
+        v, omega = dut.body_command(reference, np.array([x, y, th]))
+        x, y, th = x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + omega * dt
+    assert abs(y) < 0.01 and abs(th) < 0.01 and x == pytest.approx(-0.4 * 6.0, abs=0.02)
+
+
 def test_arm_controller_compensates_gravity_and_adds_the_offset(bare):
     plant, robot, _ = bare
     dut = ArmController(plant=plant, robot=robot, config=CONFIG)

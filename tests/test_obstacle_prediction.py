@@ -45,8 +45,24 @@ def test_the_constant_velocity_prediction_is_exact_until_a_bounce():
                       [DynamicObstacle(Sphere((2.0, 5.0), 0.5), LinearMotion((1.0, 0.0)))])
     errors = prediction_errors(env, np.arange(0.0, 10.0, 0.2), [1.0])[1.0]
     assert errors.size > 40 and np.max(errors) < 1e-6  # x from 2 to 12: never reaches the wall at 19.5
-    errors = prediction_errors(env, np.arange(0.0, 30.0, 0.2), [1.0])[1.0]
-    assert np.max(errors) > 0.5  # the bounce off x = 19.5 is not in the model
+    straight = ObstaclePredictionConfig(reflect_at_bounds=False)
+    errors = prediction_errors(env, np.arange(0.0, 60.0, 0.2), [3.0], straight)[3.0]
+    assert np.max(errors) > 5.0 and np.mean(errors > 1e-6) > 0.1  # straight on through the walls
+    # Reflected off the walls the prediction is exact but at the one update whose finite
+    # difference spans a bounce (the velocity then comes out wrong for one period).
+    errors = prediction_errors(env, np.arange(0.0, 60.0, 0.2), [3.0])[3.0]
+    assert np.mean(errors > 1e-6) < 0.02 and np.median(errors) < 1e-9
+
+
+def test_a_reflected_prediction_stays_inside_the_walls_with_the_shape():
+    track = Track(0, Sphere((9.0, 5.0), 0.5), (9.0, 5.0), (1.0, -2.0), 0.0, 3)
+    bounds = ((0.0, 0.0), (10.0, 10.0))
+    c = track.centre_at([0.0, 0.5, 1.0, 3.0], bounds)
+    # x bounces off 9.5 (wall at 10 minus the radius), y off 0.5.
+    assert np.allclose(c, [[9.0, 5.0], [9.5, 4.0], [9.0, 3.0], [7.0, 2.0]])
+    assert np.allclose(track.centre_at([3.0]), [[12.0, -1.0]])  # no bounds: straight on
+    prediction = ObstaclePrediction(time=0.0, tracks=(track,), growth=0.0, bounds=bounds)
+    assert prediction.footprint_clearance([[7.0, 2.0]], [3.0], 0.0)[0] == pytest.approx(-0.5)
 
 
 def test_an_obstacle_is_seen_when_some_part_of_it_is_covered():
@@ -135,6 +151,25 @@ def test_the_tracker_system_tracks_only_what_the_sensors_cover():
     simulator.AdvanceTo(0.6 + 1e-6)
     out = dut.GetOutputPort("predicted_obstacles").Eval(context)
     assert [k.index for k in out.tracks] == [0, 1]
+    assert out.bounds is None  # no walls given: straight on
+
+
+@pytest.mark.parametrize("reflect", [True, False])
+def test_the_tracker_predicts_a_bounce_off_the_walls_it_is_given(reflect):
+    from ptm_drake.systems.obstacle_predictor import ObstacleTrackerSystem
+
+    dut = ObstacleTrackerSystem(sensors=SensorField([[5.0, 5.0]], [20.0]), static_spheres=0, static_boxes=0, dim=2,
+                                period=0.2, bounds=([0.0, 0.0], [10.0, 10.0]),
+                                config=ObstaclePredictionConfig(reflect_at_bounds=reflect))
+    context = dut.CreateDefaultContext()
+    simulator = Simulator(dut, context)
+    for t in (0.0, 0.2):
+        dut.GetInputPort("obstacles").FixValue(context, ObstacleSet(2, [Sphere((8.0 + t, 5.0), 0.5)]))
+        simulator.AdvanceTo(t + 1e-6)
+    out = dut.GetOutputPort("predicted_obstacles").Eval(context)
+    # At 1 m/s from 8.2 it meets the wall (x = 9.5 for its centre) at t = 1.5 and comes back.
+    x = out.centres(out.tracks[0], [3.0])[0, 0]
+    assert x == pytest.approx(8.0 if reflect else 11.0)
 
 
 def _planner(prediction):
@@ -295,6 +330,58 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     simulator.AdvanceTo(1.3)
     state = dut.GetOutputPort("planner_state").Eval(context)
     assert state.events[-1].reason == "resume" and state.events[-1].status == "exact_solution"
+
+
+def test_a_yield_that_stays_clear_is_driven_on_not_swapped():
+    """At the next replan a robot on its way to a yield's end that is still clear and off the
+    obstacle's track drives on to it; without it the replan takes another end, nearer the goal."""
+    from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.systems.obstacle_predictor import yield_trajectory
+
+    dut, grid, cfg, occupancy = _yield_planner()
+    field = OccupancyDistanceField(occupancy, grid)
+    coming = Track(0, Sphere((3.4, 3.0), 0.5), (3.4, 3.0), (-0.5, 0.0), 0.0, 3)
+    prediction = ObstaclePrediction(time=0.0, tracks=(coming,), growth=0.0)
+    pose, goal, previous = np.array([1.0, 3.4, 0.5 * np.pi]), np.array([9.0, 3.0]), np.array([1.0, 4.5])
+
+    def end(**kw):
+        trajectory = yield_trajectory(dut, cfg, prediction, 0.0, pose, 0.3, field, grid, goal, **kw)[0]
+        return np.asarray(trajectory.at_scalar(trajectory.duration)[:2])
+
+    assert np.allclose(end(previous_end=previous), previous)
+    swapped = end()
+    assert not np.allclose(swapped, previous) and np.linalg.norm(swapped - goal) < np.linalg.norm(previous - goal)
+
+
+def test_a_yield_behind_the_robot_is_backed_into_not_turned_to():
+    """In a corridor with a disc coming head-on, the only way out of its sweep is back: the
+    robot backs (a ReversedTrajectory, facing the way it faced), braking first when it moves,
+    and gets clear sooner than turning round and driving would."""
+    from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.obstacle_prediction import least_clearance
+    from ptm_drake.systems.obstacle_predictor import yield_trajectory
+    from ptm_drake.trajectory import ReversedTrajectory
+
+    cfg = ObstaclePredictionConfig(horizon=1.5, swept_horizons=(1.5,), replan_interval=1.0)
+    dut, grid = _planner(cfg)
+    occupancy = np.full(grid.shape, FREE, dtype=np.int8)
+    occupancy[:, :20] = 1  # a corridor y in [2, 4] along the whole map
+    occupancy[:, 40:] = 1
+    field = OccupancyDistanceField(occupancy, grid)
+    coming = Track(0, Sphere((7.5, 3.0), 0.5), (7.5, 3.0), (-0.8, 0.0), 0.0, 3)
+    prediction = ObstaclePrediction(time=0.0, tracks=(coming,), growth=0.0)
+    for speed in (0.0, 0.5):
+        pose = np.array([5.0, 3.0, 0.0])
+        best = yield_trajectory(dut, cfg, prediction, 0.0, pose, speed, field, grid, np.array([9.0, 3.0]))
+        trajectory, kept, _ = best
+        assert isinstance(trajectory, ReversedTrajectory)
+        x, y, th, v, _ = trajectory.at(np.linspace(0.0, trajectory.duration, 200))
+        assert x[-1] < pose[0] - 0.4 and np.abs(th).max() < 0.05 and v.min() < 0.0
+        # Turning round and driving to the same end keeps less from the disc.
+        turned = BaseTrajectory(np.array([pose[:2], [x[-1], y[-1]]]), dut._config.limits, start_speed=speed,
+                                start_heading=0.0, max_deviation=0.0)
+        assert turned.duration > trajectory.duration
+        assert least_clearance(prediction, turned, 0.0, 0.0, 2 * cfg.horizon, cfg.check_step) < kept
 
 
 def _wall_with_two_gaps():

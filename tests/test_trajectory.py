@@ -240,3 +240,56 @@ def test_a_delayed_trajectory_stands_at_its_start_then_runs_the_trajectory_late(
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="delay"):
             DelayedTrajectory(base, bad)
+
+
+def _integrated_positions(traj, t):
+    """x, y integrated from the trajectory's own v and theta (trapezoidal): what a base driving
+    the reference's velocities would reach."""
+    _, _, th, v, _ = traj.at(t)
+    vx, vy = v * np.cos(th), v * np.sin(th)
+    dt = np.diff(t)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (vx[1:] + vx[:-1]) * dt)])
+    y = np.concatenate([[0.0], np.cumsum(0.5 * (vy[1:] + vy[:-1]) * dt)])
+    return x, y
+
+
+@pytest.mark.parametrize("start_speed", [0.0, 0.6])
+def test_a_reversed_trajectory_backs_along_its_points_facing_forward(start_speed):
+    from ptm_drake.trajectory import ReversedTrajectory
+
+    limits = DdrLimits()
+    heading = 0.3
+    behind = np.array([-1.2 * np.cos(heading), -1.2 * np.sin(heading)]) + np.array([0.0, 0.05])
+    back = ReversedTrajectory([[0.0, 0.0], behind], limits, start_heading=heading, start_speed=start_speed)
+    t = np.linspace(0.0, back.duration + 0.5, 4001)
+    x, y, th, v, omega = back.at(t)
+    # It faces the way it faced (a small turn to the segment's direction, never a half turn),
+    # moves against its heading once it has braked, and ends at the last point, at rest.
+    assert np.abs(th - heading).max() < 0.1
+    braked = t >= (0.0 if back.braking is None else back.braking.duration)
+    assert (v[braked] <= 1e-12).all() and v.min() < -0.3
+    assert np.allclose([x[-1], y[-1], v[-1], omega[-1]], [behind[0], behind[1], 0.0, 0.0], atol=1e-9)
+    # The velocities drive the pose: v (cos th, sin th) integrates to the positions.
+    xi, yi = _integrated_positions(back, t)
+    assert np.abs(xi - x).max() < 2e-3 and np.abs(yi - y).max() < 2e-3
+    if start_speed:
+        # Moving, it first brakes forward over v^2 / (2 a_max), at most a_max.
+        stop = start_speed ** 2 / (2.0 * limits.a_max)
+        assert x.max() == pytest.approx(stop * np.cos(heading), rel=1e-6)
+        stop_point = stop * np.array([np.cos(heading), np.sin(heading)])
+        assert v[0] == pytest.approx(start_speed)
+        assert back.length == pytest.approx(stop + np.linalg.norm(behind - stop_point))
+    assert np.all(np.abs(np.diff(v)) / np.diff(t) <= limits.a_max * (1 + 1e-6) + 1e-9)
+    # Arc length and the geometry queries agree with the timing.
+    s = back.s_at(t)
+    assert np.all(np.diff(s) >= -1e-12) and s[-1] == pytest.approx(back.length)
+    for tt in (0.0, 0.4, 0.5 * back.duration, back.duration):
+        assert np.allclose(back.at_scalar(tt), [c[0] for c in back.at(np.array([tt]))])
+        rest = back.points_after(tt, 0.05)
+        assert np.allclose(rest[0], back.at_scalar(tt)[:2], atol=1e-9) and np.allclose(rest[-1], behind)
+    arc, points = back.sample(0.05)
+    assert arc[0] == 0.0 and arc[-1] == pytest.approx(back.length) and np.all(np.diff(arc) <= 0.05 + 1e-12)
+    with pytest.raises(ValueError, match="start_speed"):
+        ReversedTrajectory([[0.0, 0.0], [-1.0, 0.0]], limits, start_heading=0.0, start_speed=-0.1)
+    with pytest.raises(ValueError, match="points"):
+        ReversedTrajectory([[0.0, 0.0]], limits, start_heading=0.0)
