@@ -533,9 +533,10 @@ class ReversedTrajectory:
     """The base backing along ``points`` (N >= 2; the first is where it stands or, moving, where
     it brakes from): the curve and timing of a :class:`BaseTrajectory` for a base whose heading
     were ``start_heading + pi``, with the heading turned back by pi and v negated (omega is the
-    same: the heading turns alike). A base moving forward at ``start_speed`` first brakes to
-    a stand along its heading (the braking distance v^2 / (2 a_max), a BaseTrajectory of its
-    own), then backs from there to the second point and on. A DDR backs away as it drives forward; a yield that needs the
+    same: the heading turns alike). ``start_speed`` is the base's speed along its heading: a
+    base moving forward (> 0) first brakes to a stand along its heading (the braking distance
+    v^2 / (2 a_max), a BaseTrajectory of its own), then backs from there to the second point
+    and on; one already backing (< 0) backs on from that speed. A DDR backs away as it drives forward; a yield that needs the
     base behind it gets there without a spin of up to pi first (a spin at the default limits
     takes about 2 s). Arc length runs along the braking and then the backing."""
 
@@ -544,19 +545,19 @@ class ReversedTrajectory:
         heading, speed = float(start_heading), float(start_speed)
         if not math.isfinite(heading):
             raise ValueError(f"start_heading must be finite, got {start_heading!r}")
-        if not (math.isfinite(speed) and speed >= 0):
-            raise ValueError(f"start_speed must be a finite number >= 0, got {start_speed!r}")
+        if not math.isfinite(speed):
+            raise ValueError(f"start_speed must be finite, got {start_speed!r}")
         pts = np.array(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
             raise ValueError(f"points must be (N >= 2, 2), got shape {pts.shape}")
         self.braking = None
-        speed = min(speed, limits.v_max)
+        speed = min(max(speed, -limits.v_max), limits.v_max)
         if speed > 1e-9:
             stop = pts[0] + speed * speed / (2.0 * limits.a_max) * np.array([math.cos(heading), math.sin(heading)])
             self.braking = BaseTrajectory(np.vstack([pts[0], stop]), limits, start_speed=speed, start_heading=heading,
                                           max_deviation=0.0)
             pts = np.vstack([stop, pts[1:]])  # backing from where it stands, straight to the next point
-        self.backing = BaseTrajectory(pts, limits, start_speed=0.0, start_heading=heading + math.pi,
+        self.backing = BaseTrajectory(pts, limits, start_speed=max(-speed, 0.0), start_heading=heading + math.pi,
                                       max_deviation=max_deviation)
         self._t_brake = 0.0 if self.braking is None else self.braking.duration
         self._s_brake = 0.0 if self.braking is None else self.braking.length

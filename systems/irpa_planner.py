@@ -476,7 +476,7 @@ class IrpaPlannerSystem(LeafSystem):
         else:
             from ptm_drake.systems.obstacle_predictor import plan_against_prediction
 
-            new = plan_against_prediction(self, self._prediction, prediction, s, now, pose, max(speed, 0.0),
+            new = plan_against_prediction(self, self._prediction, prediction, s, now, pose, speed,
                                           occupancy, field_, grid2, reason, goal, **limits)
         if (request is not None or reason == "restore_limits") and new.trajectory is None \
                 and s.trajectory is not None:

@@ -176,7 +176,8 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
     """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
     robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving
     obstacles to pass (:func:`wait_option`): the wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
-    or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s)."""
+    or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s).
+    ``speed``: the robot's along its heading, negative when it backs."""
     out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
                                  reason, goal, **limits)
     static = planner._static_footprint
@@ -280,8 +281,11 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
     checked along its time parametrisation; else the plan on the sensor map alone (the
     reactive plan), marked "conflict" when it has one, or a yield out of the sweep when that
     keeps more. The PlanEvent's ``prediction`` says which ("swept@H", "clear", "conflict",
-    "yield"). ``limits``: the governor's scaled limits, passed to every plan as to the reactive one."""
+    "yield"). ``limits``: the governor's scaled limits, passed to every plan as to the reactive one.
+    ``speed`` is signed (negative backing): a plan starts forward, at least from rest; a yield
+    backing on goes on at it."""
     cfg = planner._config
+    ahead = max(float(speed), 0.0)
     live = prediction.live(now)
     margin = 0.5 * grid2.resolution * np.sqrt(2.0)
     for horizon in (config.swept_horizons if live else ()):
@@ -289,7 +293,7 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
         if not swept.any():
             continue
         occ = np.where(swept, OCCUPIED, occupancy).astype(np.int8)
-        out = planner._plan(s, now, pose, speed, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
+        out = planner._plan(s, now, pose, ahead, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
                             **limits)
         if out.trajectory is None or out.inflation < cfg.inflation:
             continue
@@ -297,7 +301,7 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
                                                                             config),
                           config.check_step, cfg.inflation) is None:
             return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
-    out = planner._plan(s, now, pose, speed, occupancy, field_, grid2, reason, goal, **limits)
+    out = planner._plan(s, now, pose, ahead, occupancy, field_, grid2, reason, goal, **limits)
     if out.trajectory is not None and first_conflict(
             prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg, config),
             config.check_step, cfg.inflation) is None:
@@ -329,7 +333,8 @@ def _yield_end(s):
 def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, now: float, pose,
                      speed: float, field_, grid2, goal, limits=None, previous_end=None):
     """The robot's best short move out of the predicted sweep: (trajectory, the least predicted
-    clearance it keeps over the horizon, the least map distance it keeps), or None.
+    clearance it keeps over the horizon, the least map distance it keeps), or None. ``speed``
+    is the robot's along its heading (negative: it backs).
 
     Candidates: braking to a stand along the current heading, and straight moves of
     ``YIELD_DISTANCES`` along ``YIELD_DIRECTIONS`` headings (a DDR turns in place first; the
@@ -358,10 +363,10 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     upper = grid2.lower + np.asarray(grid2.shape) * grid2.resolution - cfg.robot_radius
     best, best_key = None, None
     angles = 2.0 * math.pi * np.arange(YIELD_DIRECTIONS) / YIELD_DIRECTIONS
-    # Braking along the current heading (to a stand within 5 cm when at rest) is one candidate.
+    # Braking along the way it moves (to a stand within 5 cm when at rest) is one candidate.
     braking = max(0.05, speed * speed / (2.0 * limits.a_max))
-    moves = [(braking, float(pose[2]), False)] + [(length, float(a), False) for length in YIELD_DISTANCES
-                                                   for a in angles]
+    moves = [(braking, float(pose[2]) + (math.pi if speed < 0 else 0.0), False)]
+    moves += [(length, float(a), False) for length in YIELD_DISTANCES for a in angles]
     if previous_end is not None:
         offset = np.asarray(previous_end, float) - pose[:2]
         if float(np.hypot(*offset)) > 0.05:
@@ -381,7 +386,7 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
         if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
             continue
         if trajectory is None:
-            trajectory = BaseTrajectory(points, limits, start_speed=speed, start_heading=float(pose[2]),
+            trajectory = BaseTrajectory(points, limits, start_speed=max(speed, 0.0), start_heading=float(pose[2]),
                                         max_deviation=0.0)
         kept = least_clearance(prediction, trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         clear = kept >= cfg.inflation

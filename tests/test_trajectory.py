@@ -253,7 +253,7 @@ def _integrated_positions(traj, t):
     return x, y
 
 
-@pytest.mark.parametrize("start_speed", [0.0, 0.6])
+@pytest.mark.parametrize("start_speed", [0.0, 0.6, -0.5])
 def test_a_reversed_trajectory_backs_along_its_points_facing_forward(start_speed):
     from ptm_drake.trajectory import ReversedTrajectory
 
@@ -272,7 +272,10 @@ def test_a_reversed_trajectory_backs_along_its_points_facing_forward(start_speed
     # The velocities drive the pose: v (cos th, sin th) integrates to the positions.
     xi, yi = _integrated_positions(back, t)
     assert np.abs(xi - x).max() < 2e-3 and np.abs(yi - y).max() < 2e-3
-    if start_speed:
+    if start_speed < 0:
+        assert v[0] == pytest.approx(start_speed)  # backing already: on from that speed
+        assert back.length == pytest.approx(np.linalg.norm(behind)) and back.braking is None
+    if start_speed > 0:
         # Moving, it first brakes forward over v^2 / (2 a_max), at most a_max.
         stop = start_speed ** 2 / (2.0 * limits.a_max)
         assert x.max() == pytest.approx(stop * np.cos(heading), rel=1e-6)
@@ -290,6 +293,6 @@ def test_a_reversed_trajectory_backs_along_its_points_facing_forward(start_speed
     arc, points = back.sample(0.05)
     assert arc[0] == 0.0 and arc[-1] == pytest.approx(back.length) and np.all(np.diff(arc) <= 0.05 + 1e-12)
     with pytest.raises(ValueError, match="start_speed"):
-        ReversedTrajectory([[0.0, 0.0], [-1.0, 0.0]], limits, start_heading=0.0, start_speed=-0.1)
+        ReversedTrajectory([[0.0, 0.0], [-1.0, 0.0]], limits, start_heading=0.0, start_speed=float("nan"))
     with pytest.raises(ValueError, match="points"):
         ReversedTrajectory([[0.0, 0.0]], limits, start_heading=0.0)
