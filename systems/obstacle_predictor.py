@@ -38,9 +38,12 @@ YIELD_DIRECTIONS = 16
 """Headings (evenly spaced) of the candidate moves of a yield."""
 YIELD_DISTANCES = (0.5, 1.0, 1.5)
 """Lengths (m) of the candidate moves of a yield."""
-YIELD_LOOKAHEAD = 2.0
+YIELD_LOOKAHEAD = 3.0
 """A yield is checked over this many horizons: the robot waits at its end, and a spot that is
-clear for one horizon only (ahead of the obstacle, along its path) is a trap."""
+clear for one horizon only (ahead of the obstacle, along its path) is a trap. With the
+prediction reflecting off the walls (exact for the benchmark's crossers) three horizons
+(4.5 s) gave the closed-loop benchmark's full system 42/50 with 1 collision, two 42/50 with
+3 and four 41/50 with 2 (the same code otherwise; docs/simulation.md)."""
 
 
 class ObstacleTrackerSystem(LeafSystem):

@@ -309,8 +309,11 @@ def test_with_no_clear_plan_to_the_goal_the_robot_yields_out_of_the_predicted_sw
     state = dut.GetOutputPort("planner_state").Eval(context)
     event = state.events[-1]
     assert event.status == "yield" and event.prediction == "yield" and state.trajectory is not None
-    # Clear of the disc over two horizons (it waits at the yield's end: not ahead of it on its path).
-    kept = least_clearance(prediction, state.trajectory, state.t0, state.t0, 2 * cfg.horizon, cfg.check_step)
+    # Clear of the disc over YIELD_LOOKAHEAD horizons (it waits at the yield's end: not ahead of it on its path).
+    from ptm_drake.systems.obstacle_predictor import YIELD_LOOKAHEAD
+
+    kept = least_clearance(prediction, state.trajectory, state.t0, state.t0, YIELD_LOOKAHEAD * cfg.horizon,
+                           cfg.check_step)
     assert kept >= dut._config.inflation
     # No closer to the walls than the robot was.
     field = OccupancyDistanceField(occupancy, grid)
