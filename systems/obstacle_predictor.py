@@ -356,8 +356,6 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
     off-track alike) it comes first: a yield that stays clear is driven on, not swapped every
     ``replan_interval`` for another that needs a turn first (the robot then turned in place
     from one to the next and never got out of the sweep)."""
-    from ptm_drake.trajectory import BaseTrajectory, ReversedTrajectory
-
     cfg = planner._config
     limits = cfg.limits if limits is None else limits
     here = float(field_.distance(pose[None, :2])[0])
@@ -378,19 +376,9 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
         end = pose[:2] + length * np.array([math.cos(a), math.sin(a)])
         if np.any(end < lower) or np.any(end > upper):
             continue
-        points = np.vstack([pose[:2], end])
-        if abs(math.remainder(a - float(pose[2]), 2.0 * math.pi)) > 0.5 * math.pi:
-            # Behind the robot: backing needs the shorter turn (its braking stretch is checked too).
-            trajectory = ReversedTrajectory(points, limits, start_heading=float(pose[2]), start_speed=speed)
-            samples = trajectory.sample(0.05)[1]
-        else:
-            trajectory = None
-            samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
-        if np.any(field_.distance(samples, cap=cfg.inflation + field_.resolution) < need):
-            continue
+        trajectory = _yield_move(pose, end, length, a, speed, limits, field_, need, cfg.inflation + field_.resolution)
         if trajectory is None:
-            trajectory = BaseTrajectory(points, limits, start_speed=max(speed, 0.0), start_heading=float(pose[2]),
-                                        max_deviation=0.0)
+            continue
         kept = least_clearance(prediction, trajectory, now, now, YIELD_LOOKAHEAD * config.horizon, config.check_step)
         clear = kept >= cfg.inflation
         off_track = bool(prediction.line_clearance(end, now)[0] >= cfg.inflation)
@@ -398,6 +386,23 @@ def yield_trajectory(planner, config: ObstaclePredictionConfig, prediction: Obst
         if best_key is None or key > best_key:
             best, best_key = (trajectory, kept, max(need, 1e-3)), key
     return best
+
+
+def _yield_move(pose, end, length: float, heading: float, speed: float, limits, field_, need: float, cap: float):
+    """The straight move of ``length`` from ``pose`` to ``end`` (along ``heading``): backed into when it lies
+    more than 90 degrees off the robot's heading (the shorter turn), else driven forward; None
+    when a point of it, the braking stretch of a backing move included, is nearer the map's
+    occupied cells than ``need``."""
+    from ptm_drake.trajectory import BaseTrajectory, ReversedTrajectory
+
+    points = np.vstack([pose[:2], end])
+    if abs(math.remainder(heading - float(pose[2]), 2.0 * math.pi)) > 0.5 * math.pi:
+        trajectory = ReversedTrajectory(points, limits, start_heading=float(pose[2]), start_speed=speed)
+        return None if np.any(field_.distance(trajectory.sample(0.05)[1], cap=cap) < need) else trajectory
+    samples = pose[:2] + np.linspace(0.0, 1.0, int(math.ceil(length / 0.05)) + 1)[:, None] * (end - pose[:2])
+    if np.any(field_.distance(samples, cap=cap) < need):
+        return None
+    return BaseTrajectory(points, limits, start_speed=max(speed, 0.0), start_heading=float(pose[2]), max_deviation=0.0)
 
 
 def _yielded(s, now: float, reason: str, trajectory, inflation: float):
