@@ -17,15 +17,22 @@ from ptm_drake.geometry import Box, ObstacleSet, Sphere
 __all__ = ["LinearMotion", "WaypointMotion", "DynamicObstacle", "Environment"]
 
 
-def _reflect(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Fold x into [lo, hi] as a point bouncing between two walls would be."""
+def reflect(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Fold x (..., dim) into [lo, hi] per axis as a point bouncing between two walls would be
+    (an axis with lo == hi stays at lo)."""
+    x = np.asarray(x, float)
     span = hi - lo
-    out = np.array(lo, dtype=float)
     moving = span > 0.0
-    period = 2.0 * span[moving]
-    r = np.mod(x[moving] - lo[moving], period)
-    out[moving] = lo[moving] + np.where(r <= span[moving], r, period - r)
-    return out
+    period = np.where(moving, 2.0 * span, 1.0)
+    r = np.mod(x - lo, period)
+    return np.where(moving, lo + np.where(r <= span, r, period - r), np.broadcast_to(lo, x.shape))
+
+
+def half_extent(shape: Sphere | Box) -> np.ndarray:
+    """Radius (per axis) or half sizes of ``shape``: how far it reaches from its centre."""
+    if isinstance(shape, Sphere):
+        return np.full(len(shape.center), float(shape.radius))
+    return 0.5 * (np.asarray(shape.upper, float) - np.asarray(shape.lower, float))
 
 
 @dataclass(frozen=True)
@@ -69,10 +76,10 @@ class DynamicObstacle:
     def _reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(reference point, half extent): centre and radius/half-size."""
         if isinstance(self.shape, Sphere):
-            return np.asarray(self.shape.center, float), np.full(len(self.shape.center), self.shape.radius)
+            return np.asarray(self.shape.center, float), half_extent(self.shape)
         lo = np.asarray(self.shape.lower, float)
         hi = np.asarray(self.shape.upper, float)
-        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+        return 0.5 * (lo + hi), half_extent(self.shape)
 
     def center_at(self, t: float, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         c0, half = self._reference()
@@ -80,7 +87,7 @@ class DynamicObstacle:
             return self.motion.position(t)
         lo = np.minimum(lower + half, c0)
         hi = np.maximum(upper - half, c0)
-        return _reflect(c0 + np.asarray(self.motion.velocity, float) * t, lo, hi)
+        return reflect(c0 + np.asarray(self.motion.velocity, float) * t, lo, hi)
 
     def shape_at(self, t: float, lower: np.ndarray, upper: np.ndarray) -> Sphere | Box:
         c = self.center_at(t, lower, upper)

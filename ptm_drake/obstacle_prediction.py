@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ptm_drake.environment import half_extent, reflect
 from ptm_drake.geometry import Box, ObstacleSet, Sphere
 
 __all__ = ["ObstaclePredictionConfig", "Track", "ObstaclePrediction", "observe", "update_tracks",
@@ -113,13 +114,11 @@ class Track:
         straight = c0[None, :] + np.asarray(self.velocity, float)[None, :] * (t.reshape(-1, 1) - self.time)
         if bounds is None:
             return straight
-        half = _half_extent(self.shape, len(c0))
-        lo = np.minimum(np.asarray(bounds[0], float)[:len(c0)] + half, c0)
-        hi = np.maximum(np.asarray(bounds[1], float)[:len(c0)] - half, c0)
-        span = hi - lo
-        period = np.where(span > 0, 2.0 * span, 1.0)
-        r = np.mod(straight - lo, period)
-        return np.where(span > 0, lo + np.where(r <= span, r, period - r), lo)
+        # As the environment moves its bouncing obstacles (DynamicObstacle.center_at).
+        half = half_extent(self.shape)
+        lo = np.minimum(np.asarray(bounds[0], float) + half, c0)
+        hi = np.maximum(np.asarray(bounds[1], float) - half, c0)
+        return reflect(straight, lo, hi)
 
 
 @dataclass(frozen=True)
@@ -189,13 +188,6 @@ class ObstaclePrediction:
                 continue
             out = np.minimum(out, np.abs((p - centre[0]) @ normal) - half)
         return out
-
-
-def _half_extent(shape, dim: int) -> np.ndarray:
-    """Radius or half sizes of ``shape`` per axis (dim,)."""
-    if isinstance(shape, Sphere):
-        return np.full(dim, float(shape.radius))
-    return 0.5 * (np.asarray(shape.upper, float) - np.asarray(shape.lower, float))[:dim]
 
 
 def _footprint(shape, centres: np.ndarray, z_band):
