@@ -477,7 +477,8 @@ class IrpaPlannerSystem(LeafSystem):
             from ptm_drake.systems.obstacle_predictor import plan_against_prediction
 
             new = plan_against_prediction(self, self._prediction, prediction, s, now, pose, speed,
-                                          occupancy, field_, grid2, reason, goal, **limits)
+                                          occupancy, field_, grid2, reason, goal,
+                                          clock=self._trajectory_time(context, s), **limits)
         if (request is not None or reason == "restore_limits") and new.trajectory is None \
                 and s.trajectory is not None:
             # Asked by the monitor or to restore the limits, no plan was found: keep following the
@@ -485,7 +486,9 @@ class IrpaPlannerSystem(LeafSystem):
             new = dataclasses.replace(s, failures=new.failures, events=new.events)
             self._reset_clock(context, state, now, request, restart=False)
         else:
-            self._reset_clock(context, state, now, request)
+            # A kept wait (the same trajectory, no plan made) runs on at its clock.
+            kept = new.trajectory is not None and new.trajectory is s.trajectory
+            self._reset_clock(context, state, now, request, restart=not kept)
         state.get_mutable_abstract_state(self._state_index).set_value(new)
         return EventStatus.Succeeded()
 

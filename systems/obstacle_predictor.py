@@ -31,7 +31,7 @@ from ptm_drake.obstacle_prediction import (
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
 __all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction",
-           "plan_around_prediction", "predicted_conflict", "wait_option", "yield_trajectory", "yield_ended",
+           "plan_around_prediction", "predicted_conflict", "wait_option", "kept_wait", "yield_trajectory", "yield_ended",
            "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES", "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
@@ -175,12 +175,19 @@ def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
 
 
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
-                            pose, speed, occupancy, field_, grid2, reason, goal, **limits):
+                            pose, speed, occupancy, field_, grid2, reason, goal, *, clock: float | None = None,
+                            **limits):
     """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
     robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving
     obstacles to pass (:func:`wait_option`): the wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
     or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s).
-    ``speed``: the robot's along its heading, negative when it backs."""
+    ``speed``: the robot's along its heading, negative when it backs. ``clock``: the current
+    trajectory's parameter (s); at a "resume" of a wait it is kept while it stays clear
+    (:func:`kept_wait`, label "kept"), the trajectory and its clock running on."""
+    if reason == "resume" and clock is not None:
+        kept = kept_wait(planner, config, prediction, s, now, pose, clock, occupancy, field_, grid2)
+        if kept is not None:
+            return kept
     out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
                                  reason, goal, **limits)
     static = planner._static_footprint
@@ -226,17 +233,12 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     (at least ``horizon``, at most ``WAIT_CROSSING`` s of driving). Its status is "yield": the
     map's cells of the obstacles it waits for do not replan it, and after ``replan_interval``
     the next plan weighs it again."""
-    from ptm_drake.sensors import FREE
     from ptm_drake.trajectory import DelayedTrajectory
 
     cfg = planner._config
-    lag = 0.5  # s: the sensor map's cells of a moving obstacle trail it (its period, the cell margin)
-    margin = 0.5 * grid2.resolution * np.sqrt(2.0)
-    moving = rasterize_obstacles(swept_footprints(prediction, now - lag, lag, config.check_step), grid2, margin)
-    clear = moving & ~static & (occupancy == OCCUPIED)
-    if not clear.any():
+    occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
+    if occ is occupancy:
         return None  # the moving obstacles block nothing on the map: the plan is the pass plan
-    occ = np.where(clear, FREE, occupancy).astype(np.int8)
     passed = planner._plan(s, now, pose, 0.0, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
                            **limits)
     if passed.trajectory is None or passed.inflation < cfg.inflation:
@@ -252,6 +254,58 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     return None
 
 
+def _without_tracks(config: ObstaclePredictionConfig, prediction: ObstaclePrediction, now: float, occupancy,
+                    static, grid2):
+    """The footprint map with the cells the live tracks covered over the last half second set
+    FREE, except the known static obstacles' (``static``): the map as if the moving obstacles
+    were gone; ``occupancy`` itself when they cover no OCCUPIED cell."""
+    from ptm_drake.sensors import FREE
+
+    lag = 0.5  # s: the sensor map's cells of a moving obstacle trail it (its period, the cell margin)
+    margin = 0.5 * grid2.resolution * np.sqrt(2.0)
+    moving = rasterize_obstacles(swept_footprints(prediction, now - lag, lag, config.check_step), grid2, margin)
+    clear = moving & ~static & (occupancy == OCCUPIED)
+    return np.where(clear, FREE, occupancy).astype(np.int8) if clear.any() else occupancy
+
+
+def kept_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float, pose,
+              clock: float, occupancy, field_, grid2):
+    """The wait the robot follows (its last plan labelled "wait@D" or "kept"), kept at its
+    "resume": the planner state with a new PlanEvent (status "yield", label "kept", no plan
+    made) and the same trajectory, whose clock runs on; or None, and the planner plans anew.
+
+    Kept while the rest of it, from its parameter ``clock`` on, has no predicted conflict
+    until the robot has crossed the live tracks' lanes (as when the wait was chosen: at least
+    ``horizon``, at most ``WAIT_CROSSING`` s) and keeps the inflation (less ``check_slack``,
+    the replan check's) on the map without the moving obstacles' cells. Without it every
+    resume replans, and a new plan, not checked for a wait when the robot already drives
+    faster than ``WAIT_MAX_SPEED``, may cross the lane the wait had timed."""
+    from ptm_drake.occupancy import first_blocked_index
+
+    last = s.events[-1] if s.events else None
+    static = planner._static_footprint
+    if s.trajectory is None or last is None or static is None or not (
+            last.prediction.startswith("wait@") or last.prediction == "kept"):
+        return None
+    cfg = planner._config
+    clock = min(max(float(clock), 0.0), s.trajectory.duration)
+    window = min(max(config.horizon, _lane_exit_time(prediction, s.trajectory, now, cfg.inflation,
+                                                     config.check_step, start=clock)), WAIT_CROSSING)
+    if first_conflict(prediction, s.trajectory, now - clock, now, window, config.check_step,
+                      cfg.inflation) is not None:
+        return None
+    occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
+    passed_field = field_ if occ is occupancy else _field_like(field_, occ, grid2, cfg)
+    here = float(passed_field.distance(np.asarray(pose, float)[None, :2])[0])
+    inflation = min(cfg.inflation, s.inflation, here) - cfg.check_slack
+    rest = np.vstack([np.asarray(pose, float)[None, :2], s.trajectory.points_after(clock, 0.1)])
+    if first_blocked_index(rest, passed_field, max(inflation, 1e-3)) is not None:
+        return None
+    event = dataclasses.replace(last, time=now, reason="resume", status="yield", planning_time_s=0.0,
+                                prediction="kept")
+    return _tag(dataclasses.replace(s, events=s.events + (event,)), "kept", prediction, now, config.horizon)
+
+
 def _field_like(field_, occupancy, grid2, cfg):
     """The distance field of a changed footprint map, read as the planner's own ``field_``."""
     from ptm_drake.occupancy import OccupancyDistanceField
@@ -260,13 +314,15 @@ def _field_like(field_, occupancy, grid2, cfg):
                                   max_distance=field_.max_distance)
 
 
-def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, inflation: float, step: float) -> float:
-    """When (s after its start) ``trajectory`` last comes within ``inflation`` of a live
-    track's line of motion (:meth:`ObstaclePrediction.line_clearance`); 0 if never."""
-    times = np.arange(0.0, trajectory.duration + step, step)
+def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, inflation: float, step: float,
+                    start: float = 0.0) -> float:
+    """How long (s after its parameter ``start``) until ``trajectory`` last comes within
+    ``inflation`` of a live track's line of motion (:meth:`ObstaclePrediction.line_clearance`);
+    0 if never."""
+    times = np.arange(start, trajectory.duration + step, step)
     x, y, *_ = trajectory.at(times)
     on = prediction.line_clearance(np.column_stack([x, y]), now) < inflation
-    return float(times[on].max()) + step if on.any() else 0.0
+    return float(times[on].max()) - start + step if on.any() else 0.0
 
 
 def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, cfg, config: ObstaclePredictionConfig) -> float:

@@ -474,3 +474,50 @@ def test_a_plan_clear_over_the_horizon_that_meets_the_obstacle_in_its_lane_later
         assert event.prediction == "clear" or event.prediction.startswith("swept@")
         assert first_conflict(prediction, state.trajectory, state.t0, state.t0, 6.0, cfg.check_step,
                               inflation) is None
+
+
+def _disc_in_the_gap_at(t: float) -> Track:
+    """The disc of :func:`_plan_with_a_disc_in_the_gap`, seen at time ``t``."""
+    return Track(0, Sphere((4.2, 3.0 + 0.4 * t), 0.5), (4.2, 3.0 + 0.4 * t), (0.0, 0.4), t, 3)
+
+
+def test_a_wait_that_stays_clear_is_kept_at_its_resume_and_its_clock_runs_on():
+    """At the resume after replan_interval the wait is kept (label "kept", no plan made, the
+    same trajectory and start time); a second disc that will cross the rest of its route ends
+    it: the resume then plans anew."""
+    dut, cfg, prediction, _ = _plan_with_a_disc_in_the_gap(static_map=True)
+    grid, static = _wall_with_two_gaps()
+    centres = grid.centers().reshape(*grid.shape, 2)
+
+    def seen(t: float):  # the map with the disc's cells where it is at t
+        occupancy = static.copy()
+        occupancy[np.linalg.norm(centres - [4.2, 3.0 + 0.4 * t], axis=-1) <= 0.5 + 0.08] = 1
+        return occupancy
+
+    context, simulator = _first_plan(dut, seen(0.0), [2.6, 3.0, 0.0, 0.0, 0.0, 0.0], prediction, 0.05)
+    first = dut.GetOutputPort("planner_state").Eval(context)
+    assert first.events[-1].prediction.startswith("wait@")
+
+    def run_to(until: float, tracks):  # the base where the wait has it at the resume (0.05 s before until - 0.2)
+        t = until - 0.25
+        x, y, th, v, omega = first.trajectory.at_scalar(t - first.t0)
+        dut.GetInputPort("base_state").FixValue(context, [x, y, th, v * np.cos(th), v * np.sin(th), omega])
+        dut.GetInputPort("occupancy_map").FixValue(context, seen(t))
+        dut.GetInputPort("predicted_obstacles").FixValue(context, ObstaclePrediction(time=t - 0.05, tracks=tracks,
+                                                                                     growth=0.0))
+        simulator.AdvanceTo(until)
+        return dut.GetOutputPort("planner_state").Eval(context)
+
+    state = run_to(1.3, (_disc_in_the_gap_at(1.0),))  # one resume, at 1.05 s
+    assert len(state.events) == len(first.events) + 1
+    event = state.events[-1]
+    assert (event.reason, event.status, event.prediction) == ("resume", "yield", "kept")
+    assert state.replans == first.replans and state.t0 == first.t0
+    assert state.trajectory.delay == first.trajectory.delay and state.trajectory.duration == first.trajectory.duration
+    # A second disc coming down the lane x = 6 onto the route when the robot gets there.
+    times = np.linspace(0.0, first.trajectory.duration, 2001)
+    t_lane = float(times[np.argmax(first.trajectory.at(times)[0] >= 6.0)]) + first.t0
+    second = Track(1, Sphere((6.0, 3.0 + 0.8 * (t_lane - 2.0)), 0.5), (6.0, 3.0 + 0.8 * (t_lane - 2.0)),
+                   (0.0, -0.8), 2.0, 3)
+    state = run_to(2.3, (_disc_in_the_gap_at(2.0), second))  # the next resume, at 2.05 s
+    assert state.events[-1].reason == "resume" and state.events[-1].prediction != "kept"
