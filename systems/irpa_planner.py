@@ -204,7 +204,8 @@ class PlanEvent:
     (empty when no trajectory was accepted): what the Meshcat page draws."""
     prediction: str = ""
     """With a ``predicted_obstacles`` input, what the time-indexed check of the plan found
-    (systems/obstacle_predictor.py: "swept@H", "clear" or "conflict"); "" without one."""
+    (systems/obstacle_predictor.py: "swept@H", "clear", "conflict", "yield", "wait@D", or
+    "kept": a wait kept at its resume, the new plan not taken); "" without one."""
     predicted_tracks: tuple[tuple[tuple[float, float], ...], ...] = ()
     """With a ``predicted_obstacles`` input: each tracked obstacle's predicted centre (x, y)
     from the plan's time to its horizon, 0.5 s apart (what the Meshcat page draws)."""
@@ -486,7 +487,7 @@ class IrpaPlannerSystem(LeafSystem):
             new = dataclasses.replace(s, failures=new.failures, events=new.events)
             self._reset_clock(context, state, now, request, restart=False)
         else:
-            # A kept wait (the same trajectory, no plan made) runs on at its clock.
+            # A kept wait (the same trajectory; the new plan not taken) runs on at its clock.
             kept = new.trajectory is not None and new.trajectory is s.trajectory
             self._reset_clock(context, state, now, request, restart=not kept)
         state.get_mutable_abstract_state(self._state_index).set_value(new)

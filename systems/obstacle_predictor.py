@@ -177,17 +177,40 @@ def yield_ended(config: ObstaclePredictionConfig, s, now: float) -> bool:
 def plan_against_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
                             pose, speed, occupancy, field_, grid2, reason, goal, *, clock: float | None = None,
                             **limits):
-    """The planner's replan with the prediction (:func:`plan_around_prediction`), weighed, for a
+    """The planner's replan with the prediction (:func:`plan_or_wait`). ``speed``: the robot's
+    along its heading, negative when it backs. ``clock``: the current trajectory's parameter
+    (s); at a "resume" of a wait the wait is kept (:func:`kept_wait`, label "kept", the
+    trajectory and its clock running on) while it stays clear, unless the new plan is
+    conflict-free and reaches the goal ``WAIT_GAIN`` s sooner than the rest of the wait."""
+    out = plan_or_wait(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2, reason, goal,
+                       **limits)
+    if reason != "resume" or clock is None:
+        return out
+    kept = kept_wait(planner, config, prediction, s, now, pose, clock, occupancy, field_, grid2)
+    if kept is None:
+        return out
+    if _conflict_free_to_goal(out) and \
+            out.trajectory.duration + WAIT_GAIN <= s.trajectory.duration - min(max(clock, 0.0), s.trajectory.duration):
+        return out
+    # The new plan was made (and timed) but not taken.
+    spent = out.events[-1].planning_time_s if len(out.events) > len(s.events) else 0.0
+    event = dataclasses.replace(kept.events[-1], planning_time_s=spent)
+    return dataclasses.replace(kept, events=kept.events[:-1] + (event,))
+
+
+def _conflict_free_to_goal(s) -> bool:
+    """Is the last plan of ``s`` a trajectory to the goal clear of the prediction ("clear",
+    "swept@H" or "wait@D"; not a yield, a conflict, or no plan)?"""
+    label = s.events[-1].prediction if s.events else ""
+    return s.trajectory is not None and (label == "clear" or label.startswith(("swept@", "wait@")))
+
+
+def plan_or_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
+                 pose, speed, occupancy, field_, grid2, reason, goal, **limits):
+    """The plan around the prediction (:func:`plan_around_prediction`), weighed, for a
     robot slower than ``WAIT_MAX_SPEED`` with a known static map, against waiting for the moving
     obstacles to pass (:func:`wait_option`): the wait is taken when it reaches the goal ``WAIT_GAIN`` s sooner than the plan's trajectory,
-    or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s).
-    ``speed``: the robot's along its heading, negative when it backs. ``clock``: the current
-    trajectory's parameter (s); at a "resume" of a wait it is kept while it stays clear
-    (:func:`kept_wait`, label "kept"), the trajectory and its clock running on."""
-    if reason == "resume" and clock is not None:
-        kept = kept_wait(planner, config, prediction, s, now, pose, clock, occupancy, field_, grid2)
-        if kept is not None:
-            return kept
+    or when the plan has no conflict-free trajectory (label "wait@D", D the wait in s)."""
     out = plan_around_prediction(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2,
                                  reason, goal, **limits)
     static = planner._static_footprint
@@ -271,8 +294,8 @@ def _without_tracks(config: ObstaclePredictionConfig, prediction: ObstaclePredic
 def kept_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float, pose,
               clock: float, occupancy, field_, grid2):
     """The wait the robot follows (its last plan labelled "wait@D" or "kept"), kept at its
-    "resume": the planner state with a new PlanEvent (status "yield", label "kept", no plan
-    made) and the same trajectory, whose clock runs on; or None, and the planner plans anew.
+    "resume": the planner state with a new PlanEvent (reason "resume", status "yield", label
+    "kept") and the same trajectory, whose clock runs on; or None when it is not clear any more.
 
     Kept while the rest of it, from its parameter ``clock`` on, has no predicted conflict
     until the robot has crossed the live tracks' lanes (as when the wait was chosen: at least
