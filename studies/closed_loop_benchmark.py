@@ -110,9 +110,28 @@ def _clear_of_endpoints(lower, upper) -> bool:
     return True
 
 
+MAX_DRAWS = 20
+"""Draws of one scene tried for a static passage (:func:`scene_data`)."""
+
+
 def scene_data(spec: SceneSpec, seed: int) -> dict:
-    """The scenario (as the YAML's mapping) of ``spec``, drawn from ``default_rng([seed, spec.index])``."""
-    rng = np.random.default_rng([seed, spec.index])
+    """The scenario (as the YAML's mapping) of ``spec``: the first of the draws
+    ``default_rng([seed, spec.index])``, ``default_rng([seed, spec.index, 1])``, ... that has a
+    static passage (:func:`has_static_passage`: a scene without one is solved by no loop that
+    keeps d_safe, so it measures nothing). Its description names a draw past the first."""
+    for draw in range(MAX_DRAWS):
+        data = _draw_scene(spec, seed, draw)
+        if has_static_passage(spec, data):
+            if draw:
+                data["description"] += f" (draw {draw}: the earlier draws have no passage)"
+            return data
+    raise RuntimeError(f"closed-loop benchmark scene {spec.index} (seed {seed}): no passage in {MAX_DRAWS} draws")
+
+
+def _draw_scene(spec: SceneSpec, seed: int, draw: int) -> dict:
+    """One draw of ``spec``'s scenario, from ``default_rng([seed, spec.index])`` (draw 0) or
+    ``default_rng([seed, spec.index, draw])``."""
+    rng = np.random.default_rng([seed, spec.index] + ([draw] if draw else []))
     obstacles = []
     while len(obstacles) < spec.clutter:
         size = rng.uniform(0.5, 1.4, size=2)
@@ -154,31 +173,38 @@ def scene_data(spec: SceneSpec, seed: int) -> dict:
     }
 
 
-def static_passage(spec: SceneSpec, seed: int, spacing: float = 0.02) -> bool:
+def static_passage(spec: SceneSpec, seed: int) -> bool:
+    """:func:`has_static_passage` of the scene ``spec`` and ``seed`` give."""
+    return has_static_passage(spec, scene_data(spec, seed))
+
+
+def has_static_passage(spec: SceneSpec, data: dict, spacing: float = 0.02) -> bool:
     """Is there a path from start to goal for the planner's robot disc (its radius: the
     carried robot's envelope, at least the planner's ``robot_radius``) keeping the scene's
-    d_safe from the exact static obstacles that meet its height band (the moving obstacles
-    ignored)? On a lattice of ``spacing`` (8-connected points farther than the inflation from
-    every obstacle, inside the room less the radius). A scene without one cannot be solved
-    by a loop that keeps d_safe; the summary reports it apart."""
+    d_safe from the exact static obstacles of ``data`` (a scenario mapping) that meet its
+    height band (the moving obstacles ignored)? On a lattice of ``spacing`` (8-connected
+    points farther than the inflation from every obstacle, inside the room less the radius)."""
     from scipy.ndimage import label
 
     from ptm_drake.systems.closed_loop import planner_config
 
-    data = scene_data(spec, seed)
     safe = float(data["safe_distance"])
     planner = planner_config(base_config(spec, 1.0), safe)
     radius, top = planner.robot_radius, planner.z_band[1]
+    inflation = radius + safe
     axes = [np.arange(radius, extent - radius + 1e-9, spacing) for extent in ROOM[:2]]
-    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    distance = np.full(points.shape[:2], np.inf)
+    blocked = np.zeros((len(axes[0]), len(axes[1])), dtype=bool)
     for o in data["obstacles"]:
         if o["min"][2] >= top or o["max"][2] <= 0.0:
             continue
         lo, hi = np.asarray(o["min"][:2], float), np.asarray(o["max"][:2], float)
-        gap = np.maximum(np.maximum(lo - points, points - hi), 0.0)
-        distance = np.minimum(distance, np.linalg.norm(gap, axis=-1))
-    labels, _ = label(distance > radius + safe, structure=np.ones((3, 3), dtype=bool))
+        # Only the lattice points within the inflation of the box's bounding square can be blocked by it.
+        window = [slice(int(np.searchsorted(a, l - inflation)), int(np.searchsorted(a, h + inflation, "right")))
+                  for a, l, h in zip(axes, lo, hi)]
+        xs, ys = np.meshgrid(axes[0][window[0]], axes[1][window[1]], indexing="ij")
+        gap = np.maximum(np.maximum(lo - np.stack([xs, ys], axis=-1), np.stack([xs, ys], axis=-1) - hi), 0.0)
+        blocked[tuple(window)] |= np.linalg.norm(gap, axis=-1) <= inflation
+    labels, _ = label(~blocked, structure=np.ones((3, 3), dtype=bool))
 
     def at(p):
         return labels[tuple(int(round((c - radius) / spacing)) for c in p[:2])]
@@ -326,22 +352,16 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def summary_markdown(rows: list[dict], command: str, scenes: int | None = None,
-                     without_passage: tuple[int, ...] = (), passage_rows: list[dict] | None = None) -> str:
-    """The summary page: ``rows`` over every scene; with ``without_passage`` (the scenes that
-    :func:`static_passage` says no loop keeping d_safe can solve) ``passage_rows`` over the others."""
+def summary_markdown(rows: list[dict], command: str, scenes: int | None = None) -> str:
+    """The summary page: ``rows`` over every scene."""
     lines = [
         "# Closed-loop benchmark", "", f"`{command}`", "",
         *([f"{scenes} scenes that every variant ran.", ""] if scenes is not None else []),
         "Success: reached the goal without a collision (Drake signed distance >= 0 throughout). "
-        "Medians over the runs; time to goal over the runs that reached it.", "",
+        "Medians over the runs; time to goal over the runs that reached it. Every scene has a "
+        "static passage for the robot's disc + d_safe (a draw without one is replaced by the next).", "",
         *_table(rows),
     ]
-    if without_passage:
-        which = (f"Scene {without_passage[0]} has" if len(without_passage) == 1 else
-                 f"Scenes {', '.join(map(str, without_passage))} have")
-        lines += ["", f"{which} no passage for the robot's disc + d_safe between the exact static obstacles "
-                      "(`static_passage`); over the other scenes:", "", *_table(passage_rows or [])]
     return "\n".join(lines) + "\n"
 
 
@@ -427,9 +447,7 @@ def main(argv=None) -> int:
     # (a --start process summarises what its file holds; merge the files and --resume to summarise all)
     command = "python -m studies.closed_loop_benchmark " + " ".join(argv if argv is not None else os.sys.argv[1:])
     ran = sorted({r["scene"] for r in records})
-    without = tuple(i for i in ran if not static_passage(scene_spec(i), args.seed))
-    text = summary_markdown(summary_rows(records, args.variants), command.strip(), len(ran), without,
-                            summary_rows([r for r in records if r["scene"] not in without], args.variants))
+    text = summary_markdown(summary_rows(records, args.variants), command.strip(), len(ran))
     _atomic_write(args.out / "summary.md", text)
     plot_summary(records, args.variants, args.out / "summary.png")
     print(text)

@@ -102,7 +102,7 @@ def test_the_summary_keeps_only_scenes_every_variant_ran():
 
 
 @pytest.mark.parametrize("gap, beam_z, passage", [(1.4, None, True), (1.2, None, False), (1.2, 1.5, True)])
-def test_static_passage_needs_the_robots_disc_plus_d_safe(monkeypatch, gap, beam_z, passage):
+def test_static_passage_needs_the_robots_disc_plus_d_safe(gap, beam_z, passage):
     """A wall across the room with one gap: the folded robot (radius 0.45 m, d_safe 0.2 m) passes a
     gap wider than 1.3 m only; a wall above its height band does not block it."""
     spec = clb.SceneSpec(index=0, crossing_speed=0.3, clutter=0, crossers=0, beam=False)
@@ -110,14 +110,18 @@ def test_static_passage_needs_the_robots_disc_plus_d_safe(monkeypatch, gap, beam
     wall = [{"type": "box", "min": [7.0, 0.0, z0], "max": [7.5, 5.0 - gap / 2, z1]},
             {"type": "box", "min": [7.0, 5.0 + gap / 2, z0], "max": [7.5, 10.0, z1]}]
     data = dict(clb.scene_data(spec, 0), obstacles=wall)
-    monkeypatch.setattr(clb, "scene_data", lambda s, seed: data)
-    assert clb.static_passage(spec, 0) is passage
+    assert clb.has_static_passage(spec, data) is passage
 
 
-def test_the_summary_reports_the_scenes_without_a_passage_apart():
-    records = [_record("full", 0), _record("full", 1, reached=False, time_to_goal=None)]
-    rows = clb.summary_rows(records, ["full"])
-    kept = clb.summary_rows([r for r in records if r["scene"] != 1], ["full"])
-    text = clb.summary_markdown(rows, "x", 2, (1,), kept)
-    assert "| full | 2 | 1/2 (50 %) |" in text
-    assert "Scene 1 has no passage" in text and "| full | 1 | 1/1 (100 %) |" in text
+def test_a_scene_drawn_without_a_passage_is_drawn_again():
+    """Scenes 17 and 33 (seed 0) have no passage in their first draw: the benchmark's scene is the
+    next draw with one; a scene with one keeps its first draw."""
+    for index in (17, 33):
+        spec = clb.scene_spec(index)
+        first = clb._draw_scene(spec, 0, 0)
+        assert not clb.has_static_passage(spec, first)
+        data = clb.scene_data(spec, 0)
+        assert data["obstacles"] != first["obstacles"] and clb.has_static_passage(spec, data)
+        assert "(draw " in data["description"]
+    spec = clb.scene_spec(16)
+    assert clb.scene_data(spec, 0) == clb._draw_scene(spec, 0, 0)
