@@ -114,10 +114,6 @@ def corridor_open(field_: OccupancyDistanceField, start, goal, inflation: float,
     return bool(np.any(labels[near_goal] == labels[i0]))
 
 
-FINE_FILLETS = (0.2, 0.04)
-"""Shares of the fillets' deviation tried, after the full one, before the plain polyline."""
-
-
 @dataclass(frozen=True)
 class IrpaPlannerConfig:
     period: float = 0.2
@@ -595,15 +591,11 @@ class IrpaPlannerSystem(LeafSystem):
         max(min_inflation, inflation - plan_margin / 2, the nominal inflation)`` (at most
         ``inflation``) from the map's occupied cells. Candidates, in order: the
         B-spline refinement, the polyline with its corners rounded by fillets
-        at most a quarter of the margin from it, the same for the polyline
-        shortcut by the common simplifier (when that drops vertices; status
-        "..._shortcut"), and the (shortcut) polyline itself, turning in place
-        at its corners. The first whose executed curve :func:`trajectory_keeps`
-        ``keep`` is taken; the polyline always does, since the planner's motion
-        validator accepted each of its segments at ``inflation``. (Without the
-        shortcut, a dense path in a tight passage, its refinement and fillets
-        rejected, was driven stopping at each of its vertices: closed-loop
-        benchmark scene 35 planned 17.9 m timed at 88 s.)
+        at most a quarter of the margin from it, and the polyline itself
+        (turning in place at its corners). The first whose executed curve
+        :func:`trajectory_keeps` ``keep`` is taken; the polyline always
+        does, since the planner's motion validator accepted each of its
+        segments at ``inflation``.
         """
         cfg = self._config
         limits = cfg.limits if limits is None else limits
@@ -636,22 +628,6 @@ class IrpaPlannerSystem(LeafSystem):
                               max_deviation=fillet)
         if trajectory_keeps(traj, field_, space, keep):
             return traj, keep, status, traj.length
-        deviations = FINE_FILLETS
-        if problem is not None:
-            # Fewer corners to stop and turn at: the path shortcut by the common simplifier
-            # (every segment checked by the plan's motion validator, at ``inflation``).
-            shortcut = simplify_path(path, problem.motion)
-            if shortcut.valid and len(shortcut.path) < len(path):
-                path, status, deviations = shortcut.path, status + "_shortcut", (1.0,) + FINE_FILLETS
-        for share in deviations:
-            # Smaller fillets: a path that hugs the inflation (no slack to cut corners by much)
-            # is still driven through its gentle corners instead of stopping at each. They may
-            # use half the check slack (the trajectory then keeps that much less).
-            traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]),
-                                  max_deviation=share * fillet)
-            kept = keep if share == 1.0 else keep - 0.5 * cfg.check_slack
-            if trajectory_keeps(traj, field_, space, kept):
-                return traj, kept, status + ("" if share == 1.0 else f"_fillet{share:g}"), traj.length
         traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]), max_deviation=0.0)
         return traj, keep, status + "_polyline", traj.length
 

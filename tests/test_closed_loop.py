@@ -184,47 +184,19 @@ def test_an_accepted_plan_keeps_its_inflation_on_the_map_it_was_planned_on(refin
     assert field.distance(pts).min() > state.inflation - 1e-9
 
 
-def test_a_dense_path_hugging_the_inflation_is_driven_through_its_corners_not_stopped_at_each():
-    """A path wrapping a box's corner on the inflation circle (a circumscribed polygon, 2 cm
-    edges, keeping exactly the inflation: no slack for the full fillets): the fine fillets
-    (half the check slack) drive it in a fraction of the stop-and-turn polyline's time."""
-    from ptm_drake.occupancy import OccupancyDistanceField
-    from ptm_drake.systems.irpa_planner import FINE_FILLETS
-    from ptm_drake.trajectory import BaseTrajectory
-
-    dut, grid = _planner(refine=False, plan_margin=0.0)
-    occ = np.full(grid.shape, FREE, dtype=np.int8)
-    occ[30:41, 20:31] = OCCUPIED  # the box [3.0, 4.1] x [2.0, 3.1]
-    field = OccupancyDistanceField(occ, grid)
-    inflation, corner = 0.5, np.array([4.1, 3.1])
-    step = 0.02 / inflation  # the polygon's edges are tangent to the circle: its vertices lie farther out
-    angles = np.arange(0.5 * np.pi, -1e-9, -step)
-    arc = corner + inflation / np.cos(0.5 * step) * np.column_stack([np.cos(angles), np.sin(angles)])
-    path = np.vstack([[1.5, corner[1] + inflation / np.cos(0.5 * step)], arc, [corner[0] + 2.0, 1.0]])
-    lower, upper = np.full(2, 0.45), np.array([7.55, 5.55])
-    traj, keep, status, _ = dut._trajectory(path, np.r_[path[0], 0.0], 0.0, field, None, inflation,
-                                             lower, upper)
-    assert status == f"off_fillet{FINE_FILLETS[0]:g}"
-    assert keep == pytest.approx(inflation - 0.5 * dut._config.check_slack)
-    assert field.distance(traj.sample(0.002)[1]).min() > keep - 1e-9
-    stop_and_turn = BaseTrajectory(path, dut._config.limits, start_heading=0.0, max_deviation=0.0)
-    assert traj.duration < 0.5 * stop_and_turn.duration
-
-
 def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
     # A polyline that passes over a box's corner just outside the inflation and turns
-    # down by 0.05 rad there: a fillet at that corner, the finest too, cuts towards the box
-    # (no check slack for the fine ones to use).
+    # down by 0.3 rad there: a fillet at that corner cuts towards the box.
     from ptm_drake.occupancy import OccupancyDistanceField
 
-    dut, grid = _planner(refine=False, plan_margin=0.0, check_slack=0.0)
+    dut, grid = _planner(refine=False, plan_margin=0.0)
     occ = np.full(grid.shape, FREE, dtype=np.int8)
     occ[30:41, 20:31] = OCCUPIED  # the box [3.0, 4.1] x [2.0, 3.1]
     field = OccupancyDistanceField(occ, grid)
     inflation = 0.5
     # The two legs are tangent to the circle of radius r0 about the corner C: the
     # first one horizontal, the second turned down by phi; they meet at the vertex.
-    corner, r0, phi = np.array([4.1, 3.1]), inflation + 0.0001, 0.05
+    corner, r0, phi = np.array([4.1, 3.1]), inflation + 0.001, 0.3
     vertex = corner + r0 / np.cos(phi / 2) * np.array([np.sin(phi / 2), np.cos(phi / 2)])
     path = np.vstack([[1.5, corner[1] + r0], vertex, vertex + 2.0 * np.array([np.cos(phi), -np.sin(phi)])])
     lower, upper = np.full(2, 0.45), np.array([7.55, 5.55])
@@ -237,13 +209,8 @@ def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
     # The rejected candidate really did cut in.
     from ptm_drake.trajectory import BaseTrajectory
 
-    from ptm_drake.systems.irpa_planner import FINE_FILLETS
-
-    fillet = max(0.01, 0.25 * dut._config.plan_margin)
-    for share in (1.0,) + FINE_FILLETS:
-        filleted = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0,
-                                  max_deviation=share * fillet)
-        assert field.distance(filleted.sample(0.002)[1]).min() < keep
+    filleted = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0, max_deviation=0.01)
+    assert field.distance(filleted.sample(0.002)[1]).min() < keep
 
 
 @needs_torch
