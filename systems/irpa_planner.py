@@ -62,7 +62,7 @@ from ptm_drake.sensors import OCCUPIED, OccupancyGrid, SensorField
 from ptm_drake.simplify import simplify_path
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
-__all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem", "trajectory_keeps"]
+__all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem", "trajectory_keeps", "rest_blocked"]
 
 
 def trajectory_keeps(trajectory: BaseTrajectory, field_: OccupancyDistanceField, space, inflation: float,
@@ -84,6 +84,18 @@ def trajectory_keeps(trajectory: BaseTrajectory, field_: OccupancyDistanceField,
         return bool(GridValidityChecker(field_, space, inflation=inflation + sagitta).is_valid(pts).all())
     motion = GridMotionValidator(field_, space, inflation=inflation + sagitta)
     return bool(np.all(motion.check_motions(pts[:-1], pts[1:])))
+
+
+def rest_blocked(cfg: "IrpaPlannerConfig", s: "PlannerState", pose, t: float, field_: OccupancyDistanceField,
+                 here: float) -> bool:
+    """Does the rest of the trajectory of ``s`` from its parameter ``t`` (and the robot's way
+    to it from ``pose``) come within its inflation, less ``check_slack``, of the map's
+    occupied cells? Checked against the inflation it was planned with (reduced when it had
+    to start near an obstacle), and at most what the robot has now (``here``, its distance on
+    ``field_``), if an obstacle came nearer."""
+    rest = np.vstack([np.asarray(pose, float)[None, :2], s.trajectory.points_after(t, 0.1)])
+    inflation = min(cfg.inflation, s.inflation, here) - cfg.check_slack
+    return first_blocked_index(rest, field_, max(inflation, 1e-3)) is not None
 
 
 def corridor_open(field_: OccupancyDistanceField, start, goal, inflation: float, goal_tolerance: float,
@@ -504,12 +516,8 @@ class IrpaPlannerSystem(LeafSystem):
         ref = np.asarray(s.trajectory.at_scalar(t)[:2])
         if np.linalg.norm(ref - pose[:2]) > cfg.deviation_limit:
             return "deviation"
-        rest = np.vstack([pose[None, :2], s.trajectory.points_after(t, 0.1)])
-        # Checked against the inflation it was planned with (reduced when it had to start near
-        # an obstacle), and at most what the robot has now, if an obstacle came nearer.
         here = float(field_.distance(pose[None, :2])[0])
-        inflation = min(cfg.inflation, s.inflation, here) - cfg.check_slack
-        if first_blocked_index(rest, field_, max(inflation, 1e-3)) is not None:
+        if rest_blocked(cfg, s, pose, t, field_, here):
             return "blocked"
         if s.inflation < cfg.inflation and here > cfg.inflation + cfg.plan_margin + 0.05:
             return "restore_inflation"  # the robot got clear: plan again with the full margin

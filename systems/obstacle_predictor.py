@@ -31,8 +31,8 @@ from ptm_drake.obstacle_prediction import (
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
 __all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction",
-           "plan_around_prediction", "predicted_conflict", "wait_option", "kept_wait", "yield_trajectory", "yield_ended",
-           "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES", "YIELD_LOOKAHEAD"]
+           "plan_around_prediction", "plan_or_wait", "predicted_conflict", "wait_option", "kept_wait",
+           "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES", "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
 """Headings (evenly spaced) of the candidate moves of a yield."""
@@ -303,7 +303,7 @@ def kept_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePre
     the replan check's) on the map without the moving obstacles' cells. Without it every
     resume replans, and a new plan, not checked for a wait when the robot already drives
     faster than ``WAIT_MAX_SPEED``, may cross the lane the wait had timed."""
-    from ptm_drake.occupancy import first_blocked_index
+    from ptm_drake.systems.irpa_planner import rest_blocked
 
     last = s.events[-1] if s.events else None
     static = planner._static_footprint
@@ -312,17 +312,14 @@ def kept_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePre
         return None
     cfg = planner._config
     clock = min(max(float(clock), 0.0), s.trajectory.duration)
-    window = min(max(config.horizon, _lane_exit_time(prediction, s.trajectory, now, cfg.inflation,
-                                                     config.check_step, start=clock)), WAIT_CROSSING)
+    window = _lane_window(prediction, s.trajectory, now, cfg, config, start=clock)
     if first_conflict(prediction, s.trajectory, now - clock, now, window, config.check_step,
                       cfg.inflation) is not None:
         return None
     occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
     passed_field = field_ if occ is occupancy else _field_like(field_, occ, grid2, cfg)
     here = float(passed_field.distance(np.asarray(pose, float)[None, :2])[0])
-    inflation = min(cfg.inflation, s.inflation, here) - cfg.check_slack
-    rest = np.vstack([np.asarray(pose, float)[None, :2], s.trajectory.points_after(clock, 0.1)])
-    if first_blocked_index(rest, passed_field, max(inflation, 1e-3)) is not None:
+    if rest_blocked(cfg, s, pose, clock, passed_field, here):
         return None
     event = dataclasses.replace(last, time=now, reason="resume", status="yield", planning_time_s=0.0,
                                 prediction="kept")
@@ -348,11 +345,12 @@ def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, infl
     return float(times[on].max()) - start + step if on.any() else 0.0
 
 
-def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, cfg, config: ObstaclePredictionConfig) -> float:
-    """How long (s) of ``trajectory`` a plan is checked against the prediction before it is
-    taken: until the robot has crossed the live tracks' lanes (:func:`_lane_exit_time`), at
-    least ``horizon`` and at most ``WAIT_CROSSING``."""
-    exit_time = _lane_exit_time(prediction, trajectory, now, cfg.inflation, config.check_step)
+def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, cfg, config: ObstaclePredictionConfig,
+                 start: float = 0.0) -> float:
+    """How long (s) of ``trajectory`` from its parameter ``start`` a plan is checked against
+    the prediction before it is taken (or kept): until the robot has crossed the live tracks'
+    lanes (:func:`_lane_exit_time`), at least ``horizon`` and at most ``WAIT_CROSSING``."""
+    exit_time = _lane_exit_time(prediction, trajectory, now, cfg.inflation, config.check_step, start=start)
     return min(max(config.horizon, exit_time), WAIT_CROSSING)
 
 
