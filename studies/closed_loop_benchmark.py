@@ -173,11 +173,6 @@ def _draw_scene(spec: SceneSpec, seed: int, draw: int) -> dict:
     }
 
 
-def static_passage(spec: SceneSpec, seed: int) -> bool:
-    """:func:`has_static_passage` of the scene ``spec`` and ``seed`` give."""
-    return has_static_passage(spec, scene_data(spec, seed))
-
-
 def has_static_passage(spec: SceneSpec, data: dict, spacing: float = 0.02) -> bool:
     """Is there a path from start to goal for the planner's robot disc (its radius: the
     carried robot's envelope, at least the planner's ``robot_radius``) keeping the scene's
