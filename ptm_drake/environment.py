@@ -76,10 +76,10 @@ class DynamicObstacle:
     def _reference(self) -> tuple[np.ndarray, np.ndarray]:
         """(reference point, half extent): centre and radius/half-size."""
         if isinstance(self.shape, Sphere):
-            return np.asarray(self.shape.center, float), half_extent(self.shape)
-        lo = np.asarray(self.shape.lower, float)
-        hi = np.asarray(self.shape.upper, float)
-        return 0.5 * (lo + hi), half_extent(self.shape)
+            centre = np.asarray(self.shape.center, float)
+        else:
+            centre = 0.5 * (np.asarray(self.shape.lower, float) + np.asarray(self.shape.upper, float))
+        return centre, half_extent(self.shape)
 
     def center_at(self, t: float, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         c0, half = self._reference()

@@ -196,8 +196,8 @@ def has_static_passage(spec: SceneSpec, data: dict, spacing: float = 0.02) -> bo
         # Only the lattice points within the inflation of the box's bounding square can be blocked by it.
         window = [slice(int(np.searchsorted(a, l - inflation)), int(np.searchsorted(a, h + inflation, "right")))
                   for a, l, h in zip(axes, lo, hi)]
-        xs, ys = np.meshgrid(axes[0][window[0]], axes[1][window[1]], indexing="ij")
-        gap = np.maximum(np.maximum(lo - np.stack([xs, ys], axis=-1), np.stack([xs, ys], axis=-1) - hi), 0.0)
+        points = np.stack(np.meshgrid(axes[0][window[0]], axes[1][window[1]], indexing="ij"), axis=-1)
+        gap = np.maximum(np.maximum(lo - points, points - hi), 0.0)
         blocked[tuple(window)] |= np.linalg.norm(gap, axis=-1) <= inflation
     labels, _ = label(~blocked, structure=np.ones((3, 3), dtype=bool))
 

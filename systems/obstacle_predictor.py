@@ -31,7 +31,7 @@ from ptm_drake.obstacle_prediction import (
 from ptm_drake.sensors import OCCUPIED, SensorField, rasterize_obstacles
 
 __all__ = ["ObstacleTrackerSystem", "SweptStopSystem", "add_obstacle_tracker", "plan_against_prediction",
-           "plan_around_prediction", "plan_or_wait", "predicted_conflict", "wait_option", "kept_wait",
+           "plan_around_prediction", "plan_or_wait", "predicted_conflict", "wait_option", "wait_stays_clear",
            "yield_trajectory", "yield_ended", "yield_age", "YIELD_DIRECTIONS", "YIELD_DISTANCES", "YIELD_LOOKAHEAD"]
 
 YIELD_DIRECTIONS = 16
@@ -179,23 +179,22 @@ def plan_against_prediction(planner, config: ObstaclePredictionConfig, predictio
                             **limits):
     """The planner's replan with the prediction (:func:`plan_or_wait`). ``speed``: the robot's
     along its heading, negative when it backs. ``clock``: the current trajectory's parameter
-    (s); at a "resume" of a wait the wait is kept (:func:`kept_wait`, label "kept", the
-    trajectory and its clock running on) while it stays clear, unless the new plan is
-    conflict-free and reaches the goal ``WAIT_GAIN`` s sooner than the rest of the wait."""
+    (s); at a "resume" of a wait the wait is kept (:func:`wait_stays_clear`; a PlanEvent with
+    reason "resume", status "yield" and label "kept", the trajectory and its clock running on)
+    unless the new plan is conflict-free and reaches the goal ``WAIT_GAIN`` s sooner than the
+    rest of the wait."""
     out = plan_or_wait(planner, config, prediction, s, now, pose, speed, occupancy, field_, grid2, reason, goal,
                        **limits)
-    if reason != "resume" or clock is None:
+    if reason != "resume" or clock is None or not wait_stays_clear(planner, config, prediction, s, now, pose, clock,
+                                                                    occupancy, field_, grid2):
         return out
-    kept = kept_wait(planner, config, prediction, s, now, pose, clock, occupancy, field_, grid2)
-    if kept is None:
-        return out
-    if _conflict_free_to_goal(out) and \
-            out.trajectory.duration + WAIT_GAIN <= s.trajectory.duration - min(max(clock, 0.0), s.trajectory.duration):
+    rest = s.trajectory.duration - min(max(clock, 0.0), s.trajectory.duration)
+    if _conflict_free_to_goal(out) and out.trajectory.duration + WAIT_GAIN <= rest:
         return out
     # The new plan was made (and timed) but not taken.
     spent = out.events[-1].planning_time_s if len(out.events) > len(s.events) else 0.0
-    event = dataclasses.replace(kept.events[-1], planning_time_s=spent)
-    return dataclasses.replace(kept, events=kept.events[:-1] + (event,))
+    event = dataclasses.replace(s.events[-1], time=now, reason="resume", status="yield", planning_time_s=spent)
+    return _tag(dataclasses.replace(s, events=s.events + (event,)), "kept", prediction, now, config.horizon)
 
 
 def _conflict_free_to_goal(s) -> bool:
@@ -216,8 +215,7 @@ def plan_or_wait(planner, config: ObstaclePredictionConfig, prediction: Obstacle
     static = planner._static_footprint
     if static is None or abs(speed) > WAIT_MAX_SPEED or not prediction.live(now):
         return out
-    label = out.events[-1].prediction if out.events else ""
-    planned = out.trajectory is not None and (label == "clear" or label.startswith("swept@"))
+    planned = _conflict_free_to_goal(out)  # "clear" or "swept@H": plan_around_prediction makes no wait
     v_max = planner._config.limits.v_max if "limits" not in limits else limits["limits"].v_max
     if planned and out.trajectory.duration <= float(np.linalg.norm(goal - pose[:2])) / v_max + WAIT_GAIN:
         return out  # no wait can beat it
@@ -291,39 +289,32 @@ def _without_tracks(config: ObstaclePredictionConfig, prediction: ObstaclePredic
     return np.where(clear, FREE, occupancy).astype(np.int8) if clear.any() else occupancy
 
 
-def kept_wait(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float, pose,
-              clock: float, occupancy, field_, grid2):
-    """The wait the robot follows (its last plan labelled "wait@D" or "kept"), kept at its
-    "resume": the planner state with a new PlanEvent (reason "resume", status "yield", label
-    "kept") and the same trajectory, whose clock runs on; or None when it is not clear any more.
-
-    Kept while the rest of it, from its parameter ``clock`` on, has no predicted conflict
-    until the robot has crossed the live tracks' lanes (as when the wait was chosen: at least
-    ``horizon``, at most ``WAIT_CROSSING`` s) and keeps the inflation (less ``check_slack``,
-    the replan check's) on the map without the moving obstacles' cells. Without it every
-    resume replans, and a new plan, not checked for a wait when the robot already drives
-    faster than ``WAIT_MAX_SPEED``, may cross the lane the wait had timed."""
+def wait_stays_clear(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float,
+                     pose, clock: float, occupancy, field_, grid2) -> bool:
+    """Is the wait the robot follows (its last plan labelled "wait@D" or "kept") still clear,
+    so that its "resume" may keep it? The rest of it, from its parameter ``clock`` on, must
+    have no predicted conflict until the robot has crossed the live tracks' lanes (as when the
+    wait was chosen: at least ``horizon``, at most ``WAIT_CROSSING`` s) and keep the inflation
+    (less ``check_slack``, the replan check's) on the map without the moving obstacles' cells.
+    Without it every resume replans, and a new plan, not checked for a wait when the robot
+    already drives faster than ``WAIT_MAX_SPEED``, may cross the lane the wait had timed."""
     from ptm_drake.systems.irpa_planner import rest_blocked
 
     last = s.events[-1] if s.events else None
     static = planner._static_footprint
     if s.trajectory is None or last is None or static is None or not (
             last.prediction.startswith("wait@") or last.prediction == "kept"):
-        return None
+        return False
     cfg = planner._config
     clock = min(max(float(clock), 0.0), s.trajectory.duration)
     window = _lane_window(prediction, s.trajectory, now, cfg, config, start=clock)
     if first_conflict(prediction, s.trajectory, now - clock, now, window, config.check_step,
                       cfg.inflation) is not None:
-        return None
+        return False
     occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
     passed_field = field_ if occ is occupancy else _field_like(field_, occ, grid2, cfg)
     here = float(passed_field.distance(np.asarray(pose, float)[None, :2])[0])
-    if rest_blocked(cfg, s, pose, clock, passed_field, here):
-        return None
-    event = dataclasses.replace(last, time=now, reason="resume", status="yield", planning_time_s=0.0,
-                                prediction="kept")
-    return _tag(dataclasses.replace(s, events=s.events + (event,)), "kept", prediction, now, config.horizon)
+    return not rest_blocked(cfg, s, pose, clock, passed_field, here)
 
 
 def _field_like(field_, occupancy, grid2, cfg):
