@@ -54,6 +54,8 @@ from ptm_drake.space import ClearanceOracle, MotionValidator, RealVectorSpace, S
 
 __all__ = [
     "OccupancyDistanceField",
+    "KnownObstacleField",
+    "footprint_obstacles",
     "footprint_map",
     "GridValidityChecker",
     "GridMotionValidator",
@@ -330,6 +332,22 @@ class OccupancyDistanceField:
             clear[rows[dist <= inflation]] = False
         return clear
 
+    def _step_clearances(self, x: np.ndarray, inflation: float, cheap_ok: float, near_cap: float) -> np.ndarray:
+        """Sphere tracing's step at points x: the cheap lattice bound minus ``inflation`` where that
+        is at least ``cheap_ok``, else the exact distance (capped at ``near_cap``) minus it.
+
+        For points the march made itself (finite, (n, d)) on a map with occupied cells; gives the
+        exact distance the lattice bounds computed for the cheap one: the same values as
+        fast_lower_bound / distance, without their checks and a second lattice lookup (most steps
+        march one segment, where those dominate)."""
+        lo, up, o = self._lattice_bounds(x, self._edt, self._nearest)
+        c = np.minimum(lo, self.max_distance) - inflation
+        near = c < cheap_ok
+        if near.any():
+            bounds = (lo[near], up[near], o[near])
+            c[near] = self._exact_within(x[near], bounds, self._occ_pad, near_cap)[0] - inflation
+        return c
+
     # -- surface points and normals ---------------------------------------------
     def _free_structures(self):
         if self._free_side is None:
@@ -408,6 +426,148 @@ class OccupancyDistanceField:
         return dist[:, None], surf[:, None, :], normal[:, None, :]
 
 
+class KnownObstacleField(OccupancyDistanceField):
+    """The distance to a map's occupied region where some obstacles are known exactly.
+
+    The robot's map holds the sensed cells; the obstacles it knows before it looks (the
+    scenario's static ones, the sensor map's prior) are ``known``, an
+    :class:`~ptm_drake.geometry.ObstacleSet` in the map's dimension (its ``safe_distance`` is
+    ignored). Their rasterized cells (``known_cells``, a bool map of the grid's shape: the
+    prior's OCCUPIED cells) are set FREE, and the distance is the smaller of the distance to
+    the remaining occupied cells and the exact distance to ``known``. A rasterized obstacle
+    reaches up to a cell diagonal beyond its surface (a cell it touches counts whole), which
+    closes passages the robot fits through; the exact footprints do not. The cells a moving
+    obstacle covers inside ``known_cells`` are freed with them (it is still on the map where
+    it leaves the known obstacles' cells).
+
+    The same interface and guarantees as :class:`OccupancyDistanceField` (a capped exact
+    distance, 0 inside, 1-Lipschitz); ``occupied`` and ``empty`` describe the cells left,
+    ``known`` the exact part.
+    """
+
+    def __init__(self, occupancy, grid: OccupancyGrid, *, known, known_cells, unknown_is_occupied: bool = False,
+                 max_distance: float | None = None):
+        from ptm_drake.geometry import ObstacleSet
+
+        occ = _without_known_cells(_check_map(occupancy, grid), known_cells)
+        if known.dim != occ.ndim:
+            raise ValueError(f"known obstacles must have the map's dimension {occ.ndim}, got {known.dim}")
+        super().__init__(occ, grid, unknown_is_occupied=unknown_is_occupied, max_distance=max_distance)
+        self.known = ObstacleSet.from_arrays(known.dim, known.centers, known.radii, known.lowers, known.uppers)
+        self._cells_empty = self.empty
+        self.empty = self.empty and self.known.count == 0
+
+    def _known_distance(self, p: np.ndarray) -> np.ndarray:
+        return np.maximum(self.known.clearance(p), 0.0) if self.known.count else np.full(p.shape[0], np.inf)
+
+    def distance(self, points, *, cap: float | None = None) -> np.ndarray:
+        p = self._points(points)
+        if cap is not None and not cap > 0:
+            raise ValueError(f"cap must be > 0, got {cap}")
+        if self.empty:
+            return np.full(p.shape[0], np.inf)
+        limit = self.max_distance if cap is None else min(float(cap), self.max_distance)
+        known = np.minimum(self._known_distance(p), limit)
+        return known if self._cells_empty else np.minimum(super().distance(p, cap=cap), known)
+
+    def fast_lower_bound(self, points) -> np.ndarray:
+        p = self._points(points)
+        if self.empty:
+            return np.full(p.shape[0], np.inf)
+        known = np.minimum(self._known_distance(p), self.max_distance)
+        return known if self._cells_empty else np.minimum(super().fast_lower_bound(p), known)
+
+    def _step_clearances(self, x, inflation, cheap_ok, near_cap):
+        known = np.minimum(self._known_distance(x), self.max_distance) - inflation
+        if self._cells_empty:
+            return known
+        return np.minimum(super()._step_clearances(x, inflation, cheap_ok, near_cap), known)
+
+    def segments_clear(self, a, b, inflation: float) -> np.ndarray:
+        a, b = self._points(a), self._points(b)
+        if self.empty or a.shape[0] == 0:
+            return np.ones(a.shape[0], dtype=bool)
+        return self._segments_clear(a, b, inflation)
+
+    def _segments_clear(self, a, b, inflation):
+        clear = np.ones(a.shape[0], dtype=bool) if self._cells_empty else super()._segments_clear(a, b, inflation)
+        if self.known.count:
+            clear &= self.known.segment_clearance(a, b) > inflation
+        return clear
+
+    def surface_query(self, points, *, cap: float | None = None):
+        p = self._points(points)
+        n, d = p.shape
+        if self.empty:
+            return np.zeros((n, 0)), np.zeros((n, 0, d)), np.zeros((n, 0, d))
+        limit = self.max_distance if cap is None else min(float(cap), self.max_distance)
+        if self.known.count:
+            dist, surf, normal = _known_surface(self.known, p)
+            dist = np.minimum(dist, limit)
+        if self._cells_empty:
+            return dist[:, None], surf[:, None, :], normal[:, None, :]
+        cd, cs, cn = super().surface_query(p, cap=cap)
+        if not self.known.count:
+            return cd, cs, cn
+        nearer = dist < cd[:, 0]
+        cd[nearer, 0], cs[nearer, 0], cn[nearer, 0] = dist[nearer], surf[nearer], normal[nearer]
+        return cd, cs, cn
+
+
+def _without_known_cells(occ: np.ndarray, known_cells) -> np.ndarray:
+    """A copy of the map ``occ`` with the cells of ``known_cells`` (a bool map) FREE."""
+    known_cells = np.asarray(known_cells, dtype=bool)
+    if known_cells.shape != occ.shape:
+        raise ValueError(f"known_cells must have the map's shape {occ.shape}, got {known_cells.shape}")
+    return np.where(known_cells, FREE, occ).astype(np.int8)
+
+
+def _known_surface(obstacles, p: np.ndarray):
+    """(distance (N,), nearest surface point (N, d), outward unit normal (N, d)) of the union
+    of ``obstacles``' solids, for :meth:`KnownObstacleField.surface_query`: outside, the
+    closest point of the nearest obstacle and the unit vector from it to p; inside one, the
+    closest point of that obstacle's boundary and the unit vector from p towards it."""
+    n, d = p.shape
+    best = np.full(n, np.inf)
+    surf, normal = np.zeros((n, d)), np.zeros((n, d))
+    depth = np.full(n, -np.inf)  # inside: the least depth to a boundary (the region's surface nearest p)
+    for c, r in zip(obstacles.centers, obstacles.radii):
+        off = p - c
+        norm = np.linalg.norm(off, axis=1)
+        u = np.where(norm[:, None] > 0, off / np.maximum(norm, 1e-300)[:, None], np.eye(d)[0])
+        dist = np.maximum(norm - r, 0.0)
+        _take(best, surf, normal, depth, dist, c + r * u, u, norm - r)
+    for lo, hi in zip(obstacles.lowers, obstacles.uppers):
+        q = np.clip(p, lo, hi)
+        off = p - q
+        dist = np.linalg.norm(off, axis=1)
+        u = off / np.maximum(dist, 1e-300)[:, None]
+        # Inside: out through the nearest face.
+        gaps = np.concatenate([p - lo, hi - p], axis=1)
+        face = np.argmin(gaps, axis=1)
+        axis, upper = face % d, face >= d
+        rows = np.arange(n)
+        inner = p.copy()
+        inner[rows, axis] = np.where(upper, hi[axis], lo[axis])
+        out = np.zeros((n, d))
+        out[rows, axis] = np.where(upper, 1.0, -1.0)
+        inside = dist <= 0.0
+        surf_b = np.where(inside[:, None], inner, q)
+        u = np.where(inside[:, None], out, u)
+        _take(best, surf, normal, depth, dist, surf_b, u, np.where(inside, -gaps[rows, face], dist))
+    return best, surf, normal
+
+
+def _take(best, surf, normal, depth, dist, point, unit, signed):
+    """Keep, per row, the obstacle nearest (outside: the least distance; inside any: the one
+    whose boundary is nearest, the least negative signed distance)."""
+    inside = signed <= 0.0
+    take = np.where(inside, (best > 0.0) | (signed > depth), (best > 0.0) & (dist < best))
+    best[take] = dist[take]
+    surf[take], normal[take] = point[take], unit[take]
+    depth[take & inside] = signed[take & inside]
+
+
 def footprint_map(occupancy3d, grid3d: OccupancyGrid, *, z_min: float, z_max: float):
     """Project a 3D map's height band [z_min, z_max] onto the ground plane.
 
@@ -436,6 +596,27 @@ def footprint_map(occupancy3d, grid3d: OccupancyGrid, *, z_min: float, z_max: fl
     out[np.any(sub == OCCUPIED, axis=2)] = OCCUPIED
     grid2d = OccupancyGrid(np.asarray(grid3d.lower, float)[:2].copy(), h, tuple(occ.shape[:2]), out == FREE)
     return out, grid2d
+
+
+def footprint_obstacles(obstacles, *, z_min: float, z_max: float):
+    """The ground-plane footprint of a 3D :class:`~ptm_drake.geometry.ObstacleSet` in the
+    height band [z_min, z_max] (as :func:`footprint_map` projects a map): each box whose
+    z-interval meets the band as its x-y rectangle, each sphere as the disc of its widest
+    cross-section in the band; a 2D ObstacleSet (safe distance 0)."""
+    from ptm_drake.geometry import ObstacleSet
+
+    if obstacles.dim != 3:
+        raise ValueError(f"footprint_obstacles needs a 3D obstacle set, got {obstacles.dim}D")
+    z_min, z_max = float(z_min), float(z_max)
+    if not (z_max >= z_min):
+        raise ValueError(f"z_max ({z_max}) must be >= z_min ({z_min})")
+    lo, hi = obstacles.lowers, obstacles.uppers
+    boxes = (hi[:, 2] >= z_min) & (lo[:, 2] <= z_max)
+    c, r = obstacles.centers, obstacles.radii
+    dz = np.maximum(np.maximum(z_min - c[:, 2], c[:, 2] - z_max), 0.0)
+    discs = dz < r
+    return ObstacleSet.from_arrays(2, centers=c[discs, :2], radii=np.sqrt(r[discs] ** 2 - dz[discs] ** 2),
+                                   lowers=lo[boxes, :2], uppers=hi[boxes, :2])
 
 
 def _check_inflation(field: OccupancyDistanceField, inflation) -> float:
@@ -491,24 +672,6 @@ class GridValidityChecker(StateValidityChecker, ClearanceOracle):
         return self._clearance(s)[:, None]
 
 
-def _step_clearances(field: OccupancyDistanceField, x: np.ndarray, inflation: float, cheap_ok: float,
-                     near_cap: float) -> np.ndarray:
-    """Sphere tracing's step at points x: the cheap lattice bound minus ``inflation`` where that
-    is at least ``cheap_ok``, else the exact distance (capped at ``near_cap``) minus it.
-
-    Calls the field's internals on points the march made itself (finite, (n, d)) and gives the
-    exact distance the lattice bounds computed for the cheap one: the same values as
-    fast_lower_bound / distance, without their checks and a second lattice lookup (most steps
-    march one segment, where those dominate)."""
-    lo, up, o = field._lattice_bounds(x, field._edt, field._nearest)
-    c = np.minimum(lo, field.max_distance) - inflation
-    near = c < cheap_ok
-    if near.any():
-        bounds = (lo[near], up[near], o[near])
-        c[near] = field._exact_within(x[near], bounds, field._occ_pad, near_cap)[0] - inflation
-    return c
-
-
 def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflation: float,
            exact_below: float, max_steps: int) -> np.ndarray:
     """Sphere tracing: True where every point of a -> b is farther than ``inflation``.
@@ -541,14 +704,14 @@ def _march(field: OccupancyDistanceField, a: np.ndarray, b: np.ndarray, inflatio
     piece_max = max(h, min(_EXACT_PIECE_CELLS.get(field.dim, 1) * h, field.max_distance - inflation))
     # The ends b and the first step's points a in one query: b is clear iff its step
     # clearance is > 0 (the cheap bound, or the exact distance below near_cap).
-    first = _step_clearances(field, np.concatenate([b, a]), inflation, cheap_ok, near_cap)
+    first = field._step_clearances(np.concatenate([b, a]), inflation, cheap_ok, near_cap)
     ok &= first[:n] > 0.0
     active = np.nonzero(ok & (length > 0))[0]
     for step in range(max_steps):
         if active.size == 0:
             return ok
         x = a[active] + t[active, None] * u[active]
-        c = first[n + active] if step == 0 else _step_clearances(field, x, inflation, cheap_ok, near_cap)
+        c = first[n + active] if step == 0 else field._step_clearances(x, inflation, cheap_ok, near_cap)
         blocked = c <= 0.0
         ok[active[blocked]] = False
         local = (c < exact_below) & ~blocked
@@ -611,7 +774,8 @@ GridMotionValidator)."""
 def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation: float,
                       goal_tolerance: float = 0.5, bounds=None, sensors: SensorField | None = None,
                       unknown_is_occupied: bool = False, name: str = "grid",
-                      max_distance: float | None = None, checker: str = "field") -> Problem:
+                      max_distance: float | None = None, checker: str = "field", known=None,
+                      known_cells=None) -> Problem:
     """A :class:`Problem` on the occupancy map.
 
     ``bounds``: None (the grid box), a RealVectorSpace, or a (d, 2) array of
@@ -624,7 +788,14 @@ def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation:
     the compiled obstacle kernels that the planners' compiled loops call: the
     same valid states and segments up to rounding, exact clearances with no
     cap (``max_distance`` is then unused), 20-200x cheaper per segment.
+
+    ``known`` (an ObstacleSet in the map's dimension) and ``known_cells`` (a bool map): the
+    obstacles known exactly, whose rasterized cells ``known_cells`` are replaced by them
+    (:class:`KnownObstacleField`; with ``"boxes"`` the remaining cells' boxes and ``known``'s
+    shapes, each inflated).
     """
+    if (known is None) != (known_cells is None):
+        raise ValueError("known and known_cells go together")
     if checker not in MAP_CHECKERS:
         raise ValueError(f"checker must be one of {', '.join(MAP_CHECKERS)}, got {checker!r}")
     occ = _check_map(occupancy, grid)
@@ -640,8 +811,22 @@ def make_grid_problem(occupancy, grid: OccupancyGrid, *, start, goal, inflation:
     if checker == "boxes":
         from ptm_drake.space import ObstacleMotionValidator, ObstacleValidityChecker
 
+        if known is not None:
+            occ = _without_known_cells(occ, known_cells)
         obstacles = cell_obstacle_set(occ, grid, inflation=inflation, unknown_is_occupied=unknown_is_occupied)
+        if known is not None and known.count:
+            from ptm_drake.geometry import ObstacleSet
+
+            obstacles = ObstacleSet.from_arrays(
+                occ.ndim, centers=known.centers, radii=known.radii,
+                lowers=np.concatenate([obstacles.lowers, known.lowers]),
+                uppers=np.concatenate([obstacles.uppers, known.uppers]), safe_distance=float(inflation))
         validity, motion = ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles)
+    elif known is not None:
+        field = KnownObstacleField(occ, grid, known=known, known_cells=known_cells,
+                                   unknown_is_occupied=unknown_is_occupied, max_distance=max_distance)
+        validity = GridValidityChecker(field, space, inflation=inflation)
+        motion = GridMotionValidator(field, space, inflation=inflation)
     else:
         field = OccupancyDistanceField(occ, grid, unknown_is_occupied=unknown_is_occupied,
                                        max_distance=max_distance)

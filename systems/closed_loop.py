@@ -90,6 +90,10 @@ class SimulationConfig:
     """The scenario's static obstacles are known from the start (the sensor map's prior: their
     cells OCCUPIED, the rest UNKNOWN until a sensor sees it), so the first plan avoids them;
     False: the robot knows nothing until its sensors see (docs/simulation.md)."""
+    known_obstacles_exact: bool = True
+    """With ``known_map``: the planner keeps the known static obstacles' exact footprints, not
+    their cells (a rasterized obstacle reaches up to a cell diagonal beyond its surface and
+    closes passages the robot fits through); False: their cells, as the sensor map has them."""
     onboard_sensor_height: float = 0.5
     obstacle_pose_period: float = 0.01
     """Moving obstacles' poses are sampled this often (s; zero-order hold, ptm_drake.systems.scene)."""
@@ -454,7 +458,9 @@ def _add_planner(builder, scenario: Scenario, config: SimulationConfig, *, grid,
         grid=grid, goal=np.asarray(scenario.goal, float)[:2], config=planner_cfg, sensors=sensors,
         arm_configuration=carried_arm(config.arm_pose), start_pose=start_pose, **_clock_kwargs(config),
         prediction=config.obstacle_prediction if config.predict_obstacles else None,
-        static_map=prior if config.predict_obstacles else None))
+        static_map=prior if config.predict_obstacles or config.known_obstacles_exact else None,
+        known_obstacles=scenario.environment().static if prior is not None and config.known_obstacles_exact
+        else None))
     tracker = None
     if config.predict_obstacles:
         from ptm_drake.systems.obstacle_predictor import add_obstacle_tracker

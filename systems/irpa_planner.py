@@ -51,9 +51,11 @@ from ptm_drake.governor import scaled_limits, scaled_step_max
 from ptm_drake.occupancy import (
     MAP_CHECKERS,
     GridValidityChecker,
+    KnownObstacleField,
     OccupancyDistanceField,
     first_blocked_index,
     footprint_map,
+    footprint_obstacles,
     make_grid_problem,
 )
 from ptm_drake.planners import make_planner, parse_options
@@ -63,6 +65,11 @@ from ptm_drake.simplify import simplify_path
 from ptm_drake.trajectory import BaseTrajectory, DdrLimits
 
 __all__ = ["IrpaPlannerConfig", "PlannerState", "IrpaPlannerSystem", "trajectory_keeps", "rest_blocked"]
+
+
+FILLET_TOLERANCE = 0.005
+"""m: how far inside the planned inflation the last-resort fillets of a trajectory may cut
+(IrpaPlannerSystem._trajectory); below the replan check's slack."""
 
 
 def trajectory_keeps(trajectory: BaseTrajectory, field_: OccupancyDistanceField, space, inflation: float,
@@ -335,12 +342,17 @@ class IrpaPlannerSystem(LeafSystem):
     on ``grid``, OCCUPIED where a static obstacle is known: the sensor map's prior) lets such
     a replan tell the moving obstacles' cells from the static ones, so it can also weigh
     waiting for a moving obstacle to pass against a detour around it.
+    ``known_obstacles`` (an :class:`~ptm_drake.geometry.ObstacleSet` in the map's dimension,
+    with ``static_map``: the obstacles that map shows) makes the planner keep their exact
+    footprints in its height band instead of their cells (:class:`~ptm_drake.occupancy.KnownObstacleField`):
+    a rasterized obstacle reaches up to a cell diagonal beyond its surface, which closes
+    passages the robot fits through.
     """
 
     def __init__(self, *, grid: OccupancyGrid, goal, config: IrpaPlannerConfig = IrpaPlannerConfig(),
                  sensors: SensorField | None = None, arm_configuration=(0.0, -1.0, 2.6, 0.0, 0.0, 0.0),
                  start_pose=None, clock_period: float | None = None, clock_offset: float = 0.0, prediction=None,
-                 static_map=None):
+                 static_map=None, known_obstacles=None):
         super().__init__()
         self._grid = grid
         self._prediction = prediction
@@ -399,6 +411,15 @@ class IrpaPlannerSystem(LeafSystem):
             if static_map.shape != tuple(grid.shape):
                 raise ValueError(f"static_map must have the grid's shape {tuple(grid.shape)}, got {static_map.shape}")
             self._static_footprint = self._footprint(static_map.astype(np.int8))[0] == OCCUPIED
+        self._known = None
+        """The known obstacles' exact footprints (a 2D ObstacleSet), or None."""
+        if known_obstacles is not None:
+            if static_map is None:
+                raise ValueError("known_obstacles needs the static_map that shows them")
+            if known_obstacles.dim != dim:
+                raise ValueError(f"known_obstacles must have the map's dimension {dim}, got {known_obstacles.dim}")
+            self._known = known_obstacles if dim == 2 else footprint_obstacles(
+                known_obstacles, z_min=config.z_band[0], z_max=config.z_band[1])
 
     # ------------------------------------------------------------------ helpers
 
@@ -421,9 +442,27 @@ class IrpaPlannerSystem(LeafSystem):
                 and np.array_equal(memo.occupancy, occupancy):
             return
         occupancy = np.array(occupancy, copy=True)
-        memo.field = OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=self._config.unknown_is_occupied,
-                                            max_distance=max(self._config.field_cap, self._config.inflation + 0.5))
+        memo.field = self._field_of(occupancy, grid2)
         memo.occupancy, memo.grid = occupancy, grid2
+
+    def _field_of(self, occupancy: np.ndarray, grid2: OccupancyGrid, moving=None) -> OccupancyDistanceField:
+        """The planner's distance field of a footprint map (with the known obstacles' exact
+        footprints in place of their cells, when it has them). ``moving``: a bool map of cells
+        set OCCUPIED for moving obstacles (their predicted sweep), kept where they overlap the
+        known obstacles' cells."""
+        cfg = self._config
+        cap = max(cfg.field_cap, cfg.inflation + 0.5)
+        if self._known is None:
+            return OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
+                                          max_distance=cap)
+        return KnownObstacleField(occupancy, grid2, known=self._known, known_cells=self._known_cells(moving),
+                                  unknown_is_occupied=cfg.unknown_is_occupied, max_distance=cap)
+
+    def _known_cells(self, moving=None):
+        """The cells the known obstacles' exact footprints replace (None without them)."""
+        if self._known is None:
+            return None
+        return self._static_footprint if moving is None else self._static_footprint & ~moving
 
     def _planner_state(self, context) -> PlannerState:
         return context.get_abstract_state(self._state_index).get_value()
@@ -523,24 +562,26 @@ class IrpaPlannerSystem(LeafSystem):
             return "restore_inflation"  # the robot got clear: plan again with the full margin
         return None
 
-    def _plan_inflation(self, here: float, field_, start, goal, lower, upper) -> float | None:
-        """The inflation of a plan from a robot ``here`` from the nearest obstacle: the largest of
-        inflation + plan_margin, + plan_margin / 2 and the bare inflation (or, closer than that, the
-        current distance) whose free space can join start and goal (:func:`corridor_open`); None when
-        none can (no plan exists: the planner is not run)."""
+    def _plan_inflations(self, here: float, field_, start, goal, lower, upper) -> list[float]:
+        """The inflations a plan from a robot ``here`` from the nearest obstacle tries, in order:
+        those of inflation + plan_margin, + plan_margin / 2 and the bare inflation (or, closer
+        than that, the current distance) whose free space can join start and goal
+        (:func:`corridor_open`); empty when none can (no plan exists: the planner is not run).
+        The corridor test is a necessary condition (on a lattice of half the map's cells, with
+        that lattice's slack), so a margin it lets through may still close at a door a few
+        centimetres too narrow: the planner then runs out of iterations there, and the next
+        inflation is tried."""
         cfg = self._config
         full = cfg.inflation
         candidates = [c for c in (full + cfg.plan_margin, full + 0.5 * cfg.plan_margin, full) if here > c + 1e-3]
         if not candidates:
             candidates = [max(cfg.min_inflation, here - 0.02)]
         tolerance = min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05)
-        for inflation in dict.fromkeys(candidates):
-            if corridor_open(field_, start, goal, inflation, tolerance, lower, upper):
-                return inflation
-        return None
+        return [inflation for inflation in dict.fromkeys(candidates)
+                if corridor_open(field_, start, goal, inflation, tolerance, lower, upper)]
 
     def _plan(self, s: PlannerState, now: float, pose, speed: float, occupancy, field_, grid2, reason: str,
-              goal, limits: DdrLimits | None = None, options=None) -> PlannerState:
+              goal, limits: DdrLimits | None = None, options=None, moving=None) -> PlannerState:
         cfg = self._config
         here = float(field_.distance(pose[None, :2])[0])
         hold = (float(pose[0]), float(pose[1]), float(pose[2]))
@@ -552,17 +593,20 @@ class IrpaPlannerSystem(LeafSystem):
         status, path_length, refined_length, refinement = "invalid_start", math.nan, math.nan, "none"
         trajectory = None
         inflation = cfg.min_inflation
+        inflations = []
         if here > cfg.min_inflation:
-            inflation = self._plan_inflation(here, field_, start, np.clip(goal, lower, upper), lower, upper)
-            if inflation is None:
-                status, inflation = "no_corridor", cfg.min_inflation
-        if here > inflation and status != "no_corridor":
+            inflations = self._plan_inflations(here, field_, start, np.clip(goal, lower, upper), lower, upper)
+            if not inflations:
+                status = "no_corridor"
+        for inflation in inflations:
+            if here <= inflation:
+                break
             problem = make_grid_problem(
                 occupancy, grid2, start=start, goal=np.clip(goal, lower, upper), inflation=inflation,
                 bounds=np.column_stack([lower, upper]),
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop",
-                checker=cfg.map_checker)
+                checker=cfg.map_checker, known=self._known, known_cells=self._known_cells(moving))
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
             options = self._options if options is None else options
             result = make_planner(cfg.planner, rng=rng, options=options).solve(problem, self._termination())
@@ -576,6 +620,9 @@ class IrpaPlannerSystem(LeafSystem):
                 path_length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
                 trajectory, inflation, refinement, refined_length = self._trajectory(
                     path, pose, speed, field_, problem, inflation, lower, upper, limits=limits)
+                break
+            if result.status.value != "timeout":
+                break  # only running out of iterations says the corridor may be too narrow
         elapsed = time.perf_counter() - tic
         route = () if trajectory is None else tuple(
             (round(x, 3), round(y, 3)) for x, y in trajectory.sample(ROUTE_SPACING)[1].tolist())
@@ -603,7 +650,11 @@ class IrpaPlannerSystem(LeafSystem):
         (turning in place at its corners). The first whose executed curve
         :func:`trajectory_keeps` ``keep`` is taken; the polyline always
         does, since the planner's motion validator accepted each of its
-        segments at ``inflation``.
+        segments at ``inflation``. Before the polyline, fillets within
+        ``FILLET_TOLERANCE`` of it keeping ``keep - FILLET_TOLERANCE`` (less than
+        ``check_slack``, so its own replan check does not reject it): a
+        polyline of centimetre edges along the inflation is otherwise driven
+        stopping at every vertex (a benchmark scene's 19 m plan took 101 s).
         """
         cfg = self._config
         limits = cfg.limits if limits is None else limits
@@ -636,6 +687,14 @@ class IrpaPlannerSystem(LeafSystem):
                               max_deviation=fillet)
         if trajectory_keeps(traj, field_, space, keep):
             return traj, keep, status, traj.length
+        # A path that hugs the inflation (a corner wrapped in centimetre edges, a passage just
+        # wide enough) leaves the fillets no room: rounded within FILLET_TOLERANCE, it is driven
+        # without stopping at every vertex, and keeps that much less.
+        close = keep - FILLET_TOLERANCE
+        traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]),
+                              max_deviation=FILLET_TOLERANCE)
+        if close > 0 and trajectory_keeps(traj, field_, space, close):
+            return traj, close, status + "_close_fillets", traj.length
         traj = BaseTrajectory(path, limits, start_speed=speed, start_heading=float(pose[2]), max_deviation=0.0)
         return traj, keep, status + "_polyline", traj.length
 

@@ -148,14 +148,18 @@ class SweptStopSystem(LeafSystem):
 def predicted_conflict(config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now: float,
                        inflation: float, *, t0: float | None = None) -> float | None:
     """When the planner's current trajectory (``s``, a PlannerState) first meets a predicted
-    footprint within the horizon, or None (also while the last plan is younger than
-    ``replan_interval``: no replan storm while an obstacle stays in the way). ``t0``: the
+    footprint, or None (also while the last plan is younger than ``replan_interval``: no
+    replan storm while an obstacle stays in the way). Checked as a plan is before it is taken:
+    until the robot has crossed the live tracks' lanes, at least ``horizon`` and at most
+    ``WAIT_CROSSING`` s of the rest of it (:func:`_lane_window`); over the horizon alone a
+    robot driving at 0.8 m/s saw a crosser 1.5 s ahead, already inside its lane. ``t0``: the
     time at which the trajectory's clock read 0 (default ``s.t0``; a governed clock runs
     slower, and the planner passes now minus its parameter)."""
     if s.trajectory is None or (s.events and now - s.events[-1].time < config.replan_interval - 1e-9):
         return None
-    return first_conflict(prediction, s.trajectory, s.t0 if t0 is None else t0, now, config.horizon,
-                          config.check_step, inflation)
+    t0 = s.t0 if t0 is None else t0
+    window = _lane_window(prediction, s.trajectory, now, inflation, config, start=max(now - t0, 0.0))
+    return first_conflict(prediction, s.trajectory, t0, now, window, config.check_step, inflation)
 
 
 def yield_age(s, now: float) -> float | None:
@@ -260,13 +264,12 @@ def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstacleP
     occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
     if occ is occupancy:
         return None  # the moving obstacles block nothing on the map: the plan is the pass plan
-    passed = planner._plan(s, now, pose, 0.0, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
-                           **limits)
+    passed = planner._plan(s, now, pose, 0.0, occ, planner._field_of(occ, grid2), grid2, reason, goal, **limits)
     if passed.trajectory is None or passed.inflation < cfg.inflation:
         return None
     # Checked over the wait and until the robot has crossed the moving obstacles' lanes (at least
     # the horizon, at most WAIT_CROSSING s of driving: the constant-velocity prediction decays).
-    crossing = _lane_window(prediction, passed.trajectory, now, cfg, config)
+    crossing = _lane_window(prediction, passed.trajectory, now, cfg.inflation, config)
     for delay in np.arange(0.0, WAIT_MAX + 1e-9, WAIT_STEP):
         delayed = DelayedTrajectory(passed.trajectory, float(delay))
         if least_clearance(prediction, delayed, now, now, delay + crossing, config.check_step) >= cfg.inflation:
@@ -307,22 +310,14 @@ def wait_stays_clear(planner, config: ObstaclePredictionConfig, prediction: Obst
         return False
     cfg = planner._config
     clock = min(max(float(clock), 0.0), s.trajectory.duration)
-    window = _lane_window(prediction, s.trajectory, now, cfg, config, start=clock)
+    window = _lane_window(prediction, s.trajectory, now, cfg.inflation, config, start=clock)
     if first_conflict(prediction, s.trajectory, now - clock, now, window, config.check_step,
                       cfg.inflation) is not None:
         return False
     occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
-    passed_field = field_ if occ is occupancy else _field_like(field_, occ, grid2, cfg)
+    passed_field = field_ if occ is occupancy else planner._field_of(occ, grid2)
     here = float(passed_field.distance(np.asarray(pose, float)[None, :2])[0])
     return not rest_blocked(cfg, s, pose, clock, passed_field, here)
-
-
-def _field_like(field_, occupancy, grid2, cfg):
-    """The distance field of a changed footprint map, read as the planner's own ``field_``."""
-    from ptm_drake.occupancy import OccupancyDistanceField
-
-    return OccupancyDistanceField(occupancy, grid2, unknown_is_occupied=cfg.unknown_is_occupied,
-                                  max_distance=field_.max_distance)
 
 
 def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, inflation: float, step: float,
@@ -336,12 +331,12 @@ def _lane_exit_time(prediction: ObstaclePrediction, trajectory, now: float, infl
     return float(times[on].max()) - start + step if on.any() else 0.0
 
 
-def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, cfg, config: ObstaclePredictionConfig,
-                 start: float = 0.0) -> float:
+def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, inflation: float,
+                 config: ObstaclePredictionConfig, start: float = 0.0) -> float:
     """How long (s) of ``trajectory`` from its parameter ``start`` a plan is checked against
     the prediction before it is taken (or kept): until the robot has crossed the live tracks'
     lanes (:func:`_lane_exit_time`), at least ``horizon`` and at most ``WAIT_CROSSING``."""
-    exit_time = _lane_exit_time(prediction, trajectory, now, cfg.inflation, config.check_step, start=start)
+    exit_time = _lane_exit_time(prediction, trajectory, now, inflation, config.check_step, start=start)
     return min(max(config.horizon, exit_time), WAIT_CROSSING)
 
 
@@ -364,17 +359,17 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
         if not swept.any():
             continue
         occ = np.where(swept, OCCUPIED, occupancy).astype(np.int8)
-        out = planner._plan(s, now, pose, ahead, occ, _field_like(field_, occ, grid2, cfg), grid2, reason, goal,
-                            **limits)
+        out = planner._plan(s, now, pose, ahead, occ, planner._field_of(occ, grid2, moving=swept), grid2, reason,
+                            goal, moving=swept, **limits)
         if out.trajectory is None or out.inflation < cfg.inflation:
             continue
-        if first_conflict(prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg,
-                                                                            config),
+        if first_conflict(prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now,
+                                                                            cfg.inflation, config),
                           config.check_step, cfg.inflation) is None:
             return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
     out = planner._plan(s, now, pose, ahead, occupancy, field_, grid2, reason, goal, **limits)
     if out.trajectory is not None and first_conflict(
-            prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg, config),
+            prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg.inflation, config),
             config.check_step, cfg.inflation) is None:
         return _tag(out, "clear", prediction, now, config.horizon)
     if live:

@@ -184,33 +184,45 @@ def test_an_accepted_plan_keeps_its_inflation_on_the_map_it_was_planned_on(refin
     assert field.distance(pts).min() > state.inflation - 1e-9
 
 
-def test_fillets_that_would_cut_into_the_inflation_fall_back_to_the_polyline():
+def test_fillets_that_would_cut_into_the_inflation_give_way_to_close_fillets_then_the_polyline():
     # A polyline that passes over a box's corner just outside the inflation and turns
     # down by 0.3 rad there: a fillet at that corner cuts towards the box.
     from ptm_drake.occupancy import OccupancyDistanceField
+    from ptm_drake.systems.irpa_planner import FILLET_TOLERANCE
+    from ptm_drake.trajectory import BaseTrajectory
 
     dut, grid = _planner(refine=False, plan_margin=0.0)
     occ = np.full(grid.shape, FREE, dtype=np.int8)
     occ[30:41, 20:31] = OCCUPIED  # the box [3.0, 4.1] x [2.0, 3.1]
     field = OccupancyDistanceField(occ, grid)
     inflation = 0.5
-    # The two legs are tangent to the circle of radius r0 about the corner C: the
-    # first one horizontal, the second turned down by phi; they meet at the vertex.
-    corner, r0, phi = np.array([4.1, 3.1]), inflation + 0.001, 0.3
-    vertex = corner + r0 / np.cos(phi / 2) * np.array([np.sin(phi / 2), np.cos(phi / 2)])
-    path = np.vstack([[1.5, corner[1] + r0], vertex, vertex + 2.0 * np.array([np.cos(phi), -np.sin(phi)])])
     lower, upper = np.full(2, 0.45), np.array([7.55, 5.55])
-    traj, keep, status, _ = dut._trajectory(path, np.r_[path[0], 0.0], 0.0, field, None, inflation,
-                                             lower, upper)
-    assert keep == pytest.approx(inflation)
-    assert status == "off_polyline"
+
+    def corner_path(phi):
+        # The two legs are tangent to the circle of radius r0 about the corner C: the
+        # first one horizontal, the second turned down by phi; they meet at the vertex.
+        corner, r0 = np.array([4.1, 3.1]), inflation + 0.001
+        vertex = corner + r0 / np.cos(phi / 2) * np.array([np.sin(phi / 2), np.cos(phi / 2)])
+        return np.vstack([[1.5, corner[1] + r0], vertex, vertex + 2.0 * np.array([np.cos(phi), -np.sin(phi)])])
+
+    path = corner_path(0.3)
+    traj, keep, status, _ = dut._trajectory(path, np.r_[path[0], 0.0], 0.0, field, None, inflation, lower, upper)
+    # The quarter-margin fillet cuts in; one within FILLET_TOLERANCE keeps that much less.
+    assert status == "off_close_fillets"
+    assert keep == pytest.approx(inflation - FILLET_TOLERANCE)
     _, pts = traj.sample(0.002)
     assert field.distance(pts).min() > keep - 1e-9
-    # The rejected candidate really did cut in.
-    from ptm_drake.trajectory import BaseTrajectory
-
     filleted = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0, max_deviation=0.01)
-    assert field.distance(filleted.sample(0.002)[1]).min() < keep
+    assert field.distance(filleted.sample(0.002)[1]).min() < inflation
+    # It drives through the corner; the polyline stops there to turn.
+    polyline = BaseTrajectory(path, IrpaPlannerConfig().limits, start_heading=0.0, max_deviation=0.0)
+    assert traj.duration < polyline.duration - 0.5
+    # A hairpin round the corner: a fillet within the tolerance is too tight for the check's
+    # samples (its sagitta bound), and the polyline is taken, keeping the inflation.
+    path = corner_path(2.8)
+    traj, keep, status, _ = dut._trajectory(path, np.r_[path[0], 0.0], 0.0, field, None, inflation, lower, upper)
+    assert status == "off_polyline" and keep == pytest.approx(inflation)
+    assert field.distance(traj.sample(0.002)[1]).min() > keep - 1e-9
 
 
 @needs_torch

@@ -120,6 +120,29 @@ def test_a_trajectory_that_meets_a_crossing_obstacle_has_a_predicted_conflict():
     assert first_conflict(stale, traj, 0.0, 5.0, 6.0, 0.1, 0.6) is None  # not seen for 5 s: not predicted
 
 
+def test_the_replan_check_looks_ahead_until_the_robot_has_crossed_the_lanes_not_only_the_horizon():
+    """The trajectory the robot follows meets a crosser in its lane 4 s ahead: beyond the
+    1.5 s horizon, where the robot at speed is already inside the lane, but within the lane
+    window that a plan is checked over before it is taken; the replan check sees it now."""
+    from ptm_drake.systems.irpa_planner import PlannerState, PlanEvent
+    from ptm_drake.systems.obstacle_predictor import predicted_conflict
+
+    traj = _straight()
+    x4 = float(traj.at(4.0)[0])
+    crossing = Track(0, Sphere((x4, 6.0), 0.4), (x4, 6.0), (0.0, -1.0), 0.0, 2)
+    prediction = ObstaclePrediction(time=0.0, tracks=(crossing,), growth=0.0)
+    config = ObstaclePredictionConfig()
+    assert config.horizon == 1.5
+    assert first_conflict(prediction, traj, 0.0, 0.0, config.horizon, config.check_step, 0.6) is None
+    old = PlanEvent(-5.0, "no_trajectory", "exact_solution", 0.0, "none", 8.0, 8.0, ())
+    s = PlannerState(trajectory=traj, t0=0.0, inflation=0.6, events=(old,))
+    t = predicted_conflict(config, prediction, s, 0.0, 0.6)
+    assert t is not None and 2.5 < t <= 4.0
+    # Once past the lane, nothing is predicted (the window ends where the lanes are crossed).
+    assert predicted_conflict(config, prediction, s, 0.0, 0.6, t0=-6.0) is None
+    away = ObstaclePrediction(time=0.0, tracks=(dataclasses.replace(crossing, velocity=(0.0, 1.0)),))
+    assert predicted_conflict(config, away, s, 0.0, 0.6) is None
+
 def test_the_sweep_covers_the_predicted_positions():
     track = Track(0, Sphere((1.0, 1.0), 0.5), (1.0, 1.0), (1.0, 0.0), 0.0, 2)
     swept = swept_footprints(ObstaclePrediction(tracks=(track,), growth=0.1), 0.0, 2.0, 0.5)
