@@ -249,6 +249,10 @@ def _variant_rrt_connect(cfg):
         cfg.planner, planner="rrt_connect", planner_options=(), simplify=True))
 
 
+def _variant_known_cells(cfg):
+    return dataclasses.replace(_variant_full(cfg), known_obstacles_exact=False)
+
+
 VARIANTS = {
     "full": _variant_full,
     "reactive": _variant_reactive,
@@ -256,7 +260,11 @@ VARIANTS = {
     "no-barrier": _variant_no_barrier,
     "no-predictor": _variant_no_predictor,
     "rrt-connect": _variant_rrt_connect,
+    "known-cells": _variant_known_cells,
 }
+DEFAULT_VARIANTS = ("full", "reactive", "no-monitor", "no-barrier", "no-predictor", "rrt-connect")
+"""The issue's six; ``known-cells`` (full with the known obstacles as the sensor map's cells,
+``known_obstacles_exact: false``) is run on request."""
 
 
 def run_one(index: int, variant: str, seed: int, duration: float) -> dict:
@@ -407,7 +415,8 @@ def main(argv=None) -> int:
                     help="first scene index (default 0): --start 25 --scenes 50 runs scenes 25-49, for a second "
                          "process writing another --out; the scenes do not depend on it")
     ap.add_argument("--seed", type=int, default=0, help="benchmark seed: scenes and runs derive from it")
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), choices=list(VARIANTS),
+                    help=f"default: {' '.join(DEFAULT_VARIANTS)}")
     ap.add_argument("--duration", type=float, default=60.0, help="simulated-time limit per run (s)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--out", type=Path, default=OUT)

@@ -223,7 +223,7 @@ def plan_or_wait(planner, config: ObstaclePredictionConfig, prediction: Obstacle
     v_max = planner._config.limits.v_max if "limits" not in limits else limits["limits"].v_max
     if planned and out.trajectory.duration <= float(np.linalg.norm(goal - pose[:2])) / v_max + WAIT_GAIN:
         return out  # no wait can beat it
-    wait = wait_option(planner, config, prediction, s, now, pose, occupancy, field_, grid2, static, reason, goal,
+    wait = wait_option(planner, config, prediction, s, now, pose, occupancy, grid2, static, reason, goal,
                        **limits)
     if wait is None or (planned and wait[0].trajectory.duration + WAIT_GAIN > out.trajectory.duration):
         return out
@@ -245,7 +245,7 @@ WAIT_GAIN = 1.0
 
 
 def wait_option(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now, pose, occupancy,
-                field_, grid2, static, reason, goal, **limits):
+                grid2, static, reason, goal, **limits):
     """Waiting where the robot stands for the moving obstacles to pass, then driving the plan
     made as if they were gone: (the planner state following it, the wait in s), or None.
 

@@ -1,5 +1,6 @@
 """The closed-loop benchmark's scenes, records and summary (studies/closed_loop_benchmark.py)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -125,3 +126,16 @@ def test_a_scene_drawn_without_a_passage_is_drawn_again():
         assert "(draw " in data["description"]
     spec = clb.scene_spec(16)
     assert clb.scene_data(spec, 0) == clb._draw_scene(spec, 0, 0)
+
+
+def test_each_variant_changes_what_it_names_and_the_default_run_is_the_issues_six():
+    cfg = clb.base_config(clb.scene_spec(1), 1.0)
+    full = clb.VARIANTS["full"](cfg)
+    assert full.predict_obstacles and full.known_obstacles_exact
+    assert not clb.VARIANTS["reactive"](cfg).predict_obstacles
+    assert clb.VARIANTS["no-monitor"](cfg) == dataclasses.replace(full, monitor_acts=False)
+    assert clb.VARIANTS["no-barrier"](cfg) == dataclasses.replace(full, barrier_gain=0.0)
+    assert clb.VARIANTS["no-predictor"](cfg) == dataclasses.replace(full, predictor=False)
+    assert clb.VARIANTS["known-cells"](cfg) == dataclasses.replace(full, known_obstacles_exact=False)
+    assert clb.VARIANTS["rrt-connect"](cfg).planner.planner == "rrt_connect"
+    assert clb.DEFAULT_VARIANTS == ("full", "reactive", "no-monitor", "no-barrier", "no-predictor", "rrt-connect")
