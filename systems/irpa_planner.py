@@ -592,24 +592,21 @@ class IrpaPlannerSystem(LeafSystem):
         tic = time.perf_counter()
         status, path_length, refined_length, refinement = "invalid_start", math.nan, math.nan, "none"
         trajectory = None
-        inflation = cfg.min_inflation
+        goal = np.clip(goal, lower, upper)
         inflations = []
         if here > cfg.min_inflation:
-            inflations = self._plan_inflations(here, field_, start, np.clip(goal, lower, upper), lower, upper)
+            inflations = self._plan_inflations(here, field_, start, goal, lower, upper)
             if not inflations:
                 status = "no_corridor"
         for inflation in inflations:
-            if here <= inflation:
-                break
             problem = make_grid_problem(
-                occupancy, grid2, start=start, goal=np.clip(goal, lower, upper), inflation=inflation,
-                bounds=np.column_stack([lower, upper]),
+                occupancy, grid2, start=start, goal=goal, inflation=inflation, bounds=np.column_stack([lower, upper]),
                 goal_tolerance=min(cfg.goal_tolerance, 0.5 * cfg.goal_tolerance + 0.05),
                 sensors=self._planar_sensors, unknown_is_occupied=cfg.unknown_is_occupied, name="closed_loop",
                 checker=cfg.map_checker, known=self._known, known_cells=self._known_cells(moving))
             rng = np.random.default_rng([cfg.seed, s.replans + s.failures])
-            options = self._options if options is None else options
-            result = make_planner(cfg.planner, rng=rng, options=options).solve(problem, self._termination())
+            planner = make_planner(cfg.planner, rng=rng, options=self._options if options is None else options)
+            result = planner.solve(problem, self._termination())
             status = result.status.value
             if result.success:
                 path = np.asarray(result.path, dtype=float)
