@@ -458,7 +458,7 @@ class KnownObstacleField(OccupancyDistanceField):
         self.empty = self.empty and self.known.count == 0
 
     def _known_distance(self, p: np.ndarray) -> np.ndarray:
-        return np.maximum(self.known.clearance(p), 0.0) if self.known.count else np.full(p.shape[0], np.inf)
+        return np.maximum(self.known.clearance(p), 0.0)  # +inf without known obstacles
 
     def distance(self, points, *, cap: float | None = None) -> np.ndarray:
         p = self._points(points)
@@ -483,12 +483,6 @@ class KnownObstacleField(OccupancyDistanceField):
             return known
         return np.minimum(super()._step_clearances(x, inflation, cheap_ok, near_cap), known)
 
-    def segments_clear(self, a, b, inflation: float) -> np.ndarray:
-        a, b = self._points(a), self._points(b)
-        if self.empty or a.shape[0] == 0:
-            return np.ones(a.shape[0], dtype=bool)
-        return self._segments_clear(a, b, inflation)
-
     def _segments_clear(self, a, b, inflation):
         clear = np.ones(a.shape[0], dtype=bool) if self._cells_empty else super()._segments_clear(a, b, inflation)
         if self.known.count:
@@ -500,15 +494,14 @@ class KnownObstacleField(OccupancyDistanceField):
         n, d = p.shape
         if self.empty:
             return np.zeros((n, 0)), np.zeros((n, 0, d)), np.zeros((n, 0, d))
+        if not self.known.count:
+            return super().surface_query(p, cap=cap)
         limit = self.max_distance if cap is None else min(float(cap), self.max_distance)
-        if self.known.count:
-            dist, surf, normal = _known_surface(self.known, p)
-            dist = np.minimum(dist, limit)
+        dist, surf, normal = _known_surface(self.known, p)
+        dist = np.minimum(dist, limit)
         if self._cells_empty:
             return dist[:, None], surf[:, None, :], normal[:, None, :]
         cd, cs, cn = super().surface_query(p, cap=cap)
-        if not self.known.count:
-            return cd, cs, cn
         nearer = dist < cd[:, 0]
         cd[nearer, 0], cs[nearer, 0], cn[nearer, 0] = dist[nearer], surf[nearer], normal[nearer]
         return cd, cs, cn

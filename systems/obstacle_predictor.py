@@ -158,8 +158,7 @@ def predicted_conflict(config: ObstaclePredictionConfig, prediction: ObstaclePre
     if s.trajectory is None or (s.events and now - s.events[-1].time < config.replan_interval - 1e-9):
         return None
     t0 = s.t0 if t0 is None else t0
-    window = _lane_window(prediction, s.trajectory, now, inflation, config, start=max(now - t0, 0.0))
-    return first_conflict(prediction, s.trajectory, t0, now, window, config.check_step, inflation)
+    return _lane_conflict(prediction, config, s.trajectory, now, inflation, t0=t0, start=max(now - t0, 0.0))
 
 
 def yield_age(s, now: float) -> float | None:
@@ -310,9 +309,7 @@ def wait_stays_clear(planner, config: ObstaclePredictionConfig, prediction: Obst
         return False
     cfg = planner._config
     clock = min(max(float(clock), 0.0), s.trajectory.duration)
-    window = _lane_window(prediction, s.trajectory, now, cfg.inflation, config, start=clock)
-    if first_conflict(prediction, s.trajectory, now - clock, now, window, config.check_step,
-                      cfg.inflation) is not None:
+    if _lane_conflict(prediction, config, s.trajectory, now, cfg.inflation, t0=now - clock, start=clock) is not None:
         return False
     occ = _without_tracks(config, prediction, now, occupancy, static, grid2)
     passed_field = field_ if occ is occupancy else planner._field_of(occ, grid2)
@@ -340,6 +337,15 @@ def _lane_window(prediction: ObstaclePrediction, trajectory, now: float, inflati
     return min(max(config.horizon, exit_time), WAIT_CROSSING)
 
 
+def _lane_conflict(prediction: ObstaclePrediction, config: ObstaclePredictionConfig, trajectory, now: float,
+                   inflation: float, *, t0: float, start: float) -> float | None:
+    """:func:`~ptm_drake.obstacle_prediction.first_conflict` of ``trajectory`` (its clock read
+    0 at ``t0``, its parameter now ``start``) over its lane window (:func:`_lane_window`): how
+    every plan is checked against the prediction, before it is taken, kept or driven on."""
+    window = _lane_window(prediction, trajectory, now, inflation, config, start=start)
+    return first_conflict(prediction, trajectory, t0, now, window, config.check_step, inflation)
+
+
 def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction: ObstaclePrediction, s, now,
                            pose, speed, occupancy, field_, grid2, reason, goal, **limits):
     """Plan around the obstacles' predicted sweep (``swept_horizons`` in turn) and take the
@@ -363,14 +369,11 @@ def plan_around_prediction(planner, config: ObstaclePredictionConfig, prediction
                             goal, moving=swept, **limits)
         if out.trajectory is None or out.inflation < cfg.inflation:
             continue
-        if first_conflict(prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now,
-                                                                            cfg.inflation, config),
-                          config.check_step, cfg.inflation) is None:
+        if _lane_conflict(prediction, config, out.trajectory, now, cfg.inflation, t0=now, start=0.0) is None:
             return _tag(out, f"swept@{horizon:g}", prediction, now, config.horizon)
     out = planner._plan(s, now, pose, ahead, occupancy, field_, grid2, reason, goal, **limits)
-    if out.trajectory is not None and first_conflict(
-            prediction, out.trajectory, now, now, _lane_window(prediction, out.trajectory, now, cfg.inflation, config),
-            config.check_step, cfg.inflation) is None:
+    if out.trajectory is not None and _lane_conflict(prediction, config, out.trajectory, now, cfg.inflation,
+                                                     t0=now, start=0.0) is None:
         return _tag(out, "clear", prediction, now, config.horizon)
     if live:
         # No conflict-free plan to the goal: get out of the predicted sweep and wait there (the
