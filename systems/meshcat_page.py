@@ -31,8 +31,10 @@ import logging
 import os
 import re
 import shutil
+import signal
 import subprocess
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -298,7 +300,9 @@ def screenshot_page(
 
     ``budget_ms`` is Chromium's virtual-time budget: how long the page runs
     (scripts, the scene replay) before the shot. ``RuntimeError`` with the
-    tail of Chromium's stderr if it fails, times out or writes no image.
+    tail of Chromium's stderr if it fails, writes no image, or times out
+    (``timeout_s`` per run) twice. A Chromium that reported the image
+    written but does not exit is stopped after ``EXIT_GRACE_S``.
     """
     html_path = Path(html_path).resolve()
     png_path = Path(png_path).resolve()
@@ -313,7 +317,30 @@ def screenshot_page(
     if exe is None:
         raise RuntimeError(CHROMIUM_MISSING)
     png_path.parent.mkdir(parents=True, exist_ok=True)
-    png_path.unlink(missing_ok=True)
+    error = ""
+    for _attempt in range(SCREENSHOT_ATTEMPTS):
+        png_path.unlink(missing_ok=True)
+        outcome, error = _run_chromium_screenshot(exe, html_path, png_path, width, height, budget_ms, timeout_s)
+        if outcome == "written":
+            return png_path
+        if outcome == "failed":
+            break
+    png_path.unlink(missing_ok=True)  # whatever a failed run left is no screenshot
+    raise RuntimeError(error)
+
+
+SCREENSHOT_ATTEMPTS = 2
+"""Chromium runs per screenshot: a second, fresh-profile run only after one that hung writing nothing."""
+
+EXIT_GRACE_S = 5.0
+"""How long Chromium may take to exit after it reported the image written; it is then stopped. Headless
+Chromium 150 now and then never exits after ``--screenshot`` (CI, a loaded machine): the image is complete
+once it says so."""
+
+
+def _run_chromium_screenshot(exe, html_path: Path, png_path: Path, width, height, budget_ms, timeout_s):
+    """One Chromium run: ("written", "") | ("hung", why) | ("failed", why)."""
+    written = f"bytes written to file {png_path}"
     with tempfile.TemporaryDirectory(prefix="chromium-profile-") as profile:
         cmd = [
             exe, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
@@ -322,17 +349,52 @@ def screenshot_page(
             f"--window-size={width},{height}", f"--virtual-time-budget={int(budget_ms)}",
             f"--screenshot={png_path}", html_path.as_uri(),
         ]
+        # stderr to a file, not a pipe: Chromium writes a lot of it and must never block on a full pipe.
+        with open(Path(profile) / "stderr.log", "w+", encoding="utf-8", errors="replace") as err_file:
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err_file,
+                                    start_new_session=True)
+            deadline = time.monotonic() + timeout_s
+            written_at = None
+            try:
+                while proc.poll() is None:
+                    now = time.monotonic()
+                    if written_at is None and png_path.is_file() and written in _read(err_file):
+                        written_at = now
+                    if written_at is not None and now - written_at > EXIT_GRACE_S:
+                        break  # the image is complete; Chromium hangs on its way out
+                    if now > deadline:
+                        break
+                    time.sleep(0.05)
+            finally:
+                if proc.poll() is None:
+                    _stop(proc)
+            err = _read(err_file)
+    if png_path.is_file() and png_path.stat().st_size > 0 and (proc.returncode == 0 or written in err):
+        return "written", ""
+    if written_at is None and time.monotonic() > deadline:
+        return "hung", f"chromium timed out after {timeout_s} s on {html_path}:\n{_tail(err)}"
+    return "failed", (f"chromium failed on {html_path} (exit {proc.returncode}, screenshot "
+                      f"{'written' if png_path.is_file() else 'missing'}):\n{_tail(err)}")
+
+
+def _read(file) -> str:
+    file.flush()
+    file.seek(0)
+    return file.read()
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Stop Chromium and its renderer and GPU processes (its own session)."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired as e:
-            err = e.stderr.decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
-            raise RuntimeError(f"chromium timed out after {timeout_s} s on {html_path}:\n{_tail(err)}") from None
-    if done.returncode != 0 or not png_path.is_file() or png_path.stat().st_size == 0:
-        raise RuntimeError(
-            f"chromium failed on {html_path} (exit {done.returncode}, screenshot "
-            f"{'written' if png_path.is_file() else 'missing'}):\n{_tail(done.stderr)}"
-        )
-    return png_path
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=3.0)
+            return
+        except subprocess.TimeoutExpired:
+            continue
 
 
 # --------------------------------------------------------------------------- images

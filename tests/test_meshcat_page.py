@@ -302,3 +302,41 @@ def test_draw_run_draws_the_predicted_obstacle_motion_with_its_plan():
     assert meshcat.HasPath("/run/plans/0/predicted/0") and meshcat.HasPath("/run/plans/1/predicted/0")
     assert not meshcat.HasPath("/run/plans/1/predicted/1")  # a one-point track draws nothing
     assert draw_run(Meshcat(), events=events, goal=(5.0, 2.0), goal_radius=0.3) == 2
+
+
+def _fake_chromium(tmp_path, body):
+    """A shell script standing in for Chromium: ``$PNG`` is the --screenshot path; it logs each run."""
+    exe = tmp_path / "fake-chromium"
+    exe.write_text("#!/bin/sh\necho run >> " + str(tmp_path / "runs.log") + "\n"
+                   "for a in \"$@\"; do case \"$a\" in --screenshot=*) PNG=\"${a#--screenshot=}\";; esac; done\n"
+                   + body)
+    exe.chmod(0o755)
+    return str(exe)
+
+
+def test_a_chromium_that_wrote_the_image_but_hangs_on_exit_is_stopped_and_the_image_kept(pages, tmp_path, monkeypatch):
+    out, _ = pages
+    monkeypatch.setattr(mp, "EXIT_GRACE_S", 0.2)
+    exe = _fake_chromium(tmp_path, "cp " + str(out / "blank.html") + " \"$PNG\"\n"
+                         "echo \"42 bytes written to file $PNG\" >&2\nexec sleep 600\n")
+    shot = screenshot_page(out / "blank.html", tmp_path / "x.png", chromium=exe, timeout_s=60)
+    assert shot.read_bytes() == (out / "blank.html").read_bytes()
+    assert (tmp_path / "runs.log").read_text().count("run") == 1
+
+
+def test_a_chromium_that_hangs_without_an_image_gets_one_fresh_run_then_is_reported(pages, tmp_path):
+    out, _ = pages
+    exe = _fake_chromium(tmp_path, "exec sleep 600\n")
+    with pytest.raises(RuntimeError, match="chromium timed out after 0.5 s"):
+        screenshot_page(out / "blank.html", tmp_path / "x.png", chromium=exe, timeout_s=0.5)
+    assert (tmp_path / "runs.log").read_text().count("run") == 2
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_an_image_without_chromium_saying_it_is_complete_is_not_taken(pages, tmp_path):
+    """A partial file from a run that then hangs is no screenshot: the run counts as hung."""
+    out, _ = pages
+    exe = _fake_chromium(tmp_path, "echo partial > \"$PNG\"\nexec sleep 600\n")
+    with pytest.raises(RuntimeError, match="timed out"):
+        screenshot_page(out / "blank.html", tmp_path / "x.png", chromium=exe, timeout_s=0.5)
+    assert not (tmp_path / "x.png").exists()
