@@ -425,11 +425,33 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     return _field(chosen, padded, half, grid, dim, radius)
 
 
+_LAYOUTS: dict[tuple, tuple] = {}
+"""The last few disc layouts, by (radius, resolution, shape): every IRPA solve of a problem
+without sensors deploys on the same grid, and the layout's numpy set-up was half the
+deployment on small grids (arena-b12-0: 0.19 of 0.40 ms)."""
+_LAYOUTS_KEPT = 8
+_LAYOUT_CACHED_CELLS = 1 << 18
+"""Layouts whose kernel has more cells than this are rebuilt each time (at most 2 MiB kept each)."""
+
+
 def _disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
     """(kernel, half widths, padded shape, flat strides, spans) of the disc on a grid of
     ``shape`` for deploy_greedy, the kernel at least 2D (a 1D grid is one row) and the
     grid padded by the kernel's half width (a disc around any cell stays inside the array,
-    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes."""
+    so flat offsets never wrap); spans (``_disc_spans``) None past 3 axes. The arrays are
+    read-only: a layout is kept for the next deployment on the same grid."""
+    key = (float(radius), float(resolution), tuple(int(n) for n in shape))
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = _build_disc_layout(*key)
+        if layout[0].size <= _LAYOUT_CACHED_CELLS:
+            if len(_LAYOUTS) >= _LAYOUTS_KEPT:
+                _LAYOUTS.pop(next(iter(_LAYOUTS)))
+            _LAYOUTS[key] = layout
+    return layout
+
+
+def _build_disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
     dim = len(shape)
     kernel = _disc_kernel(radius, resolution, dim, shape)
     kern = kernel if dim > 1 else kernel[None, :]
@@ -437,7 +459,10 @@ def _disc_layout(radius: float, resolution: float, shape: tuple[int, ...]):
     half = (np.asarray(kern.shape, dtype=np.int64) - 1) // 2
     padded = tuple(int(n) for n in np.asarray(lifted, dtype=np.int64) + 2 * half)
     strides = np.array([math.prod(padded[a + 1:]) for a in range(len(padded))], dtype=np.int64)
-    return kern, half, padded, strides, _disc_spans(kern, half, padded)
+    spans = _disc_spans(kern, half, padded)
+    for a in (kern, half, strides, *(spans or ())):
+        a.flags.writeable = False
+    return kern, half, padded, strides, spans
 
 
 def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:

@@ -462,3 +462,26 @@ def test_compiled_coverage_of_many_points_is_the_numpy_routes(dim, sensors, poin
 
     assert dut.dtype == bool
     np.testing.assert_array_equal(dut, numpy_route)
+
+
+def test_a_kept_disc_layout_is_read_only_and_deploys_what_a_fresh_one_does(monkeypatch):
+    """The layout memo (sensors._LAYOUTS) changes no deployment, cannot be altered through what
+    it hands out, and keeps no large kernel."""
+    import ptm_drake.sensors as sensors
+
+    rng = np.random.default_rng(3)
+    grid = OccupancyGrid(np.zeros(2), 0.5, (40, 30), rng.random((40, 30)) < 0.7)
+    monkeypatch.setattr(sensors, "_LAYOUTS", {})
+    fresh = deploy_greedy(grid, 9, 2.2)
+    kept = deploy_greedy(grid, 9, 2.2)  # the layout from the memo this time
+    assert len(sensors._LAYOUTS) == 1
+    np.testing.assert_array_equal(fresh.positions, kept.positions)
+    kern, half, _, strides, spans = sensors._disc_layout(2.2, 0.5, (40, 30))
+    for a in (kern, half, strides, *spans):
+        with pytest.raises(ValueError):
+            a[...] = 0
+    monkeypatch.setattr(sensors, "COMPILED_DEPLOYMENT", False)  # the numpy route reads the same layout
+    np.testing.assert_array_equal(deploy_greedy(grid, 9, 2.2).positions, fresh.positions)
+    monkeypatch.setattr(sensors, "_LAYOUT_CACHED_CELLS", 10)
+    sensors._disc_layout(3.1, 0.5, (40, 30))
+    assert (3.1, 0.5, (40, 30)) not in sensors._LAYOUTS
