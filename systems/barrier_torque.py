@@ -375,19 +375,21 @@ class BarrierPenaltyTorque(LeafSystem):
 
     def _filtered_pairs(self, query, inspector, radius: dict) -> list:
         """Signed-distance pairs (counted geometry, filtered obstacle) that may be within d_safe
-        (``radius``: the bounding-radius memo)."""
+        (``radius``: the bounding-radius memo), obstacle by obstacle, each one's geometries in
+        order. The bounding-ball test is one array operation (it was a Python loop over every
+        pair: 13 % of a paper-200 closed-loop run's wall time)."""
         for g in (*self._counted_ids, *self._filtered):
             if g not in radius:
                 radius[g] = bounding_radius(inspector.GetShape(g))
-        arm = [(g, query.GetPoseInWorld(g).translation()) for g in self._counted_ids]
-        out = []
-        for o in self._filtered:
-            p_o = query.GetPoseInWorld(o).translation()
-            for g, p_g in arm:
-                # Bounding balls farther apart than d_safe: the pair cannot be active.
-                if np.linalg.norm(p_o - p_g) - radius[o] - radius[g] < self._d_safe:
-                    out.append(query.ComputeSignedDistancePairClosestPoints(g, o))
-        return out
+        p_g = np.array([query.GetPoseInWorld(g).translation() for g in self._counted_ids]).reshape(-1, 3)
+        p_o = np.array([query.GetPoseInWorld(o).translation() for o in self._filtered]).reshape(-1, 3)
+        r_g = np.array([radius[g] for g in self._counted_ids])
+        r_o = np.array([radius[o] for o in self._filtered])
+        # Bounding balls farther apart than d_safe: the pair cannot be active.
+        apart = np.linalg.norm(p_o[:, None, :] - p_g[None, :, :], axis=-1) - r_o[:, None] - r_g[None, :]
+        near_o, near_g = np.nonzero(apart < self._d_safe)
+        return [query.ComputeSignedDistancePairClosestPoints(self._counted_ids[g], self._filtered[o])
+                for o, g in zip(near_o.tolist(), near_g.tolist())]
 
     def _sample(self, context, discrete_state):
         for group, value in zip(self._held.values(), self.Penalty(context)):

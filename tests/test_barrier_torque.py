@@ -349,6 +349,44 @@ def test_filtered_obstacles_count_when_named():
     assert np.allclose(torques[1], reference.torque()) and np.linalg.norm(torques[1]) > 0
 
 
+def test_filtered_pairs_are_every_pair_whose_bounding_balls_are_within_d_safe_in_order():
+    """The bounding-ball test over (filtered obstacle, counted geometry) in one array
+    operation keeps exactly the pairs, in the order, of the pair-by-pair test it replaced."""
+    from pydrake.geometry import Role
+
+    from ptm_drake.systems.barrier_torque import bounding_radius
+
+    spheres = [(Sphere(0.1), (0.30, 0.0, 0.85)), (Sphere(0.05), (0.0, 0.35, 0.6)), (Box(0.2, 0.2, 0.2), (2.0, 0.0, 0.5)),
+               (Sphere(0.08), (-0.25, -0.1, 0.9))]
+    builder, plant, scene_graph, robot, _ = build([], anchored=spheres)
+    robot_ids = {g for b in plant.GetBodyIndices(robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
+    obstacles = tuple(g for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity) if g not in robot_ids)
+    dut = builder.AddSystem(BarrierPenaltyTorque(plant=plant, robot=robot, safe_distance=D_SAFE, gain=50.0,
+                                                 filtered_obstacle_ids=obstacles))
+    builder.Connect(plant.get_state_output_port(), dut.GetInputPort("plant_state"))
+    builder.Connect(scene_graph.get_query_output_port(), dut.GetInputPort("geometry_query"))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    seen = set()
+    for base in ((0.1, 0.0, 0.0), (0.0, 0.1, 1.2), (1.7, 0.0, 0.0), (-0.1, 0.0, 2.5)):
+        plant.SetPositions(plant.GetMyContextFromRoot(context),
+                           default_configuration(plant, robot, base_pose=base, arm=ARM_UP))
+        query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+        inspector = query.inspector()
+        expected = []
+        for o in obstacles:
+            p_o = query.GetPoseInWorld(o).translation()
+            for g in dut._counted_ids:
+                gap = (np.linalg.norm(p_o - query.GetPoseInWorld(g).translation())
+                       - bounding_radius(inspector.GetShape(o)) - bounding_radius(inspector.GetShape(g)))
+                if gap < D_SAFE:
+                    expected.append((g, o))
+        got = [(pair.id_A, pair.id_B) for pair in dut._filtered_pairs(query, inspector, {})]
+        assert got == expected
+        seen.add(len(got))
+    assert len(seen) > 2  # poses with different numbers of candidate pairs, some near none
+
+
 def test_bodies_argument_and_bad_arguments():
     # At base x = 0.1 the sphere is within d_safe of several arm links: the torque is the sum of
     # the parts of the links, each counted alone.
