@@ -84,12 +84,15 @@ def grid_shape(lower, upper, resolution: float) -> tuple[int, ...]:
     return tuple(int(max(1, math.ceil(e / resolution - 1e-9))) for e in ext)
 
 
-def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = None) -> float:
+def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = None,
+                    cells_per_radius: float = CELLS_PER_RADIUS) -> float:
     """The automatic cell size: the larger of the smallest size that tiles the bounds in at
-    most ``budget`` cells (default ``GRID_CELLS[dim]``) and ``radius / CELLS_PER_RADIUS``
+    most ``budget`` cells (default ``GRID_CELLS[dim]``) and ``radius / cells_per_radius``
     (at most the longest extent / ``MIN_CELLS_PER_AXIS``)."""
     ext = _extent(lower, upper)
     dim = ext.size
+    if not (math.isfinite(float(cells_per_radius)) and float(cells_per_radius) > 0):
+        raise ValueError(f"cells_per_radius must be a finite number > 0, got {cells_per_radius!r}")
     budget = int(GRID_CELLS.get(dim, GRID_CELLS[3]) if budget is None else budget)
     if budget < 1:
         raise ValueError(f"budget must be >= 1, got {budget}")
@@ -108,22 +111,23 @@ def auto_resolution(lower, upper, *, radius: float = 0.0, budget: int | None = N
     if math.isfinite(r) and r > 0 and positive.size:
         # Tied to the radius, but never coarser than MIN_CELLS_PER_AXIS cells on the longest
         # axis (a disc larger than the map would otherwise make one cell, maybe not free).
-        h = max(h, min(r / CELLS_PER_RADIUS, float(positive.max()) / MIN_CELLS_PER_AXIS))
+        h = max(h, min(r / float(cells_per_radius), float(positive.max()) / MIN_CELLS_PER_AXIS))
     return h if h > 0 and math.isfinite(h) else 1.0  # bounds of no extent: one cell whatever h
 
 
 def grid_resolution(lower, upper, resolution: float | None = None, *, radius: float = 0.0,
-                    budget: int | None = None, max_cells: int = MAX_GRID_CELLS) -> float:
+                    budget: int | None = None, max_cells: int = MAX_GRID_CELLS,
+                    cells_per_radius: float = CELLS_PER_RADIUS) -> float:
     """``resolution`` checked against ``max_cells`` (:class:`GridBudgetError` past it), or
     the automatic one (:func:`auto_resolution`) when it is None."""
     if resolution is None:
-        return auto_resolution(lower, upper, radius=radius, budget=budget)
+        return auto_resolution(lower, upper, radius=radius, budget=budget, cells_per_radius=cells_per_radius)
     h = float(resolution)
     if not (h > 0 and math.isfinite(h)):
         raise ValueError(f"resolution must be a finite number > 0, got {resolution!r}")
     n = grid_cells(lower, upper, h)
     if n > max_cells:
-        auto = auto_resolution(lower, upper, radius=radius, budget=budget)
+        auto = auto_resolution(lower, upper, radius=radius, budget=budget, cells_per_radius=cells_per_radius)
         ext = _extent(lower, upper)
         per_axis = " x ".join(f"{max(1.0, math.ceil(e / h - 1e-9)):.4g}" for e in ext)
         raise GridBudgetError(
@@ -155,6 +159,7 @@ class OccupancyGrid:
 
 def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: float | None = None, *,
                    radius: float = 0.0, budget: int | None = None, max_cells: int = MAX_GRID_CELLS,
+                   cells_per_radius: float = CELLS_PER_RADIUS,
                    should_stop: Callable[[], bool] | None = None) -> OccupancyGrid | None:
     """The free cells (valid centres) of a grid over the bounds.
 
@@ -168,7 +173,8 @@ def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: flo
 
     lower = np.asarray(lower, float)
     upper = np.asarray(upper, float)
-    h = grid_resolution(lower, upper, resolution, radius=radius, budget=budget, max_cells=max_cells)
+    h = grid_resolution(lower, upper, resolution, radius=radius, budget=budget, max_cells=max_cells,
+                        cells_per_radius=cells_per_radius)
     shape = grid_shape(lower, upper, h)
     grid = OccupancyGrid(lower, h, shape, np.zeros(shape, dtype=bool))
     # A cell is free when its centre is a valid state: sensors are placed at

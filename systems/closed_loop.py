@@ -287,8 +287,10 @@ def _selector(rows: int, cols: int, pairs, offset=None) -> AffineSystem:
 
 def _deployed_sensors(scenario: Scenario) -> SensorField | None:
     """The scenario's sensors (an automatic deployment is computed on the map at t = 0). A
-    scenario without sensors gets IRPA's own automatic deployment, once, here: the planner
-    would otherwise deploy it again at every replan."""
+    scenario without sensors gets IRPA's count and radius, deployed once, here, on the grid a
+    scenario's ``sensors: {count, radius}`` gets (``sensors.CELLS_PER_RADIUS``; IRPA's own
+    deployment in 3D, timed in every solve, uses a coarser one, ``irpa.AUTO_CELLS_PER_RADIUS``):
+    the planner would otherwise deploy them again at every replan."""
     problem = build_problem(scenario)
     if problem.sensors is not None:
         return problem.sensors

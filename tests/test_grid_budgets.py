@@ -63,6 +63,27 @@ def test_the_automatic_grid_keeps_to_its_budget(dim):
         assert grid_cells(lower, upper, 0.9 * h) > GRID_CELLS[dim] or h == max(upper)
 
 
+def test_irpas_automatic_deployment_uses_4_cells_per_radius_in_3d_and_5_in_2d(monkeypatch):
+    import ptm_drake.planners.irpa as irpa
+
+    shapes = []
+    real = irpa.deploy_greedy
+    monkeypatch.setattr(irpa, "deploy_greedy", lambda grid, *a, **k: shapes.append(grid.shape) or real(grid, *a, **k))
+    for dim, cells in ((2, 5), (3, 4)):
+        lower, upper = np.zeros(dim), np.full(dim, 40.0)
+        obstacles = ObstacleSet(dim, boxes=[Box(np.full(dim, 18.0), np.full(dim, 22.0))])
+        space = RealVectorSpace(lower, upper)
+        problem = Problem(space, ObstacleValidityChecker(space, obstacles), ObstacleMotionValidator(space, obstacles),
+                          np.full(dim, 2.0), np.full(dim, 38.0), 0.5)
+        sensors = irpa.auto_sensor_deployment(problem, IRPAOptions(auto_sensor_radius=5.0))
+        assert shapes[-1] == (int(40 / (5.0 / cells)),) * dim
+        assert len(sensors) == 12
+        assert make_planner("irpa", rng=0, auto_sensor_radius=5.0).solve(problem, IterationLimit(20_000)).success
+        assert shapes[-1] == (int(40 / (5.0 / cells)),) * dim  # the planner deploys on that grid too
+    with pytest.raises(ValueError, match="cells_per_radius"):
+        auto_resolution(np.zeros(2), np.ones(2), radius=1.0, cells_per_radius=0.0)
+
+
 def test_bounds_of_no_extent_get_one_cell():
     assert auto_resolution([2.0, 2.0], [2.0, 2.0]) > 0
     assert grid_cells([2.0, 2.0], [2.0, 2.0], auto_resolution([2.0, 2.0], [2.0, 2.0])) == 1

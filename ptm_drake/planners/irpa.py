@@ -72,7 +72,7 @@ from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSa
 from ptm_drake.postprocess import EXPENSIVE_MIN_GAIN, refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
-from ptm_drake.sensors import GridBudgetError, SensorField, deploy_greedy, occupancy_grid
+from ptm_drake.sensors import CELLS_PER_RADIUS, GridBudgetError, SensorField, deploy_greedy, occupancy_grid
 from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
 
 __all__ = ["IRPA", "IRPAOptions"]
@@ -128,7 +128,8 @@ class IRPAOptions:
     auto_sensor_resolution: float | None = None
     """Cell size of the automatic deployment's grid. None: from the scene, the larger of
     the size that tiles the bounds in ``ptm_drake.sensors.GRID_CELLS`` cells and
-    auto_sensor_radius / 5 (at most 1/16 of the longest extent); an explicit one needing more than
+    auto_sensor_radius / 5 in 2D, / 4 in 3D (``AUTO_CELLS_PER_RADIUS``; at most 1/16 of the
+    longest extent); an explicit one needing more than
     ``ptm_drake.sensors.MAX_GRID_CELLS`` cells is refused when planning."""
     backtracking: bool = True
     """Path-marking backtracking from sensor-marked waypoints."""
@@ -285,6 +286,31 @@ class _NodeRecords:
         self.size = k + 1
 
 
+AUTO_CELLS_PER_RADIUS = {3: 4}
+"""Cells per sensor radius of the automatic deployment's grid, by dimension (the others:
+``sensors.CELLS_PER_RADIUS``, 5). In 3D a grid of 4 covers what one of 5 does (the free
+space a reference grid of 8 sees covered: window-3d 0.166 against 0.164, window-3d-double
+0.195 against 0.193, clutter-3d-350 0.262 against 0.263) in half the CPU (2.0 -> 1.0, 2.1 ->
+1.1, 2.6 -> 1.4 ms); in 2D the deployment costs 0.3 ms either way and keeps its grid
+(docs/irpa.md, "Sensors")."""
+
+
+def auto_sensor_deployment(problem: Problem, options: IRPAOptions, *, should_stop=None) -> SensorField | None:
+    """IRPA's automatic deployment on a problem without sensors: ``auto_sensor_count`` sensors of
+    ``auto_sensor_radius`` placed greedily (``sensors.deploy_greedy``) on the grid of
+    ``auto_sensor_resolution`` (None: the automatic one, ``AUTO_CELLS_PER_RADIUS``). None when
+    ``should_stop`` said stop; ``ConfigError`` for a resolution past the grid budget."""
+    radius = resolve_length(options.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
+    try:
+        grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
+                              options.auto_sensor_resolution, radius=radius, should_stop=should_stop,
+                              cells_per_radius=AUTO_CELLS_PER_RADIUS.get(problem.space.dim, CELLS_PER_RADIUS))
+    except GridBudgetError as exc:
+        # A ConfigError (a ValueError): the command line reports it as the user's error.
+        raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
+    return None if grid is None else deploy_greedy(grid, options.auto_sensor_count, radius, should_stop=should_stop)
+
+
 class IRPA(Planner):
     name = "irpa"
 
@@ -311,20 +337,10 @@ class IRPA(Planner):
             return None
         if problem.sensors is not None:
             return problem.sensors
-        o = self.options
         if problem.space.dim > 3:
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
-        # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
-        # option: ~0.17 ms in the timed solve).
-        radius = resolve_length(o.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
-        try:
-            grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
-                                  o.auto_sensor_resolution, radius=radius, should_stop=should_stop)
-        except GridBudgetError as exc:
-            # A ConfigError (a ValueError): the command line reports it as the user's error.
-            raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
-        sensors = None if grid is None else deploy_greedy(grid, o.auto_sensor_count, radius, should_stop=should_stop)
+        sensors = auto_sensor_deployment(problem, self.options, should_stop=should_stop)
         return False if sensors is None else sensors
 
     def _search(self, problem: Problem, termination: TerminationCondition, progress: Progress) -> SearchOutcome:
