@@ -6,7 +6,8 @@
 A cell is: solved/runs, median planning time (ms; failures count at their full time),
 median length / reference over solved runs. ``--ratio A B`` adds, per scene, A's median
 time over B's (the issue's "first path no slower than OMPL RRTConnect" figure), and the
-rows end with totals.
+rows end with totals. ``--planners P ...`` orders the columns (default: as the records first
+name them, which with several workers is the order runs finished in).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("directory", type=Path)
     ap.add_argument("--ratio", nargs=2, metavar=("A", "B"))
+    ap.add_argument("--planners", nargs="+", metavar="P", help="the columns, in this order (these planners only)")
     args = ap.parse_args(argv)
     records = _records(args.directory)
     scenes, planners = [], []
@@ -47,6 +49,11 @@ def main(argv=None) -> None:
         if r["planner"] not in planners:
             planners.append(r["planner"])
         cells[r["scenario"], r["planner"]].append(r)
+    if args.planners:
+        unknown = [p for p in args.planners if p not in planners]
+        if unknown:
+            ap.error(f"--planners: no records of {', '.join(unknown)} (recorded: {', '.join(planners)})")
+        planners = list(args.planners)
     header = ["scene (reference length)", *planners] + ([f"{args.ratio[0]} / {args.ratio[1]} time"] if args.ratio else [])
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
