@@ -11,7 +11,7 @@ from setuptools import Extension, setup
 kernels = Extension(
     "ptm_drake._geometry_kernels",
     ["ptm_drake/_geometry_kernels.pyx"],
-    depends=["ptm_drake/_planner_loops.pxi", "ptm_drake/_postprocess_loops.pxi"],
+    depends=["ptm_drake/_planner_loops.pxi", "ptm_drake/_postprocess_loops.pxi", "ptm_drake/_occupancy_loops.pxi"],
     # No fused multiply-add: the kernels round exactly as the numpy reference does.
     extra_compile_args=["-O3", "-ffp-contract=off"],
     optional=True,

@@ -986,3 +986,4 @@ cdef class Kernels:
         return out
 include "_planner_loops.pxi"
 include "_postprocess_loops.pxi"
+include "_occupancy_loops.pxi"

@@ -47,10 +47,24 @@ import math
 
 import numpy as np
 
-from ptm_drake.geometry import segment_box_distance_pairs
+from ptm_drake.geometry import _geometry_kernels, segment_box_distance_pairs
 from ptm_drake.problem import Problem
 from ptm_drake.sensors import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, SensorField
 from ptm_drake.space import ClearanceOracle, MotionValidator, RealVectorSpace, StateValidityChecker
+
+_window_min_kernel = getattr(_geometry_kernels, "window_min", None)
+"""The compiled exact window search (None without the kernels, or with a stale build)."""
+COMPILED_WINDOW = True
+"""Switch for tests and measurements: False searches the windows on the numpy route."""
+
+def _squares_in_axis_order(gap: np.ndarray) -> np.ndarray:
+    """sum_j gap[..., j]^2, added in axis order (the compiled window search's order; einsum's
+    depends on the SIMD width numpy picks at run time and differs in 3D in the last bit)."""
+    out = gap[..., 0] * gap[..., 0]
+    for j in range(1, gap.shape[-1]):
+        out = out + gap[..., j] * gap[..., j]
+    return out
+
 
 __all__ = [
     "OccupancyDistanceField",
@@ -229,6 +243,7 @@ class OccupancyDistanceField:
         k, lb = k[keep][order], lb[keep][order]
         self._offs_lo = k * self.resolution      # (W, d) box lower corners relative to the cell's
         self._offs_flat = k @ self._pad_strides  # (W,) flat offsets in the padded maps
+        self._offs_lb2 = (lb * self.resolution) ** 2  # (W,) least squared distance to the cell k away
         self._count_for_radius = np.searchsorted(lb, np.arange(radius + 1) + 1e-9, side="right")
         self._built_radius = radius
 
@@ -244,6 +259,13 @@ class OccupancyDistanceField:
         base = (cell + self._pad) @ self._pad_strides
         if int(radii.max()) > self._built_radius:
             self._build_offsets(int(radii.max()))
+        if COMPILED_WINDOW and _window_min_kernel is not None:
+            # Nearest offsets first, stopping once none can be nearer (10 % of a closed-loop
+            # benchmark run was this search on the numpy route, which visits the whole window).
+            best, arg = _window_min_kernel(np.ascontiguousarray(rel), base, np.ascontiguousarray(radii, dtype=np.int64),
+                                           mask_pad.view(np.uint8), self._offs_lo, self._offs_flat, self._offs_lb2,
+                                           self._count_for_radius.astype(np.int64), h)
+            return best, cell + np.rint(self._offs_lo[arg] / h).astype(np.int64)
         groups = [(radii[0], np.arange(n))] if n == 1 else [(r, np.nonzero(radii == r)[0]) for r in np.unique(radii)]
         for radius, rows in groups:
             w = int(self._count_for_radius[radius])
@@ -254,7 +276,7 @@ class OccupancyDistanceField:
                 hit = mask_pad[base[r, None] + self._offs_flat[None, :w]]  # (n, W)
                 pr = rel[r, None, :]
                 gap = np.maximum(np.maximum(offs_lo[None] - pr, pr - (offs_lo[None] + h)), 0.0)
-                d2 = np.where(hit, np.einsum("nwd,nwd->nw", gap, gap), np.inf)
+                d2 = np.where(hit, _squares_in_axis_order(gap), np.inf)
                 arg = np.argmin(d2, axis=1)
                 best[r] = np.sqrt(d2[np.arange(r.size), arg])
                 best_cell[r] = cell[r] + np.rint(self._offs_lo[arg] / h).astype(np.int64)

@@ -80,6 +80,29 @@ def test_distance_matches_brute_force_below_the_cap(dim):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+def test_the_compiled_window_search_is_the_numpy_routes_to_the_bit(dim, monkeypatch):
+    """Distances, surface points and the cells behind them: the same floats on both routes
+    (the compiled one stops early, the numpy one visits every offset of the window)."""
+    import ptm_drake.occupancy as occupancy
+
+    if occupancy._window_min_kernel is None:
+        pytest.skip("the compiled kernels are not built")
+    rng = np.random.default_rng(40 + dim)
+    for trial in range(10):
+        occ, grid = _random_map(rng, dim, p_occ=0.05 if trial % 3 else 0.3)
+        pts = _query_points(rng, grid, n=800)
+        answers = []
+        for compiled in (True, False):
+            monkeypatch.setattr(occupancy, "COMPILED_WINDOW", compiled)
+            field = OccupancyDistanceField(occ, grid, unknown_is_occupied=bool(trial % 2), max_distance=4.0)
+            lo, up, o = field._lattice_bounds(field._points(pts), field._edt, field._nearest)
+            dist, cell, found, _ = field._exact_within(field._points(pts), (lo, up, o), field._occ_pad)
+            answers.append((field.distance(pts), field.distance(pts, cap=1.0), dist, cell[found], found))
+        for a, b in zip(*answers):
+            np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_distance_is_one_lipschitz_and_zero_inside(dim):
     rng = np.random.default_rng(20 + dim)
     for _ in range(6):
