@@ -49,8 +49,8 @@ def test_the_saved_page_draws_the_scene(run, tmp_path):
         pytest.skip(CHROMIUM_MISSING)  # never installed by a test; .ci/run installs it when it can
     blank = tmp_path / "blank.html"
     blank.write_text("<html><body style='background:#ffffff'></body></html>")
-    shot = screenshot_page(page, tmp_path / "scene.png")
-    control = drawn_fraction(screenshot_page(blank, tmp_path / "blank.png"))
+    shot = screenshot_page(page, tmp_path / "scene.png", budget_ms=3000)  # the scene is drawn from the start
+    control = drawn_fraction(screenshot_page(blank, tmp_path / "blank.png", budget_ms=3000))
     # The camera looks at the map from above a corner: obstacles, robot and grid fill
     # a few per cent of the view (measured 0.038), the moving obstacle is red (0.003).
     assert drawn_fraction(shot) > 0.02 and drawn_fraction(shot) > control + 0.02

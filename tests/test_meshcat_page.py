@@ -100,7 +100,9 @@ def pages(tmp_path_factory):
 @pytest.fixture(scope="module")
 def shots(pages, chromium):
     out, _ = pages
-    return {name: screenshot_page(out / f"{name}.html", out / f"{name}.png", chromium=chromium)
+    # 3 s of the page's virtual time: the 2 s recording played through, at about half the real
+    # time of the default 8 s (SwiftShader renders every frame; a loaded CI machine took 90 s+).
+    return {name: screenshot_page(out / f"{name}.html", out / f"{name}.png", budget_ms=3000, chromium=chromium)
             for name in ("scene", "empty")}
 
 
