@@ -341,7 +341,8 @@ once it says so."""
 def _run_chromium_screenshot(exe, html_path: Path, png_path: Path, width, height, budget_ms, timeout_s):
     """One Chromium run: ("written", "") | ("hung", why) | ("failed", why)."""
     written = f"bytes written to file {png_path}"
-    with tempfile.TemporaryDirectory(prefix="chromium-profile-") as profile:
+    with tempfile.TemporaryDirectory(prefix="chromium-run-") as run_dir:
+        profile = Path(run_dir) / "profile"  # Chromium's own; its stderr goes beside it
         cmd = [
             exe, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
             "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -350,7 +351,8 @@ def _run_chromium_screenshot(exe, html_path: Path, png_path: Path, width, height
             f"--screenshot={png_path}", html_path.as_uri(),
         ]
         # stderr to a file, not a pipe: Chromium writes a lot of it and must never block on a full pipe.
-        with open(Path(profile) / "stderr.log", "w+", encoding="utf-8", errors="replace") as err_file:
+        # Opened to append: Chromium shares the file's offset, which reading it moves.
+        with open(Path(run_dir) / "stderr.log", "a+", encoding="utf-8", errors="replace") as err_file:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err_file,
                                     start_new_session=True)
             deadline = time.monotonic() + timeout_s
