@@ -57,6 +57,7 @@ _window_min_kernel = getattr(_geometry_kernels, "window_min", None)
 COMPILED_WINDOW = True
 """Switch for tests and measurements: False searches the windows on the numpy route."""
 
+
 def _squares_in_axis_order(gap: np.ndarray) -> np.ndarray:
     """sum_j gap[..., j]^2, added in axis order (the compiled window search's order; einsum's
     depends on the SIMD width numpy picks at run time and differs in 3D in the last bit)."""

@@ -292,7 +292,7 @@ AUTO_CELLS_PER_RADIUS = {3: 4}
 space a reference grid of 8 sees covered: window-3d 0.166 against 0.164, window-3d-double
 0.195 against 0.193, clutter-3d-350 0.262 against 0.263) in half the CPU (2.0 -> 1.0, 2.1 ->
 1.1, 2.6 -> 1.4 ms); in 2D the deployment costs 0.3 ms either way and keeps its grid
-(docs/irpa.md, "Sensors")."""
+(docs/irpa.md, "The 3D grid at radius / 4")."""
 
 
 def auto_sensor_deployment(problem: Problem, options: IRPAOptions, *, should_stop=None) -> SensorField | None:
@@ -300,6 +300,8 @@ def auto_sensor_deployment(problem: Problem, options: IRPAOptions, *, should_sto
     ``auto_sensor_radius`` placed greedily (``sensors.deploy_greedy``) on the grid of
     ``auto_sensor_resolution`` (None: the automatic one, ``AUTO_CELLS_PER_RADIUS``). None when
     ``should_stop`` said stop; ``ConfigError`` for a resolution past the grid budget."""
+    # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
+    # option: ~0.17 ms in the timed solve).
     radius = resolve_length(options.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
     try:
         grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
