@@ -245,7 +245,7 @@ class OccupancyDistanceField:
         self._offs_lo = k * self.resolution      # (W, d) box lower corners relative to the cell's
         self._offs_flat = k @ self._pad_strides  # (W,) flat offsets in the padded maps
         self._offs_lb2 = (lb * self.resolution) ** 2  # (W,) least squared distance to the cell k away
-        self._count_for_radius = np.searchsorted(lb, np.arange(radius + 1) + 1e-9, side="right")
+        self._count_for_radius = np.searchsorted(lb, np.arange(radius + 1) + 1e-9, side="right").astype(np.int64)
         self._built_radius = radius
 
     def _window_min(self, p: np.ndarray, radii: np.ndarray, mask_pad: np.ndarray):
@@ -263,9 +263,8 @@ class OccupancyDistanceField:
         if COMPILED_WINDOW and _window_min_kernel is not None:
             # Nearest offsets first, stopping once none can be nearer (10 % of a closed-loop
             # benchmark run was this search on the numpy route, which visits the whole window).
-            best, arg = _window_min_kernel(np.ascontiguousarray(rel), base, np.ascontiguousarray(radii, dtype=np.int64),
-                                           mask_pad.view(np.uint8), self._offs_lo, self._offs_flat, self._offs_lb2,
-                                           self._count_for_radius.astype(np.int64), h)
+            best, arg = _window_min_kernel(rel, base, np.ascontiguousarray(radii, dtype=np.int64), mask_pad.view(np.uint8),
+                                           self._offs_lo, self._offs_flat, self._offs_lb2, self._count_for_radius, h)
             return best, cell + np.rint(self._offs_lo[arg] / h).astype(np.int64)
         groups = [(radii[0], np.arange(n))] if n == 1 else [(r, np.nonzero(radii == r)[0]) for r in np.unique(radii)]
         for radius, rows in groups:

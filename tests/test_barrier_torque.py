@@ -319,10 +319,30 @@ def test_obstacles_of_another_geometry_source_count():
     assert np.allclose(other.torque(), on_plant.torque())
 
 
+def _robot_and_obstacle_ids(plant, scene_graph, robot):
+    """(the robot's collision geometry ids, the other proximity geometries' ids in SceneGraph's order)."""
+    from pydrake.geometry import Role
+
+    robot_ids = {g for b in plant.GetBodyIndices(robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
+    return robot_ids, tuple(g for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity)
+                            if g not in robot_ids)
+
+
+def _wired_barrier(builder, plant, scene_graph, robot, filtered):
+    """A second BarrierPenaltyTorque, counting ``filtered`` pair by pair, wired into ``build``'s
+    diagram; (that system, the built diagram, its context)."""
+    dut = builder.AddSystem(BarrierPenaltyTorque(plant=plant, robot=robot, safe_distance=D_SAFE, gain=50.0,
+                                                 filtered_obstacle_ids=filtered))
+    builder.Connect(plant.get_state_output_port(), dut.GetInputPort("plant_state"))
+    builder.Connect(scene_graph.get_query_output_port(), dut.GetInputPort("geometry_query"))
+    diagram = builder.Build()
+    return dut, diagram, diagram.CreateDefaultContext()
+
+
 def test_filtered_obstacles_count_when_named():
     """A moving obstacle is filtered from contact (systems/scene.py): the scene-wide query
     misses it, the per-pair queries for ``filtered_obstacle_ids`` do not."""
-    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, Role
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
     shape, xyz = SIDE_SPHERE
     reference = Scene([], anchored=[(shape, xyz)])
@@ -330,18 +350,10 @@ def test_filtered_obstacles_count_when_named():
     torques = []
     for name in (False, True):
         builder, plant, scene_graph, robot, _ = build([], anchored=[(shape, xyz)])
-        robot_ids = [g for b in plant.GetBodyIndices(robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
-        (obstacle,) = [g for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity)
-                       if g not in set(robot_ids)]
-        named = (obstacle,) if name else ()
+        robot_ids, (obstacle,) = _robot_and_obstacle_ids(plant, scene_graph, robot)
         scene_graph.collision_filter_manager().Apply(
-            CollisionFilterDeclaration().ExcludeBetween(GeometrySet(robot_ids), GeometrySet([obstacle])))
-        dut = builder.AddSystem(BarrierPenaltyTorque(plant=plant, robot=robot, safe_distance=D_SAFE, gain=50.0,
-                                                     filtered_obstacle_ids=named))
-        builder.Connect(plant.get_state_output_port(), dut.GetInputPort("plant_state"))
-        builder.Connect(scene_graph.get_query_output_port(), dut.GetInputPort("geometry_query"))
-        diagram = builder.Build()
-        context = diagram.CreateDefaultContext()
+            CollisionFilterDeclaration().ExcludeBetween(GeometrySet(list(robot_ids)), GeometrySet([obstacle])))
+        dut, _diagram, context = _wired_barrier(builder, plant, scene_graph, robot, (obstacle,) if name else ())
         plant.SetPositions(plant.GetMyContextFromRoot(context),
                            default_configuration(plant, robot, base_pose=(0.1, 0.0, 0.0), arm=ARM_UP))
         torques.append(np.array(dut.GetOutputPort("arm_torque").Eval(dut.GetMyContextFromRoot(context))))
@@ -352,21 +364,13 @@ def test_filtered_obstacles_count_when_named():
 def test_filtered_pairs_are_every_pair_whose_bounding_balls_are_within_d_safe_in_order():
     """The bounding-ball test over (filtered obstacle, counted geometry) in one array
     operation keeps exactly the pairs, in the order, of the pair-by-pair test it replaced."""
-    from pydrake.geometry import Role
-
     from ptm_drake.systems.barrier_torque import bounding_radius
 
     spheres = [(Sphere(0.1), (0.30, 0.0, 0.85)), (Sphere(0.05), (0.0, 0.35, 0.6)), (Box(0.2, 0.2, 0.2), (2.0, 0.0, 0.5)),
                (Sphere(0.08), (-0.25, -0.1, 0.9))]
     builder, plant, scene_graph, robot, _ = build([], anchored=spheres)
-    robot_ids = {g for b in plant.GetBodyIndices(robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
-    obstacles = tuple(g for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity) if g not in robot_ids)
-    dut = builder.AddSystem(BarrierPenaltyTorque(plant=plant, robot=robot, safe_distance=D_SAFE, gain=50.0,
-                                                 filtered_obstacle_ids=obstacles))
-    builder.Connect(plant.get_state_output_port(), dut.GetInputPort("plant_state"))
-    builder.Connect(scene_graph.get_query_output_port(), dut.GetInputPort("geometry_query"))
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
+    _, obstacles = _robot_and_obstacle_ids(plant, scene_graph, robot)
+    dut, _diagram, context = _wired_barrier(builder, plant, scene_graph, robot, obstacles)
     seen = set()
     for base in ((0.1, 0.0, 0.0), (0.0, 0.1, 1.2), (1.7, 0.0, 0.0), (-0.1, 0.0, 2.5)):
         plant.SetPositions(plant.GetMyContextFromRoot(context),
