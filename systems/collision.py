@@ -354,9 +354,10 @@ class DrakeValidityChecker(StateValidityChecker, ClearanceOracle):
     """Valid = inside the space's bounds and collision-free under the Drake checker.
 
     States are planning coordinates (see :class:`JointSubspace`). Batches go
-    through ``CheckConfigsCollisionFree`` (serial by default: drake#20759
-    reports deadlocks when Drake's parallel checks are driven from Python
-    threads).
+    through ``CheckConfigsCollisionFree``, serial unless ``parallelize``: on
+    two cores the parallel batches cut a robot solve's wall time by 9-17 % for
+    IRPA and 18-33 % for OMPL's RRTConnect (docs/drake.md), and a serial run
+    keeps to one core, as the benchmark's worker processes expect.
 
     Clearances come from ``CalcRobotClearance(q, influence_distance)``: per
     obstacle body of the scene (one column each, in body order, named by
