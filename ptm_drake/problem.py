@@ -47,6 +47,11 @@ class Problem:
     goal_tolerance: float = 0.5
     sensors: "SensorField | None" = None
     name: str = ""
+    workspace_axes: tuple[int, ...] | None = None
+    """The state coordinates that are a position in the workspace, what visual sensors see
+    (a robot base planned in (x, y, theta): ``(0, 1)``). IRPA deploys its own sensors over
+    these when the problem brings none. None: every coordinate of a 2D or 3D space, none
+    of a joint space."""
 
     def __post_init__(self):
         self.start = np.asarray(self.start, dtype=float).copy()
@@ -56,6 +61,14 @@ class Problem:
                 raise ValueError(f"{label} must have shape ({self.space.dim},), got {p.shape}")
         if self.goal_tolerance < 0:
             raise ValueError("goal_tolerance must be >= 0")
+        if self.workspace_axes is not None:
+            axes = tuple(self.workspace_axes)
+            if not (1 <= len(axes) <= 3 and len(set(axes)) == len(axes)
+                    and all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < self.space.dim
+                        for a in axes)):
+                raise ValueError(f"workspace_axes must be 1 to 3 distinct state coordinates in "
+                                 f"0..{self.space.dim - 1}, got {self.workspace_axes!r}")
+            self.workspace_axes = tuple(int(a) for a in axes)
 
     def reached(self, states) -> np.ndarray:
         return np.linalg.norm(np.atleast_2d(states) - self.goal, axis=1) <= self.goal_tolerance

@@ -197,6 +197,24 @@ def occupancy_grid(validity: StateValidityChecker, lower, upper, resolution: flo
     return OccupancyGrid(lower, h, shape, free.reshape(shape))
 
 
+class WorkspaceSlice:
+    """A validity checker asked about workspace points: each point's coordinates go on
+    ``axes`` of ``reference``, the other coordinates held at the reference's, so a grid
+    over the workspace (a robot base's (x, y)) asks about full states. The checker counts
+    its checks as always."""
+
+    def __init__(self, validity: StateValidityChecker, axes: tuple[int, ...], reference):
+        self.validity = validity
+        self.axes = list(axes)
+        self.reference = np.asarray(reference, dtype=float).reshape(-1)
+
+    def is_valid(self, points) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(points, dtype=float))
+        states = np.repeat(self.reference[None], p.shape[0], axis=0)
+        states[:, self.axes] = p
+        return self.validity.is_valid(states)
+
+
 _BRUTE_FORCE = 256
 """Up to this many sensors, coverage compares every point with every sensor."""
 _PAIRS = 1 << 18

@@ -1148,7 +1148,8 @@ def make_drake_problem(
     per m for x and y, and each joint's lever arm from :func:`motion_bound`
     per radian, so a step of 0.05 moves the robot by roughly 5 cm).
     ``sensors``, if given, are attached to the problem (IRPA deploys its own
-    otherwise, on a grid over the planning space).
+    otherwise, on a grid over the base's (x, y), the problem's ``workspace_axes``;
+    none when only the arm is planned).
     """
     if joints not in ("base", "arm", "all"):
         raise ValueError(f"joints must be 'base', 'arm' or 'all', got {joints!r}")
@@ -1188,4 +1189,4 @@ def make_drake_problem(
     if goal_tolerance is None:
         goal_tolerance = paper.goal_tolerance if joints == "base" else 0.1
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors,
-                   name=name or f"ddr_arm-{joints}")
+                   name=name or f"ddr_arm-{joints}", workspace_axes=None if joints == "arm" else (0, 1))

@@ -661,8 +661,8 @@ def make_scenario_drake_problem(
     base position (x, y) when the base is planned, and none for ``"arm"``;
     a :class:`~ptm_drake.sensors.SensorField` in planning coordinates is
     attached as given; None attaches none (IRPA then deploys its own, by
-    Drake state checks over the planning space, when it has at most 3
-    coordinates). A start or goal outside the space or in collision
+    Drake state checks over the base's (x, y), the problem's
+    ``workspace_axes``; none when only the arm is planned). A start or goal outside the space or in collision
     raises ValueError saying which obstacle it hits.
     """
     from pydrake.planning import RobotDiagramBuilder
@@ -734,7 +734,13 @@ def make_scenario_drake_problem(
     if isinstance(sensors, str):
         sensors = _scenario_sensors(scenario, time, sensors, joints)
     return Problem(space, validity, motion, endpoints["start"], endpoints["goal"], goal_tolerance,
-                   sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}")
+                   sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}", workspace_axes=_workspace_axes(joints))
+
+
+def _workspace_axes(joints: str) -> tuple[int, ...] | None:
+    """The planning coordinates that are the base's position (x, y): the workspace the visual
+    sensors see (none when only the arm is planned)."""
+    return None if joints == "arm" else (0, 1)
 
 
 def _scenario_sensors(scenario: Scenario, time: float, spec: str, joints: str):

@@ -334,10 +334,8 @@ def _world_points(plant, q, points):
 @pytest.mark.parametrize("which", ["base", "arm"])
 def test_planners_solve_drake_problems(planner, which, base_problem, arm_problem):
     problem = base_problem if which == "base" else arm_problem
-    # IRPA deploys sensors on a grid of the planning space; on the 6-D arm
-    # space that grid is 7^6 cells, so the arm run goes without sensors.
-    options = {"use_sensors": False} if (planner == "irpa" and which == "arm") else {}
-    dut = make_planner(planner, rng=np.random.default_rng(0), **options)
+    # IRPA deploys its sensors over the base's (x, y); the arm's joint space has none.
+    dut = make_planner(planner, rng=np.random.default_rng(0))
     result = dut.solve(problem, TimeLimit(15.0))
     assert result.success, result.status
     path = result.path

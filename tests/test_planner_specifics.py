@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 from ptm_drake.planners import ExtendedRRT, IRPA, IRPAOptions, RRTStar, make_planner, parse_options
-from ptm_drake.problem import ExactSolution, IterationLimit, TimeLimit, path_length
+from ptm_drake.planners.irpa import auto_sensor_deployment
+from ptm_drake.problem import ExactSolution, IterationLimit, Problem, TimeLimit, path_length
 from ptm_drake.scenario import build_problem, load_scenario
-from ptm_drake.space import TimeIndexedValidityChecker
+from ptm_drake.sensors import grid_resolution, grid_shape
+from ptm_drake.space import DiscreteMotionValidator, RealVectorSpace, StateValidityChecker, TimeIndexedValidityChecker
 from ptm_drake.validation import segments_valid
 
 SUITE = Path(__file__).resolve().parents[1] / "ptm_drake" / "bench" / "suite"
@@ -70,6 +72,67 @@ def test_irpa_deploys_no_sensors_for_a_free_straight_line():
     assert result.success and len(result.path) == 2 and result.extra["sensors"] == 0
     # start, goal, the segment and the solution's check: not the deployment's grid of checks
     assert result.collision_checks == 4
+
+
+class _HeadingBlindChecker(StateValidityChecker):
+    """Valid where (x, y) is outside a disc, whatever the other coordinates; keeps what it saw."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+
+    def _is_valid(self, states):
+        self.seen.append(states.copy())
+        return np.hypot(states[:, 0] - 25.0, states[:, 1] - 15.0) > 4.0
+
+
+def _heading_problem(dim=3, workspace_axes=(0, 1)):
+    space = RealVectorSpace([0.0, 0.0] + [-3.0] * (dim - 2), [50.0, 30.0] + [3.0] * (dim - 2))
+    validity = _HeadingBlindChecker()
+    start = np.array([5.0, 5.0] + [0.7] * (dim - 2))
+    return Problem(space, validity, DiscreteMotionValidator(validity, resolution=0.1), start,
+                   np.array([45.0, 25.0] + [0.0] * (dim - 2)), 0.5, workspace_axes=workspace_axes)
+
+
+def test_irpa_deploys_its_sensors_over_the_workspace_axes_the_other_coordinates_at_the_start():
+    problem = _heading_problem()
+
+    field = auto_sensor_deployment(problem, IRPAOptions())
+
+    assert field.axes == (0, 1) and field.positions.shape == (12, 2)
+    asked = np.vstack(problem.validity.seen)
+    np.testing.assert_array_equal(asked[:, 2], 0.7)  # the start's heading
+    # One check per cell of the (x, y) grid, not of an (x, y, theta) grid.
+    radius = IRPAOptions().resolve(problem.space).auto_sensor_radius
+    h = grid_resolution(problem.space.lower[:2], problem.space.upper[:2], radius=radius)
+    assert len(asked) == problem.validity.state_checks == int(np.prod(grid_shape([0, 0], [50, 30], h)))
+    seen_from = field.positions[0]
+    assert field.covered(np.array([[*seen_from, 2.0], [*seen_from, -2.0]])).all()  # whatever the heading
+    in_space = _heading_problem(workspace_axes=None)
+    whole = auto_sensor_deployment(in_space, IRPAOptions())
+    assert whole.axes is None and whole.positions.shape == (12, 3)
+    h3 = grid_resolution(in_space.space.lower, in_space.space.upper, radius=radius, cells_per_radius=4)
+    assert in_space.validity.state_checks == int(np.prod(grid_shape(in_space.space.lower, in_space.space.upper, h3)))
+    assert in_space.validity.state_checks > 3 * problem.validity.state_checks
+
+
+def test_irpa_deploys_sensors_on_a_joint_space_only_with_workspace_axes():
+    with_workspace = _heading_problem(dim=5)
+    joint_space = _heading_problem(dim=5, workspace_axes=None)
+    planner = IRPA(rng=np.random.default_rng(0))
+
+    field = planner._sensors(with_workspace)
+
+    assert field.axes == (0, 1) and len(field) == 12
+    assert planner._sensors(joint_space) is None and joint_space.validity.state_checks == 0
+    result = IRPA(rng=np.random.default_rng(0)).solve(with_workspace, TimeLimit(10.0))
+    assert result.success and result.extra["sensors"] == 12
+
+
+@pytest.mark.parametrize("axes", [(0, 0), (3,), (), (0, 1, 2, 0), (True,), (-1,), (0.0,)])
+def test_a_problem_refuses_workspace_axes_that_are_not_distinct_coordinates(axes):
+    with pytest.raises(ValueError, match="workspace_axes must be 1 to 3 distinct state coordinates in 0..2"):
+        _heading_problem(workspace_axes=axes)
 
 
 def test_irpa_without_sensors_returns_the_tree_path():

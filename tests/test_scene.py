@@ -478,7 +478,7 @@ def test_planners_solve_base_problems_on_scenarios(planner, which, paper_2d_prob
     scenario = load_scenario(which)
     np.testing.assert_array_equal(problem.start, [*scenario.start[:2], 0.0])
     np.testing.assert_array_equal(problem.goal, [*scenario.goal[:2], 0.0])
-    # IRPA's sensors: a grid over (x, y, theta) costs ~10^4 Drake checks plus backtracking; off here.
+    # IRPA's sensor strategies cost a backtracking pass of many long Drake-checked links; off here.
     options = {"use_sensors": False} if planner == "irpa" else {}
     result = make_planner(planner, rng=np.random.default_rng(0), **options).solve(problem, TimeLimit(15.0))
     assert result.success, result.status
@@ -488,6 +488,29 @@ def test_planners_solve_base_problems_on_scenarios(planner, which, paper_2d_prob
     assert problem.space.contains(path).all()
     assert _edges_free_at_a_finer_step(problem, path)
     assert _footprint_clear(scenario, path)
+
+
+def test_irpa_deploys_on_the_bases_x_and_y_when_the_scenario_lists_no_sensors():
+    from pathlib import Path
+
+    from ptm_drake.planners.irpa import IRPAOptions, auto_sensor_deployment
+    from ptm_drake.sensors import grid_resolution, grid_shape
+
+    scene = Path(__file__).resolve().parents[1] / "benchmarks" / "experiments" / "held-out" / "bugtrap-u-wall-reversed.yaml"
+    problem = make_scenario_drake_problem(scene)
+    assert problem.sensors is None and problem.workspace_axes == (0, 1)
+    checks = problem.validity.state_checks
+
+    field = auto_sensor_deployment(problem, IRPAOptions())
+
+    assert field.axes == (0, 1) and len(field) == 12
+    assert problem.space.contains(np.c_[field.positions, np.zeros(12)]).all()
+    radius = IRPAOptions().resolve(problem.space).auto_sensor_radius
+    lower, upper = problem.space.lower[:2], problem.space.upper[:2]
+    cells = int(np.prod(grid_shape(lower, upper, grid_resolution(lower, upper, radius=radius))))
+    assert problem.validity.state_checks - checks == cells  # Drake checks of the (x, y) grid alone
+    arm = make_scenario_drake_problem(scene, joints="arm", goal=[-1.57, 1.3, 0.3, 0.0, 0.0, 0.0])
+    assert arm.workspace_axes is None
 
 
 def test_a_base_problem_carries_the_scenarios_sensors_on_x_and_y(paper_2d_problem):

@@ -72,7 +72,8 @@ from ptm_drake.planners.base import Planner, SearchOutcome, Tree, UniformBatchSa
 from ptm_drake.postprocess import EXPENSIVE_MIN_GAIN, refine
 from ptm_drake.problem import Problem, Progress, Status, TerminationCondition
 from ptm_drake.sensors import _BRUTE_FORCE as _SENSORS_ONE_BY_ONE
-from ptm_drake.sensors import CELLS_PER_RADIUS, GridBudgetError, SensorField, deploy_greedy, occupancy_grid
+from ptm_drake.sensors import (CELLS_PER_RADIUS, GridBudgetError, SensorField, WorkspaceSlice, deploy_greedy,
+                               occupancy_grid)
 from ptm_drake.space import ClearanceOracle, ObstacleValidityChecker
 
 __all__ = ["IRPA", "IRPAOptions"]
@@ -298,19 +299,31 @@ space a reference grid of 8 sees covered: window-3d 0.166 against 0.164, window-
 def auto_sensor_deployment(problem: Problem, options: IRPAOptions, *, should_stop=None) -> SensorField | None:
     """IRPA's automatic deployment on a problem without sensors: ``auto_sensor_count`` sensors of
     ``auto_sensor_radius`` placed greedily (``sensors.deploy_greedy``) on the grid of
-    ``auto_sensor_resolution`` (None: the automatic one, ``AUTO_CELLS_PER_RADIUS``). None when
-    ``should_stop`` said stop; ``ConfigError`` for a resolution past the grid budget."""
+    ``auto_sensor_resolution`` (None: the automatic one, ``AUTO_CELLS_PER_RADIUS``) over the
+    problem's ``workspace_axes`` (the other coordinates at the start's; every coordinate when
+    None). None when ``should_stop`` said stop; ``ConfigError`` for a resolution past the grid
+    budget."""
     # The one length this needs, as resolve() gives it (a whole resolve() re-checks every
     # option: ~0.17 ms in the timed solve).
     radius = resolve_length(options.auto_sensor_radius, PAPER_LENGTHS["auto_sensor_radius"], problem.space)
+    axes = problem.workspace_axes
+    validity, lower, upper = problem.validity, problem.space.lower, problem.space.upper
+    if axes is not None:
+        # Visual sensors see positions: a robot base's (x, y) grid, not (x, y, theta)
+        # (held-out bugtrap-cup-reversed, base: 1500 state checks instead of 5760).
+        validity = WorkspaceSlice(validity, axes, problem.start)
+        lower, upper = lower[list(axes)], upper[list(axes)]
     try:
-        grid = occupancy_grid(problem.validity, problem.space.lower, problem.space.upper,
-                              options.auto_sensor_resolution, radius=radius, should_stop=should_stop,
-                              cells_per_radius=AUTO_CELLS_PER_RADIUS.get(problem.space.dim, CELLS_PER_RADIUS))
+        grid = occupancy_grid(validity, lower, upper, options.auto_sensor_resolution, radius=radius,
+                              should_stop=should_stop,
+                              cells_per_radius=AUTO_CELLS_PER_RADIUS.get(len(lower), CELLS_PER_RADIUS))
     except GridBudgetError as exc:
         # A ConfigError (a ValueError): the command line reports it as the user's error.
         raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
-    return None if grid is None else deploy_greedy(grid, options.auto_sensor_count, radius, should_stop=should_stop)
+    field = None if grid is None else deploy_greedy(grid, options.auto_sensor_count, radius, should_stop=should_stop)
+    if field is None or axes is None:
+        return field
+    return SensorField(field.positions, field.radii, axes=axes)
 
 
 class IRPA(Planner):
@@ -339,7 +352,7 @@ class IRPA(Planner):
             return None
         if problem.sensors is not None:
             return problem.sensors
-        if problem.space.dim > 3:
+        if problem.workspace_axes is None and problem.space.dim > 3:
             # Visual sensors cover a 2D/3D workspace; a joint space has none to deploy.
             return None
         sensors = auto_sensor_deployment(problem, self.options, should_stop=should_stop)
