@@ -62,13 +62,7 @@ class Problem:
         if self.goal_tolerance < 0:
             raise ValueError("goal_tolerance must be >= 0")
         if self.workspace_axes is not None:
-            axes = tuple(self.workspace_axes)
-            if not (1 <= len(axes) <= 3 and len(set(axes)) == len(axes)
-                    and all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < self.space.dim
-                        for a in axes)):
-                raise ValueError(f"workspace_axes must be 1 to 3 distinct state coordinates in "
-                                 f"0..{self.space.dim - 1}, got {self.workspace_axes!r}")
-            self.workspace_axes = tuple(int(a) for a in axes)
+            self.workspace_axes = _checked_axes(self.workspace_axes, self.space.dim)
 
     def reached(self, states) -> np.ndarray:
         return np.linalg.norm(np.atleast_2d(states) - self.goal, axis=1) <= self.goal_tolerance
@@ -82,6 +76,15 @@ class Problem:
     def clearance_queries(self) -> int:
         """Distance queries asked of the validity checker, when it is a clearance oracle."""
         return int(getattr(self.validity, "clearance_queries", 0))
+
+
+def _checked_axes(axes, dim: int) -> tuple[int, ...]:
+    """``axes`` as a tuple of ints, or ValueError unless 1 to 3 distinct coordinates in 0..dim-1."""
+    items = tuple(axes) if isinstance(axes, (tuple, list, np.ndarray)) else None
+    if items is None or not (1 <= len(items) <= 3 and len(set(items)) == len(items) and all(
+            isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < dim for a in items)):
+        raise ValueError(f"workspace_axes must be 1 to 3 distinct state coordinates in 0..{dim - 1}, got {axes!r}")
+    return tuple(int(a) for a in items)
 
 
 @dataclass

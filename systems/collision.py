@@ -1189,4 +1189,10 @@ def make_drake_problem(
     if goal_tolerance is None:
         goal_tolerance = paper.goal_tolerance if joints == "base" else 0.1
     return Problem(space, validity, motion, start, goal, goal_tolerance, sensors=sensors,
-                   name=name or f"ddr_arm-{joints}", workspace_axes=None if joints == "arm" else (0, 1))
+                   name=name or f"ddr_arm-{joints}", workspace_axes=workspace_axes(joints))
+
+
+def workspace_axes(joints: Joints) -> tuple[int, ...] | None:
+    """The planning coordinates that are the base's position (x, y), the workspace the visual
+    sensors see (``Problem.workspace_axes``); None when only the arm is planned."""
+    return None if joints == "arm" else (0, 1)

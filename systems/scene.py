@@ -662,15 +662,17 @@ def make_scenario_drake_problem(
     a :class:`~ptm_drake.sensors.SensorField` in planning coordinates is
     attached as given; None attaches none (IRPA then deploys its own, by
     Drake state checks over the base's (x, y), the problem's
-    ``workspace_axes``; none when only the arm is planned). A start or goal outside the space or in collision
-    raises ValueError saying which obstacle it hits.
+    ``workspace_axes``; none when only the arm is planned). A start or goal
+    outside the space or in collision raises ValueError saying which
+    obstacle it hits.
     """
     from pydrake.planning import RobotDiagramBuilder
 
     from ptm_drake.problem import Problem
     from ptm_drake.scenario import load_scenario
     from ptm_drake.space import RealVectorSpace
-    from ptm_drake.systems.collision import ROBOT_LENGTH_UNIT, JointSubspace, make_collision_checker, robot_validators
+    from ptm_drake.systems.collision import (ROBOT_LENGTH_UNIT, JointSubspace, make_collision_checker, robot_validators,
+                                             workspace_axes)
     from ptm_drake.systems.robot import (
         ARM_JOINTS,
         FOLDED_ARM,
@@ -734,13 +736,7 @@ def make_scenario_drake_problem(
     if isinstance(sensors, str):
         sensors = _scenario_sensors(scenario, time, sensors, joints)
     return Problem(space, validity, motion, endpoints["start"], endpoints["goal"], goal_tolerance,
-                   sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}", workspace_axes=_workspace_axes(joints))
-
-
-def _workspace_axes(joints: str) -> tuple[int, ...] | None:
-    """The planning coordinates that are the base's position (x, y): the workspace the visual
-    sensors see (none when only the arm is planned)."""
-    return None if joints == "arm" else (0, 1)
+                   sensors=sensors, name=f"{scenario.name}/ddr_arm-{joints}", workspace_axes=workspace_axes(joints))
 
 
 def _scenario_sensors(scenario: Scenario, time: float, spec: str, joints: str):

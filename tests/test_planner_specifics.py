@@ -129,7 +129,7 @@ def test_irpa_deploys_sensors_on_a_joint_space_only_with_workspace_axes():
     assert result.success and result.extra["sensors"] == 12
 
 
-@pytest.mark.parametrize("axes", [(0, 0), (3,), (), (0, 1, 2, 0), (True,), (-1,), (0.0,)])
+@pytest.mark.parametrize("axes", [(0, 0), (3,), (), (0, 1, 2, 0), (True,), (-1,), (0.0,), 0, "01"])
 def test_a_problem_refuses_workspace_axes_that_are_not_distinct_coordinates(axes):
     with pytest.raises(ValueError, match="workspace_axes must be 1 to 3 distinct state coordinates in 0..2"):
         _heading_problem(workspace_axes=axes)
