@@ -360,7 +360,8 @@ def _disc_kernel(radius: float, resolution: float, dim: int, shape=None) -> np.n
 
 
 def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
-                  should_stop: Callable[[], bool] | None = None) -> SensorField | None:
+                  should_stop: Callable[[], bool] | None = None,
+                  axes: tuple[int, ...] | None = None) -> SensorField | None:
     """Greedy max-coverage deployment of ``count`` sensors of ``radius``.
 
     Each sensor goes to the free cell centre whose disc covers the most still-uncovered
@@ -371,12 +372,13 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
     The work is bounded by the grid, not by ``count``: the gains are one convolution, then
     each sensor updates them only around itself, the best cell is found from per-row
     maxima, and sensors past full coverage cost nothing. ``should_stop``, if given, is
-    asked between sensors; None is returned when it says stop.
+    asked between sensors; None is returned when it says stop. ``axes``: the state
+    coordinates the grid's axes are (``SensorField.axes``; None: all of them).
     """
     dim = len(grid.shape)
     count = int(count)
     if count <= 0 or not grid.free.any():
-        return SensorField(np.zeros((0, dim)), np.zeros(0))
+        return SensorField(np.zeros((0, dim)), np.zeros(0), axes=axes)
     kern, half, padded, strides, spans = _disc_layout(float(radius), float(grid.resolution), tuple(grid.shape))
     free0 = grid.free if dim > 1 else grid.free[None, :]
     shape = np.asarray(free0.shape, dtype=np.int64)
@@ -390,7 +392,7 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
                                count, should_stop)
         if chosen is None:
             return None
-        return _field(chosen, padded, half, grid, dim, radius)
+        return _field(chosen, padded, half, grid, dim, radius, axes)
     uncovered = free.ravel().copy()
     left = int(uncovered.sum())
     # score[c] = the uncovered free cells inside the disc around cell c while c is free and
@@ -446,7 +448,7 @@ def deploy_greedy(grid: OccupancyGrid, count: int, radius: float, *,
         # Every changed score lies within twice the kernel's half width of the sensor.
         rows = tuple(slice(max(int(k - 2 * r), 0), int(k + 2 * r + 1)) for k, r in zip(centre[:-1], half[:-1]))
         row_max[rows] = score_grid[rows].max(axis=-1)
-    return _field(chosen, padded, half, grid, dim, radius)
+    return _field(chosen, padded, half, grid, dim, radius, axes)
 
 
 _LAYOUTS: dict[tuple, tuple] = {}
@@ -489,13 +491,13 @@ def _build_disc_layout(radius: float, resolution: float, shape: tuple[int, ...])
     return kern, half, padded, strides, spans
 
 
-def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float) -> SensorField:
+def _field(chosen, padded, half, grid: OccupancyGrid, dim: int, radius: float, axes) -> SensorField:
     """The sensors on the ``chosen`` cells (flat indices into the padded grid)."""
     cells = np.stack(np.unravel_index(np.asarray(chosen, dtype=np.int64), padded), axis=1) - half
     if dim == 1:
         cells = cells[:, 1:]
     centers = grid.lower + (cells + 0.5) * float(grid.resolution)
-    return SensorField(centers.reshape(-1, dim), np.full(len(chosen), float(radius)))
+    return SensorField(centers.reshape(-1, dim), np.full(len(chosen), float(radius)), axes=axes)
 
 
 def _disc_spans(kern: np.ndarray, half: np.ndarray, padded: tuple[int, ...]):

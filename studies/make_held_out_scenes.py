@@ -61,9 +61,7 @@ def write(out: Path, seeds: list[int]) -> list[Path]:
     paths = []
     for data, how in scenes:
         path = out / f"{data['name']}.yaml"
-        # dump() writes make_suite_scenes' header; this file names its own generator.
-        body = dump(data, 0).split("\n", 1)[1]
-        path.write_text(HEADER.format(how=how) + body, encoding="utf-8")
+        path.write_text(dump(data, 0, header=HEADER.format(how=how)), encoding="utf-8")
         paths.append(path)
     return paths
 

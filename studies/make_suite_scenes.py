@@ -511,12 +511,13 @@ def generate(seed: int) -> dict[str, dict]:
     return out
 
 
-def dump(data: dict, seed: int) -> str:
-    """The YAML text: top-level keys in order, one obstacle per line in flow style."""
+def dump(data: dict, seed: int, header: str | None = None) -> str:
+    """The YAML text: ``header`` (None: this generator's, with ``seed``), then the top-level
+    keys in order, one obstacle per line in flow style."""
     def flow(value) -> str:
         return yaml.safe_dump(value, sort_keys=False, default_flow_style=True, width=1000).strip()
 
-    text = HEADER.format(seed=seed)
+    text = HEADER.format(seed=seed) if header is None else header
     for key, value in data.items():
         if key == "obstacles":
             text += "obstacles:\n" + "".join(f"  - {flow(o)}\n" for o in value)

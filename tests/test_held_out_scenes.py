@@ -45,7 +45,7 @@ def test_every_scene_is_new_solvable_and_not_trivial(path):
     if dut.name.endswith("-reversed"):
         assert np.array_equal(dut.start, origin.goal) and np.array_equal(dut.goal, origin.start)
     else:
-        assert [o for o in dut.obstacles] != [o for o in origin.obstacles], "the suite's draw again"
+        assert dut.obstacles != origin.obstacles, "the suite's draw again"
     problem = build_problem(dut)
     assert problem.validity.is_valid(np.stack([dut.start, dut.goal])).all()
     assert not problem.motion.check_motion(dut.start, dut.goal), "the straight line solves it"

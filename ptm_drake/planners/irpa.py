@@ -320,10 +320,9 @@ def auto_sensor_deployment(problem: Problem, options: IRPAOptions, *, should_sto
     except GridBudgetError as exc:
         # A ConfigError (a ValueError): the command line reports it as the user's error.
         raise ConfigError("IRPAOptions", "auto_sensor_resolution", str(exc)) from None
-    field = None if grid is None else deploy_greedy(grid, options.auto_sensor_count, radius, should_stop=should_stop)
-    if field is None or axes is None:
-        return field
-    return SensorField(field.positions, field.radii, axes=axes)
+    if grid is None:
+        return None
+    return deploy_greedy(grid, options.auto_sensor_count, radius, should_stop=should_stop, axes=axes)
 
 
 class IRPA(Planner):
